@@ -1,0 +1,308 @@
+"""`hint` command line. Thin: parses arguments, calls library functions, prints
+where the results are. Every subcommand listed here works end to end."""
+
+from __future__ import annotations
+
+import argparse
+import json
+import os
+import sys
+from pathlib import Path
+
+os.environ.setdefault("MUJOCO_GL", "egl")
+os.environ.setdefault("HF_HUB_OFFLINE", "1")
+
+
+def _add_device(p: argparse.ArgumentParser) -> None:
+    p.add_argument("--device", default="cpu", help="torch device: cpu or cuda (default: cpu)")
+
+
+# ----------------------------------------------------------------------- data
+def cmd_data_synth(args) -> int:
+    from hint.data.synthetic import SynthConfig, write_synthetic_dataset
+
+    cfg = SynthConfig(episodes=args.episodes, image_size=tuple(args.image_size), seed=args.seed)
+    root = write_synthetic_dataset(args.out, cfg, overwrite=args.overwrite)
+    print(f"wrote {args.episodes} synthetic episodes to {root}")
+    return 0
+
+
+# --------------------------------------------------------------------- router
+def _load_segments_file(path: Path, vocab):
+    from hint.patterns.labels import Segment, segments_to_labels
+
+    data = json.loads(path.read_text())
+    episodes = data.get("episodes", data)
+    if not isinstance(episodes, dict):
+        raise ValueError(f"{path}: expected {{'episodes': {{'0': [[start, end, label], ...]}}}}")
+    return {
+        int(k): segments_to_labels([Segment.from_json(s) for s in v], vocab=vocab)
+        for k, v in episodes.items()
+    }
+
+
+def cmd_router_annotate(args) -> int:
+    import numpy as np
+
+    from hint.data.schema import PATTERN_KEY, open_dataset, read_episodes
+    from hint.patterns.annotate import agreement, annotate_dataset
+    from hint.patterns.labels import labels_to_segments
+    from hint.patterns.vocabulary import get_vocabulary
+
+    vocab = get_vocabulary(args.vocabulary)
+    out = Path(args.out)
+    out.mkdir(parents=True, exist_ok=True)
+    ds = open_dataset(args.dataset)
+    has_labels = PATTERN_KEY in ds.features
+    episodes = read_episodes(ds, vocab, require_labels=has_labels)
+    proposed, cal = annotate_dataset(episodes, ds.fps, vocab)
+    for note in cal.notes:
+        print(f"note: {note}")
+    segments = {
+        str(ep.episode_index): [s.to_json() for s in labels_to_segments(p, vocab)]
+        for ep, p in zip(episodes, proposed, strict=True)
+    }
+    (out / "segments.json").write_text(
+        json.dumps({"vocabulary": vocab.name, "source": "auto", "episodes": segments})
+    )
+    print(f"proposed segments for {len(episodes)} episodes -> {out / 'segments.json'}")
+
+    reference = None
+    if args.labels:
+        manual = _load_segments_file(Path(args.labels), vocab)
+        missing = [ep.episode_index for ep in episodes if ep.episode_index not in manual]
+        if missing:
+            raise ValueError(f"{args.labels} has no segments for episodes {missing[:10]}")
+        reference = [manual[ep.episode_index] for ep in episodes]
+    elif has_labels:
+        reference = [ep.labels for ep in episodes]
+    if reference is not None:
+        report = agreement(proposed, reference, vocab)
+        report["calibration"] = {"grip": cal.grip, "dexterous": cal.dexterous}
+        (out / "agreement.json").write_text(json.dumps(report, indent=2))
+        print(
+            f"agreement with {'--labels' if args.labels else PATTERN_KEY}: frame accuracy "
+            f"{report['frame_accuracy']:.1%}, mean boundary error "
+            f"{report['mean_boundary_error_frames']:.2f} frames "
+            f"({report['missed_boundaries']} missed, {report['extra_boundaries']} extra) "
+            f"-> {out / 'agreement.json'}"
+        )
+    if args.write_dataset:
+        from lerobot.datasets.dataset_tools import modify_features
+
+        chosen = reference if args.labels else proposed
+        values = np.zeros(ds.num_frames, np.int64)
+        for ep, lab in zip(episodes, chosen, strict=True):
+            if len(lab) != len(ep):
+                raise ValueError(f"episode {ep.episode_index}: {len(lab)} labels, {len(ep)} frames")
+            values[ep.start : ep.start + len(ep)] = lab
+        info = {"dtype": "int64", "shape": (1,), "names": None}
+        target = out / "dataset"
+        modify_features(
+            ds,
+            add_features={PATTERN_KEY: (values.reshape(-1, 1), info)},
+            remove_features=[PATTERN_KEY] if has_labels else None,
+            output_dir=target,
+            repo_id=f"local/{target.name}",
+        )
+        print(
+            f"wrote a copy with '{PATTERN_KEY}' from {'--labels' if args.labels else 'auto'} "
+            f"segments -> {target}"
+        )
+    return 0
+
+
+def cmd_router_train(args) -> int:
+    from hint.data.schema import open_dataset
+    from hint.patterns.router import RouterConfig
+    from hint.patterns.train import TrainConfig, train_router
+
+    ds = open_dataset(args.dataset)
+    rcfg = RouterConfig(vocabulary=args.vocabulary, backbone_weights=args.backbone_weights)
+    tcfg = TrainConfig(
+        epochs=args.epochs,
+        warmup_epochs=args.warmup_epochs,
+        batch_size=args.batch_size,
+        lr=args.lr,
+        min_lr=args.min_lr,
+        device=args.device,
+        workers=args.workers,
+        max_steps=args.max_steps,
+        seed=args.seed,
+    )
+    result = train_router(ds, args.out, rcfg, tcfg)
+    last = result.history[-1]
+    acc = last.get("val_frame_accuracy")
+    print(
+        f"trained {last['step']} steps; last loss {last.get('loss', float('nan')):.4f}"
+        + (f", val frame accuracy {acc:.1%}" if acc is not None else "")
+    )
+    print(f"checkpoint -> {result.checkpoint}  (log, loss.png in {args.out})")
+    return 0
+
+
+def cmd_router_eval(args) -> int:
+    from hint.patterns.evaluate import evaluate_checkpoint
+    from hint.patterns.gate import TransitionGate
+
+    gate = TransitionGate(hi=args.hi, lo=args.lo, persistence=args.persistence)
+    report = evaluate_checkpoint(
+        args.checkpoint,
+        args.dataset,
+        args.out,
+        split=args.split,
+        k=args.k,
+        gate=gate,
+        device=args.device,
+        workers=args.workers,
+    )
+    sw = report["switch"]
+    print(
+        f"{report['split']} split: {report['episodes']} episodes, {report['frames']} frames | "
+        f"frame accuracy {report['frame_accuracy']:.1%} | mean Pattern SR "
+        f"{report['mean_pattern_sr']:.1%} | progress MAE {report['progress_mae']:.3f} | "
+        f"Switch SR {sw['switched']}/{sw['boundaries']} ({sw['switch_sr']:.1%}, ±{sw['k']} frames)"
+    )
+    print(f"metrics.json and confusion.png -> {args.out}")
+    return 0
+
+
+def cmd_demo(args) -> int:
+    from hint.demo import run_demo
+
+    run_demo(Path(args.out), episodes=args.episodes, epochs=args.epochs, device=args.device)
+    return 0
+
+
+def build_parser() -> argparse.ArgumentParser:
+    from hint import __version__
+
+    p = argparse.ArgumentParser(
+        prog="hint",
+        description="HINT: make robot action policies follow human intent. "
+        "Pattern router (which & when) on LeRobot datasets.",
+    )
+    p.add_argument("--version", action="version", version=f"hint {__version__}")
+    sub = p.add_subparsers(dest="command", required=True, metavar="COMMAND")
+
+    demo = sub.add_parser(
+        "demo",
+        help="end-to-end pattern-layer demo on a synthetic dataset",
+        description="Writes a synthetic bimanual LeRobotDataset, auto-annotates it and "
+        "reports agreement with its ground truth, trains a full-size router for a few "
+        "epochs, and evaluates Pattern SR / Switch SR on held-out episodes.",
+    )
+    demo.add_argument("--out", default="outputs/demo", help="output folder")
+    demo.add_argument("--episodes", type=int, default=16, help="synthetic episodes")
+    demo.add_argument("--epochs", type=int, default=3, help="router training epochs")
+    _add_device(demo)
+    demo.set_defaults(func=cmd_demo)
+
+    data = sub.add_parser("data", help="dataset tools").add_subparsers(
+        dest="data_command", required=True, metavar="SUBCOMMAND"
+    )
+    synth = data.add_parser(
+        "synth",
+        help="write a synthetic bimanual LeRobotDataset with HINT columns",
+        description="Procedural pick-and-place episodes (state, effort, three camera views, "
+        "ground-truth hint.pattern) for smoke tests of the pattern layer.",
+    )
+    synth.add_argument("--out", required=True, help="dataset folder to create")
+    synth.add_argument("--episodes", type=int, default=20)
+    synth.add_argument("--image-size", type=int, nargs=2, default=(96, 128), metavar=("H", "W"))
+    synth.add_argument("--seed", type=int, default=0)
+    synth.add_argument("--overwrite", action="store_true", help="replace --out if it exists")
+    synth.set_defaults(func=cmd_data_synth)
+
+    router = sub.add_parser("router", help="Pattern Router: annotate, train, evaluate")
+    rsub = router.add_subparsers(dest="router_command", required=True, metavar="SUBCOMMAND")
+
+    ann = rsub.add_parser(
+        "annotate",
+        help="propose pattern segments from gripper/effort/speed signals",
+        description="Auto-annotates every episode (grasp force -> holding, effort while "
+        "holding -> dexterous contact, last speed minimum before a grasp -> pre-contact), "
+        "writes segments.json, an agreement report against manual labels when the dataset "
+        "has hint.pattern or --labels is given, and optionally a labelled dataset copy.",
+    )
+    ann.add_argument("--dataset", required=True, help="LeRobotDataset v3 folder")
+    ann.add_argument("--out", required=True, help="output folder")
+    ann.add_argument(
+        "--labels",
+        help="manual segments JSON {'episodes': {'0': [[s, e, label]]}}; "
+        "used as the reference, and written with --write-dataset",
+    )
+    ann.add_argument(
+        "--write-dataset",
+        action="store_true",
+        help="write OUT/dataset: the input plus hint.pattern (auto, or --labels)",
+    )
+    ann.add_argument("--vocabulary", default="bimanual", choices=["bimanual", "single_arm"])
+    ann.set_defaults(func=cmd_router_annotate)
+
+    tr = rsub.add_parser(
+        "train",
+        help="train a router (paper recipe by default)",
+        description="Trains PatternRouter on a dataset with observation.images.{global,"
+        "left_wrist,right_wrist}, observation.state, observation.effort and hint.pattern. "
+        "Defaults are the paper's: 90/10 episode split (seed 0), AdamW wd 5e-4, lr 5e-5 -> "
+        "3e-7 cosine, 5 warm-up epochs of 50, batch 64, label smoothing 0.05, clip 5.0.",
+    )
+    tr.add_argument("--dataset", required=True, help="LeRobotDataset v3 folder")
+    tr.add_argument("--out", required=True, help="run folder (checkpoint/, train_log.json)")
+    tr.add_argument("--epochs", type=int, default=50)
+    tr.add_argument("--warmup-epochs", type=int, default=5)
+    tr.add_argument("--batch-size", type=int, default=64)
+    tr.add_argument("--lr", type=float, default=5e-5)
+    tr.add_argument("--min-lr", type=float, default=3e-7)
+    tr.add_argument("--max-steps", type=int, default=None, help="stop after N steps")
+    tr.add_argument(
+        "--backbone-weights",
+        default=None,
+        help="local ResNet-18 ImageNet weights (.pth/.safetensors); freezes stem+layer1-2",
+    )
+    tr.add_argument("--vocabulary", default="bimanual", choices=["bimanual", "single_arm"])
+    tr.add_argument("--workers", type=int, default=0, help="data-loading worker processes")
+    tr.add_argument("--seed", type=int, default=0)
+    _add_device(tr)
+    tr.set_defaults(func=cmd_router_train)
+
+    ev = rsub.add_parser(
+        "eval",
+        help="Pattern SR, confusion matrix, progress MAE and Switch SR",
+        description="Evaluates a checkpoint on whole episodes: raw per-frame metrics and, "
+        "through the transition gate, Switch SR (a true boundary is switched when the gated "
+        "transition to its label fires within ±k frames).",
+    )
+    ev.add_argument(
+        "--checkpoint", required=True, help="folder with config.json + model.safetensors"
+    )
+    ev.add_argument("--dataset", required=True, help="LeRobotDataset v3 folder")
+    ev.add_argument("--out", required=True, help="folder for metrics.json and confusion.png")
+    ev.add_argument(
+        "--split",
+        default="val",
+        choices=["val", "all"],
+        help="val: the checkpoint's held-out episodes (default); all: every episode",
+    )
+    ev.add_argument("--k", type=int, default=3, help="Switch SR tolerance in frames")
+    ev.add_argument("--hi", type=float, default=0.7)
+    ev.add_argument("--lo", type=float, default=0.3)
+    ev.add_argument("--persistence", type=int, default=5)
+    ev.add_argument("--workers", type=int, default=0)
+    _add_device(ev)
+    ev.set_defaults(func=cmd_router_eval)
+    return p
+
+
+def main(argv: list[str] | None = None) -> int:
+    args = build_parser().parse_args(argv)
+    try:
+        return int(args.func(args) or 0)
+    except (ValueError, FileNotFoundError, FileExistsError, RuntimeError) as exc:
+        print(f"error: {exc}", file=sys.stderr)
+        return 2
+
+
+if __name__ == "__main__":
+    sys.exit(main())

@@ -1,0 +1,1 @@
+"""LeRobotDataset I/O with the HINT columns; synthetic data for smoke tests."""

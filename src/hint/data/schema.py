@@ -1,0 +1,167 @@
+"""HINT's columns in a LeRobotDataset v3, and checked access to them.
+
+Columns the pattern layer reads::
+
+    observation.images.{global,left_wrist,right_wrist}   video or image, HxWx3
+    observation.state                                    float32 (S,)
+    observation.effort                                   float32 (E,)
+    hint.pattern                                         int64 (1,), labels 1..6
+"""
+
+from __future__ import annotations
+
+import importlib
+from collections.abc import Sequence
+from dataclasses import dataclass
+from pathlib import Path
+
+import numpy as np
+
+from hint.patterns.vocabulary import BIMANUAL, Vocabulary
+from hint.types import View
+
+IMAGE_PREFIX = "observation.images."
+STATE_KEY = "observation.state"
+EFFORT_KEY = "observation.effort"
+PATTERN_KEY = "hint.pattern"
+
+
+class DatasetSchemaError(ValueError):
+    """The dataset lacks a column HINT needs, or a column has the wrong shape/values."""
+
+
+def image_key(view: View | str) -> str:
+    return IMAGE_PREFIX + str(view)
+
+
+def hint_features(
+    image_size: tuple[int, int] = (224, 224),
+    use_videos: bool = True,
+    views: Sequence[View] = BIMANUAL.views,
+    state_dim: int = 14,
+    effort_dim: int = 14,
+    action_dim: int = 14,
+) -> dict[str, dict]:
+    """LeRobot ``features`` spec for a dataset with the HINT columns."""
+    h, w = image_size
+    dtype = "video" if use_videos else "image"
+    features: dict[str, dict] = {
+        image_key(v): {"dtype": dtype, "shape": (h, w, 3), "names": ["height", "width", "channels"]}
+        for v in views
+    }
+    features[STATE_KEY] = {"dtype": "float32", "shape": (state_dim,), "names": None}
+    features[EFFORT_KEY] = {"dtype": "float32", "shape": (effort_dim,), "names": None}
+    features["action"] = {"dtype": "float32", "shape": (action_dim,), "names": None}
+    features[PATTERN_KEY] = {"dtype": "int64", "shape": (1,), "names": None}
+    return features
+
+
+def video_backend() -> str:
+    """torchcodec when it loads on this machine, else pyav (quietly)."""
+    try:
+        importlib.import_module("torchcodec.decoders")
+        return "torchcodec"
+    except Exception:  # missing FFmpeg libs raise OSError/RuntimeError, not ImportError
+        return "pyav"
+
+
+def open_dataset(root: str | Path, repo_id: str | None = None, episodes: list[int] | None = None):
+    """Open a local LeRobotDataset v3 folder (no hub access)."""
+    from lerobot.datasets.lerobot_dataset import LeRobotDataset
+
+    root = Path(root)
+    if not (root / "meta" / "info.json").is_file():
+        raise DatasetSchemaError(
+            f"'{root}' is not a LeRobotDataset v3 folder (no meta/info.json). Point --dataset "
+            "at the folder that contains meta/, data/ and videos/."
+        )
+    return LeRobotDataset(
+        repo_id or f"local/{root.name}", root=root, episodes=episodes, video_backend=video_backend()
+    )
+
+
+def check_columns(
+    features: dict, views: Sequence[View], require_labels: bool = True, require_effort: bool = True
+) -> None:
+    """Raise DatasetSchemaError listing every missing column and what to do."""
+    needed = [image_key(v) for v in views] + [STATE_KEY]
+    if require_effort:
+        needed.append(EFFORT_KEY)
+    if require_labels:
+        needed.append(PATTERN_KEY)
+    missing = [k for k in needed if k not in features]
+    if missing:
+        hint = ""
+        if PATTERN_KEY in missing:
+            hint = (
+                f" Add '{PATTERN_KEY}' labels with `hint router annotate --write-dataset` "
+                "(auto-annotation) or from your manual segments with `--labels segments.json`."
+            )
+        present = sorted(k for k in features if not k.startswith(("timestamp", "frame_index")))
+        raise DatasetSchemaError(f"dataset is missing {missing}; it has {present}.{hint}")
+
+
+@dataclass
+class EpisodeArrays:
+    """The low-dimensional columns of one episode (no images)."""
+
+    episode_index: int
+    start: int  # dataset row of frame 0
+    state: np.ndarray  # (T, S) float32
+    effort: np.ndarray | None  # (T, E) float32
+    labels: np.ndarray | None  # (T,) int64
+
+    def __len__(self) -> int:
+        return len(self.state)
+
+
+def read_episodes(
+    dataset, vocab: Vocabulary = BIMANUAL, require_labels: bool = True, require_effort: bool = True
+) -> list[EpisodeArrays]:
+    """State, effort and labels per episode, validated (NaN, label ids, empty)."""
+    from hint.patterns.labels import validate_episode_labels
+
+    check_columns(dataset.features, [], require_labels, require_effort)
+    hf = dataset.hf_dataset.with_format("numpy")
+    episode_col = np.asarray(hf["episode_index"])
+    frame_col = np.asarray(hf["frame_index"])
+    columns = {STATE_KEY: np.asarray(hf[STATE_KEY], dtype=np.float32)}
+    if require_effort:
+        columns[EFFORT_KEY] = np.asarray(hf[EFFORT_KEY], dtype=np.float32)
+    if require_labels:
+        columns[PATTERN_KEY] = np.asarray(hf[PATTERN_KEY]).reshape(-1)
+    out = []
+    for ep in np.unique(episode_col):
+        rows = np.flatnonzero(episode_col == ep)
+        rows = rows[np.argsort(frame_col[rows])]
+        where = f"episode {int(ep)}"
+        if np.any(np.diff(rows) != 1) or np.any(frame_col[rows] != np.arange(len(rows))):
+            raise DatasetSchemaError(
+                f"{where}: rows are not stored contiguously with frame_index 0..T-1; "
+                "rewrite the dataset with LeRobot's tools (one save_episode per episode)"
+            )
+        for key in (STATE_KEY, EFFORT_KEY):
+            if key not in columns:
+                continue
+            values = columns[key][rows]
+            bad = np.argwhere(~np.isfinite(values))
+            if bad.size:
+                raise DatasetSchemaError(
+                    f"{where}: '{key}' has NaN/inf at frame {int(frame_col[rows[bad[0, 0]]])} "
+                    f"dim {int(bad[0, 1])} ({len(bad)} values); repair or drop that episode"
+                )
+        labels = None
+        if PATTERN_KEY in columns:
+            labels = validate_episode_labels(columns[PATTERN_KEY][rows], vocab, where=where)
+        out.append(
+            EpisodeArrays(
+                episode_index=int(ep),
+                start=int(rows[0]),
+                state=columns[STATE_KEY][rows],
+                effort=columns[EFFORT_KEY][rows] if EFFORT_KEY in columns else None,
+                labels=labels,
+            )
+        )
+    if not out:
+        raise DatasetSchemaError("dataset has no episodes")
+    return out

@@ -1,0 +1,86 @@
+"""Evaluate a router checkpoint on a LeRobotDataset (whole episodes, gated)."""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+import numpy as np
+
+from hint.data.schema import open_dataset
+from hint.patterns.dataset import RouterFrames, load_router_frames
+from hint.patterns.gate import TransitionGate
+from hint.patterns.metrics import routing_report, write_report
+from hint.patterns.router import PatternRouter
+from hint.patterns.train import predict
+
+
+def evaluate_router(
+    model: PatternRouter,
+    frames: RouterFrames,
+    episodes: list[int],
+    gate: TransitionGate | None = None,
+    k: int = 3,
+    device: str = "cpu",
+    progress: bool = True,
+) -> dict:
+    """Routing report over ``episodes`` of ``frames``."""
+    vocab = model.config.vocab
+    rows = np.concatenate([frames.episode_rows(e) for e in episodes])
+    model.to(device)
+    pred, prog = predict(model, frames, rows, device, progress=progress)
+    gate = gate or TransitionGate(vocab=vocab)
+    gate.vocab = vocab
+    return routing_report(
+        frames.labels[rows],
+        pred,
+        prog,
+        frames.targets[rows],
+        frames.mask[rows],
+        frames.episode[rows],
+        vocab,
+        gate,
+        k,
+    )
+
+
+def evaluate_checkpoint(
+    checkpoint: str | Path,
+    dataset: str | Path,
+    out_dir: str | Path,
+    split: str = "val",
+    k: int = 3,
+    gate: TransitionGate | None = None,
+    device: str = "cpu",
+    workers: int = 0,
+    progress: bool = True,
+) -> dict:
+    """Load, evaluate on the checkpoint's validation episodes (or all), write the report."""
+    model = PatternRouter.from_pretrained(checkpoint)
+    ds = open_dataset(dataset)
+    frames = load_router_frames(
+        ds, model.config.vocab, model.config.image_size, workers=workers, progress=progress
+    )
+    if split == "val":
+        episodes = [int(e) for e in model.config.metadata.get("val_episodes", [])]
+        missing = sorted(set(episodes) - set(frames.episodes))
+        if not episodes or missing:
+            raise ValueError(
+                "the checkpoint records no validation episodes present in this dataset "
+                f"(recorded {episodes[:10]}); use --split all"
+            )
+    elif split == "all":
+        episodes = frames.episodes
+    else:
+        raise ValueError(f"split must be 'val' or 'all', got {split!r}")
+    report = routing_report_with_meta(
+        evaluate_router(model, frames, episodes, gate, k, device, progress),
+        checkpoint,
+        dataset,
+        split,
+    )
+    write_report(report, out_dir)
+    return report
+
+
+def routing_report_with_meta(report: dict, checkpoint, dataset, split: str) -> dict:
+    return {"checkpoint": str(checkpoint), "dataset": str(dataset), "split": split, **report}

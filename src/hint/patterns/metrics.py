@@ -1,0 +1,148 @@
+"""Routing metrics (pure functions) and the router evaluation report.
+
+- Pattern SR per label: fraction of that label's frames predicted correctly
+  (recall), plus their mean and the overall frame accuracy.
+- Confusion matrix: rows = true label, columns = predicted label.
+- Progress MAE: on the supervised heads (active family, and the family just left).
+- Switch SR: a true boundary (label change to L at frame t) counts as switched
+  when the gated transition to L fires within frames [t-k, t+k].
+"""
+
+from __future__ import annotations
+
+import json
+from collections.abc import Sequence
+from pathlib import Path
+
+import numpy as np
+
+from hint.patterns.gate import TransitionGate, run_gate
+from hint.patterns.labels import boundaries
+from hint.patterns.vocabulary import Vocabulary
+from hint.types import Transition
+
+
+def confusion_matrix(true: np.ndarray, pred: np.ndarray, num_labels: int) -> np.ndarray:
+    """(L, L) counts; labels are 1-based."""
+    m = np.zeros((num_labels, num_labels), dtype=np.int64)
+    np.add.at(m, (np.asarray(true) - 1, np.asarray(pred) - 1), 1)
+    return m
+
+
+def pattern_sr(confusion: np.ndarray) -> dict[int, float | None]:
+    """Per-label recall; None for labels without frames."""
+    support = confusion.sum(1)
+    return {
+        i + 1: (float(confusion[i, i] / support[i]) if support[i] else None)
+        for i in range(len(confusion))
+    }
+
+
+def progress_mae(pred: np.ndarray, targets: np.ndarray, mask: np.ndarray) -> float:
+    return float(np.abs(pred - targets)[mask].mean()) if mask.any() else float("nan")
+
+
+def switch_events(true_labels: np.ndarray, transitions: Sequence[Transition], k: int) -> list[dict]:
+    """One record per true boundary: was a gated transition to its label within ±k?"""
+    out = []
+    for t, frm, to in boundaries(true_labels):
+        hits = [e.frame for e in transitions if e.to_label == to and abs(e.frame - t) <= k]
+        delay = min(hits, key=lambda f: abs(f - t)) - t if hits else None
+        out.append({"frame": t, "from": frm, "to": to, "switched": bool(hits), "delay": delay})
+    return out
+
+
+def routing_report(
+    true: np.ndarray,
+    pred: np.ndarray,
+    pred_progress: np.ndarray,
+    targets: np.ndarray,
+    mask: np.ndarray,
+    episodes: np.ndarray,
+    vocab: Vocabulary,
+    gate: TransitionGate | None = None,
+    k: int = 3,
+) -> dict:
+    """Every routing metric for predictions over whole episodes (rows in frame order)."""
+    gate = gate or TransitionGate(vocab=vocab)
+    conf = confusion_matrix(true, pred, vocab.num_labels)
+    per_label = pattern_sr(conf)
+    switches: list[dict] = []
+    spurious = 0
+    for ep in np.unique(episodes):
+        rows = np.flatnonzero(episodes == ep)
+        _, events = run_gate(pred[rows], pred_progress[rows], gate)
+        ep_switches = switch_events(true[rows], events, k)
+        for s in ep_switches:
+            s["episode"] = int(ep)
+        switches += ep_switches
+        matched = {s["frame"] + s["delay"] for s in ep_switches if s["switched"]}
+        spurious += sum(1 for e in events if e.frame not in matched)
+    n_switch = len(switches)
+    n_ok = sum(s["switched"] for s in switches)
+    delays = [s["delay"] for s in switches if s["switched"]]
+    valid = [v for v in per_label.values() if v is not None]
+    return {
+        "frames": len(true),
+        "episodes": len(np.unique(episodes)),
+        "frame_accuracy": float((true == pred).mean()) if len(true) else float("nan"),
+        "pattern_sr": {vocab.pattern(i).name: v for i, v in per_label.items()},
+        "mean_pattern_sr": float(np.mean(valid)) if valid else float("nan"),
+        "confusion": conf.tolist(),
+        "labels": [p.name for p in vocab.patterns],
+        "progress_mae": progress_mae(pred_progress, targets, mask),
+        "switch": {
+            "k": k,
+            "boundaries": n_switch,
+            "switched": int(n_ok),
+            "switch_sr": float(n_ok / n_switch) if n_switch else float("nan"),
+            "mean_abs_delay": float(np.mean(np.abs(delays))) if delays else float("nan"),
+            "spurious_transitions": int(spurious),
+            "gate": {"hi": gate.hi, "lo": gate.lo, "persistence": gate.persistence},
+        },
+    }
+
+
+def plot_confusion(report: dict, path: str | Path) -> None:
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    conf = np.asarray(report["confusion"], dtype=np.float64)
+    norm = conf / np.maximum(conf.sum(1, keepdims=True), 1)
+    names = report["labels"]
+    fig, ax = plt.subplots(figsize=(1.2 * len(names) + 2, 1.0 * len(names) + 1.5))
+    ax.imshow(norm, cmap="Blues", vmin=0, vmax=1)
+    for i in range(len(names)):
+        for j in range(len(names)):
+            color = "white" if norm[i, j] > 0.6 else "black"
+            ax.text(
+                j,
+                i,
+                f"{int(conf[i, j])}\n{norm[i, j]:.0%}",
+                ha="center",
+                va="center",
+                fontsize=8,
+                color=color,
+            )
+    ax.set_xticks(range(len(names)), names, rotation=35, ha="right", fontsize=8)
+    ax.set_yticks(range(len(names)), names, fontsize=8)
+    ax.set_xlabel("predicted")
+    ax.set_ylabel("true")
+    sw = report["switch"]
+    ax.set_title(
+        f"frame acc {report['frame_accuracy']:.1%} · Switch SR {sw['switch_sr']:.1%} (±{sw['k']})",
+        fontsize=9,
+    )
+    fig.tight_layout()
+    fig.savefig(path, dpi=120)
+    plt.close(fig)
+
+
+def write_report(report: dict, out_dir: str | Path) -> Path:
+    out_dir = Path(out_dir)
+    out_dir.mkdir(parents=True, exist_ok=True)
+    (out_dir / "metrics.json").write_text(json.dumps(report, indent=2))
+    plot_confusion(report, out_dir / "confusion.png")
+    return out_dir / "metrics.json"

@@ -1,0 +1,31 @@
+import os
+
+import numpy as np
+import pytest
+
+os.environ.setdefault("MUJOCO_GL", "egl")
+os.environ.setdefault("HF_HUB_OFFLINE", "1")
+
+from hint.data.synthetic import SynthConfig, write_synthetic_dataset  # noqa: E402
+
+TINY = SynthConfig(episodes=10, image_size=(48, 64), seed=3)
+
+
+@pytest.fixture(scope="session")
+def synth_root(tmp_path_factory):
+    """A small synthetic LeRobotDataset v3 written with LeRobot's own writer."""
+    root = tmp_path_factory.mktemp("data") / "synth"
+    write_synthetic_dataset(root, TINY, progress=False)
+    return root
+
+
+@pytest.fixture(scope="session")
+def synth_dataset(synth_root):
+    from hint.data.schema import open_dataset
+
+    return open_dataset(synth_root)
+
+
+@pytest.fixture
+def rng():
+    return np.random.default_rng(0)
