@@ -6,7 +6,7 @@ import pytest
 os.environ.setdefault("MUJOCO_GL", "egl")
 os.environ.setdefault("HF_HUB_OFFLINE", "1")
 
-from hint.data.synthetic import SynthConfig, write_synthetic_dataset  # noqa: E402
+from hint.data.synthetic import SynthConfig, write_synthetic_dataset
 
 TINY = SynthConfig(episodes=10, image_size=(48, 64), seed=3)
 
@@ -29,3 +29,12 @@ def synth_dataset(synth_root):
 @pytest.fixture
 def rng():
     return np.random.default_rng(0)
+
+
+@pytest.fixture(scope="session")
+def synth_frames(synth_dataset):
+    """The fixture dataset decoded once at a small router resolution."""
+    from hint.patterns.dataset import load_router_frames
+    from hint.patterns.vocabulary import BIMANUAL
+
+    return load_router_frames(synth_dataset, BIMANUAL, (48, 64), progress=False)

@@ -88,7 +88,9 @@ def cmd_router_annotate(args) -> int:
             f"-> {out / 'agreement.json'}"
         )
     if args.write_dataset:
-        from lerobot.datasets.dataset_tools import modify_features
+        import shutil
+
+        from lerobot.datasets.dataset_tools import add_features, remove_feature
 
         chosen = reference if args.labels else proposed
         values = np.zeros(ds.num_frames, np.int64)
@@ -98,13 +100,19 @@ def cmd_router_annotate(args) -> int:
             values[ep.start : ep.start + len(ep)] = lab
         info = {"dtype": "int64", "shape": (1,), "names": None}
         target = out / "dataset"
-        modify_features(
-            ds,
-            add_features={PATTERN_KEY: (values.reshape(-1, 1), info)},
-            remove_features=[PATTERN_KEY] if has_labels else None,
+        if target.exists():
+            shutil.rmtree(target)
+        source, scratch = ds, out / ".unlabelled"
+        if has_labels:  # LeRobot adds before it removes: drop the old labels first
+            shutil.rmtree(scratch, ignore_errors=True)
+            source = remove_feature(ds, PATTERN_KEY, output_dir=scratch, repo_id="local/tmp")
+        add_features(
+            source,
+            {PATTERN_KEY: (values.reshape(-1, 1), info)},
             output_dir=target,
             repo_id=f"local/{target.name}",
         )
+        shutil.rmtree(scratch, ignore_errors=True)
         print(
             f"wrote a copy with '{PATTERN_KEY}' from {'--labels' if args.labels else 'auto'} "
             f"segments -> {target}"
@@ -296,6 +304,11 @@ def build_parser() -> argparse.ArgumentParser:
 
 
 def main(argv: list[str] | None = None) -> int:
+    import logging
+
+    # We pick the video backend ourselves (hint.data.schema.video_backend); LeRobot's
+    # own fallback warning prints a long FFmpeg traceback when torchcodec cannot load.
+    logging.getLogger("lerobot.utils.import_utils").setLevel(logging.ERROR)
     args = build_parser().parse_args(argv)
     try:
         return int(args.func(args) or 0)

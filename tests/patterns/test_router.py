@@ -87,7 +87,7 @@ def test_bad_inputs_give_clear_errors():
         model(images, state[:, :5], effort)
     bad = state.clone()
     bad[1, 4, 2] = float("nan")
-    with pytest.raises(ValueError, match="state contains NaN/inf .*batch 1, history frame 4"):
+    with pytest.raises(ValueError, match=r"state contains NaN/inf .*batch 1, history frame 4"):
         model(images, bad, effort)
 
 

@@ -50,7 +50,7 @@ def test_single_arm_mode_has_four_labels_one_per_family():
 
 
 def test_unknown_labels_are_rejected_with_the_vocabulary_listed():
-    with pytest.raises(UnknownLabelError, match="1..6"):
+    with pytest.raises(UnknownLabelError, match=r"1\.\.6"):
         BIMANUAL.pattern(7)
     with pytest.raises(UnknownLabelError, match="frame 2 has unknown pattern label 0"):
         BIMANUAL.validate_labels(np.array([1, 2, 0, 9]))
