@@ -293,7 +293,9 @@ def build_parser() -> argparse.ArgumentParser:
         choices=["val", "all"],
         help="val: the checkpoint's held-out episodes (default); all: every episode",
     )
-    ev.add_argument("--k", type=int, default=3, help="Switch SR tolerance in frames")
+    ev.add_argument(
+        "--k", type=int, default=None, help="Switch SR tolerance in frames (default: --persistence)"
+    )
     ev.add_argument("--hi", type=float, default=0.7)
     ev.add_argument("--lo", type=float, default=0.3)
     ev.add_argument("--persistence", type=int, default=5)

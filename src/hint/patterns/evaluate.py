@@ -19,7 +19,7 @@ def evaluate_router(
     frames: RouterFrames,
     episodes: list[int],
     gate: TransitionGate | None = None,
-    k: int = 3,
+    k: int | None = None,
     device: str = "cpu",
     progress: bool = True,
 ) -> dict:
@@ -48,7 +48,7 @@ def evaluate_checkpoint(
     dataset: str | Path,
     out_dir: str | Path,
     split: str = "val",
-    k: int = 3,
+    k: int | None = None,
     gate: TransitionGate | None = None,
     device: str = "cpu",
     workers: int = 0,
@@ -72,15 +72,7 @@ def evaluate_checkpoint(
         episodes = frames.episodes
     else:
         raise ValueError(f"split must be 'val' or 'all', got {split!r}")
-    report = routing_report_with_meta(
-        evaluate_router(model, frames, episodes, gate, k, device, progress),
-        checkpoint,
-        dataset,
-        split,
-    )
+    report = evaluate_router(model, frames, episodes, gate, k, device, progress)
+    report = {"checkpoint": str(checkpoint), "dataset": str(dataset), "split": split, **report}
     write_report(report, out_dir)
     return report
-
-
-def routing_report_with_meta(report: dict, checkpoint, dataset, split: str) -> dict:
-    return {"checkpoint": str(checkpoint), "dataset": str(dataset), "split": split, **report}

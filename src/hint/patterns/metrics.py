@@ -5,7 +5,10 @@
 - Confusion matrix: rows = true label, columns = predicted label.
 - Progress MAE: on the supervised heads (active family, and the family just left).
 - Switch SR: a true boundary (label change to L at frame t) counts as switched
-  when the gated transition to L fires within frames [t-k, t+k].
+  when the gated transition to L fires within frames [t-k, t+k]. k defaults to
+  the gate's persistence: by design the gate may wait that long for a stable
+  candidate, and the paper counts a switch as "detected", not "detected at
+  once". The report also gives the mean delay and what accepted each event.
 """
 
 from __future__ import annotations
@@ -61,17 +64,21 @@ def routing_report(
     episodes: np.ndarray,
     vocab: Vocabulary,
     gate: TransitionGate | None = None,
-    k: int = 3,
+    k: int | None = None,
 ) -> dict:
     """Every routing metric for predictions over whole episodes (rows in frame order)."""
     gate = gate or TransitionGate(vocab=vocab)
+    k = gate.persistence if k is None else k
     conf = confusion_matrix(true, pred, vocab.num_labels)
     per_label = pattern_sr(conf)
     switches: list[dict] = []
     spurious = 0
+    reasons: dict[str, int] = {}
     for ep in np.unique(episodes):
         rows = np.flatnonzero(episodes == ep)
         _, events = run_gate(pred[rows], pred_progress[rows], gate)
+        for e in events:
+            reasons[str(e.reason)] = reasons.get(str(e.reason), 0) + 1
         ep_switches = switch_events(true[rows], events, k)
         for s in ep_switches:
             s["episode"] = int(ep)
@@ -98,6 +105,7 @@ def routing_report(
             "switch_sr": float(n_ok / n_switch) if n_switch else float("nan"),
             "mean_abs_delay": float(np.mean(np.abs(delays))) if delays else float("nan"),
             "spurious_transitions": int(spurious),
+            "accepted_by": reasons,
             "gate": {"hi": gate.hi, "lo": gate.lo, "persistence": gate.persistence},
         },
     }

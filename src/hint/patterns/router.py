@@ -184,7 +184,8 @@ class PatternRouter(nn.Module):
         )
         trunk = resnet18(weights=None)
         trunk.fc = nn.Identity()
-        self.backbone = trunk
+        # channels_last lets oneDNN pick faster conv kernels (benchmarks/README.md).
+        self.backbone = trunk.to(memory_format=torch.channels_last)
         self.view_proj = nn.ModuleList(
             nn.Sequential(nn.Linear(512, config.view_dim), nn.LayerNorm(config.view_dim))
             for _ in range(num_views)
@@ -287,7 +288,7 @@ class PatternRouter(nn.Module):
         b, v = images.shape[:2]
         adapted = torch.stack([a(images[:, i]) for i, a in enumerate(self.adapters)], dim=1)
         x = ((adapted.flatten(0, 1) + 1.0) * 0.5 - self._mean) / self._std
-        feats = self.backbone(x).view(b, v, -1)
+        feats = self.backbone(x.contiguous(memory_format=torch.channels_last)).view(b, v, -1)
         views = [proj(feats[:, i]) for i, proj in enumerate(self.view_proj)]
         state = (state - self.state_mean) / self.state_std
         effort = (effort - self.effort_mean) / self.effort_std
