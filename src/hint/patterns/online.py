@@ -1,0 +1,88 @@
+"""The pattern layer at run time: router + history buffer + gate, one call a step.
+
+Keeps the last ``history`` state/effort vectors (repeating the first frame at
+episode start, exactly as training windows do), preprocesses the camera
+frames with the shared function, runs the router and feeds the gate.
+"""
+
+from __future__ import annotations
+
+import time
+from collections import deque
+from dataclasses import dataclass
+
+import numpy as np
+import torch
+
+from hint.patterns.gate import TransitionGate
+from hint.patterns.router import PatternRouter, preprocess_images
+from hint.types import Observation, Transition, View
+
+
+@dataclass(frozen=True)
+class PatternStep:
+    """What the pattern layer decided at one control step."""
+
+    raw_label: int  # router argmax, before the gate
+    progress: np.ndarray  # (4,) per-family progress
+    label: int  # gated pattern (the one perception follows)
+    transition: Transition | None  # set on the step a transition is accepted
+    routed_views: tuple[View, ...]
+    latency_ms: float
+
+
+class OnlinePatternRouter:
+    def __init__(
+        self, router: PatternRouter, gate: TransitionGate | None = None, device: str = "cpu"
+    ) -> None:
+        self.router = router.eval().to(device)
+        self.device = device
+        self.vocab = router.config.vocab
+        self.gate = gate or TransitionGate(vocab=self.vocab)
+        self.gate.vocab = self.vocab
+        self._state: deque[np.ndarray] = deque(maxlen=router.config.history)
+        self._effort: deque[np.ndarray] = deque(maxlen=router.config.history)
+
+    def reset(self) -> None:
+        self._state.clear()
+        self._effort.clear()
+        self.gate.reset()
+
+    def _push(self, buf: deque, x: np.ndarray) -> np.ndarray:
+        if not buf:  # episode start: the window is the first frame repeated
+            buf.extend([x] * buf.maxlen)
+        else:
+            buf.append(x)
+        return np.stack(buf)
+
+    @torch.inference_mode()
+    def step(self, obs: Observation) -> PatternStep:
+        obs.validate()
+        cfg = self.router.config
+        missing = [str(v) for v in cfg.views if v not in obs.images]
+        if missing:
+            raise ValueError(
+                f"observation lacks camera views {missing}; the router needs {[str(v) for v in cfg.views]}"
+            )
+        if obs.effort is None:
+            raise ValueError("the router needs joint effort (observation.effort)")
+        t0 = time.perf_counter()
+        frames = np.stack([obs.images[v].transpose(2, 0, 1) for v in cfg.views])
+        images = preprocess_images(frames, cfg.image_size)[None].to(self.device)
+        state = torch.from_numpy(self._push(self._state, obs.state.astype(np.float32)))
+        effort = torch.from_numpy(self._push(self._effort, obs.effort.astype(np.float32)))
+        logits, progress = self.router(
+            images, state[None].to(self.device), effort[None].to(self.device)
+        )
+        raw = int(logits.argmax(-1).item()) + 1
+        prog = progress[0].cpu().numpy()
+        transition = self.gate.update(raw, prog)
+        label = self.gate.current
+        return PatternStep(
+            raw_label=raw,
+            progress=prog,
+            label=label,
+            transition=transition,
+            routed_views=self.vocab.routed_views(label),
+            latency_ms=(time.perf_counter() - t0) * 1e3,
+        )
