@@ -9,6 +9,7 @@ cached on disk). A sample is the current frame of all views plus the last
 
 from __future__ import annotations
 
+import hashlib
 import json
 from dataclasses import dataclass
 from pathlib import Path
@@ -96,7 +97,9 @@ def load_router_frames(
         "frames": int(dataset.num_frames),
         "size": list(image_size),
         "views": [str(v) for v in views],
-        "labels_sum": int(sum(int(e.labels.sum()) for e in episodes)),
+        "labels_sha1": hashlib.sha1(
+            b"".join(e.labels.astype(np.int64).tobytes() for e in episodes)
+        ).hexdigest(),
     }
     if cache is not None:
         cached = RouterFrames.load(Path(cache), meta)
