@@ -189,6 +189,12 @@ def build_parser() -> argparse.ArgumentParser:
         prog="hint",
         description="HINT: make robot action policies follow human intent. "
         "Pattern router (which & when) on LeRobot datasets.",
+        epilog="typical workflow:\n"
+        "  hint router annotate --dataset DS --out ann --write-dataset   # labels\n"
+        "  hint router train --dataset ann/dataset --out run             # router\n"
+        "  hint router eval --checkpoint run/checkpoint --dataset ann/dataset --out run/eval\n"
+        "run 'hint COMMAND --help' for each command's options.",
+        formatter_class=argparse.RawDescriptionHelpFormatter,
     )
     p.add_argument("--version", action="version", version=f"hint {__version__}")
     sub = p.add_subparsers(dest="command", required=True, metavar="COMMAND")
