@@ -8,7 +8,8 @@ os.environ.setdefault("HF_HUB_OFFLINE", "1")
 
 from hint.data.synthetic import SynthConfig, write_synthetic_dataset
 
-TINY = SynthConfig(episodes=10, image_size=(48, 64), seed=3)
+# native 60x80 frames, router input 48x64 in tests: every path really resizes
+TINY = SynthConfig(episodes=10, image_size=(60, 80), seed=3)
 
 
 @pytest.fixture(scope="session")

@@ -31,14 +31,27 @@ def cmd_data_synth(args) -> int:
 def _load_segments_file(path: Path, vocab):
     from hint.patterns.labels import Segment, segments_to_labels
 
-    data = json.loads(path.read_text())
-    episodes = data.get("episodes", data)
-    if not isinstance(episodes, dict):
-        raise ValueError(f"{path}: expected {{'episodes': {{'0': [[start, end, label], ...]}}}}")
-    return {
-        int(k): segments_to_labels([Segment.from_json(s) for s in v], vocab=vocab)
-        for k, v in episodes.items()
-    }
+    fmt = '{"vocabulary": "bimanual", "episodes": {"0": [[start, end, label], ...], ...}}'
+    try:
+        data = json.loads(path.read_text())
+    except (OSError, json.JSONDecodeError) as exc:
+        raise ValueError(f"cannot read segments file {path}: {exc}") from None
+    if not isinstance(data, dict) or not isinstance(data.get("episodes"), dict):
+        raise ValueError(f"{path}: expected {fmt}")
+    if data.get("vocabulary", vocab.name) != vocab.name:
+        raise ValueError(
+            f"{path} is labelled with vocabulary '{data['vocabulary']}' but --vocabulary is "
+            f"'{vocab.name}'"
+        )
+    out = {}
+    for key, segs in data["episodes"].items():
+        if not str(key).isdigit() or not isinstance(segs, list):
+            raise ValueError(f"{path}: episode key {key!r} must be an index with a list; {fmt}")
+        try:
+            out[int(key)] = segments_to_labels([Segment.from_json(x) for x in segs], vocab=vocab)
+        except (ValueError, TypeError) as exc:
+            raise ValueError(f"{path}, episode {key}: {exc}") from None
+    return out
 
 
 def cmd_router_annotate(args) -> int:
@@ -73,6 +86,12 @@ def cmd_router_annotate(args) -> int:
         missing = [ep.episode_index for ep in episodes if ep.episode_index not in manual]
         if missing:
             raise ValueError(f"{args.labels} has no segments for episodes {missing[:10]}")
+        for ep in episodes:
+            if len(manual[ep.episode_index]) != len(ep):
+                raise ValueError(
+                    f"{args.labels}, episode {ep.episode_index}: segments cover "
+                    f"{len(manual[ep.episode_index])} frames, the episode has {len(ep)}"
+                )
         reference = [manual[ep.episode_index] for ep in episodes]
     elif has_labels:
         reference = [ep.labels for ep in episodes]

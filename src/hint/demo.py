@@ -23,6 +23,8 @@ from hint.patterns.train import TrainConfig, train_router
 
 
 def run_demo(out: Path, episodes: int = 16, epochs: int = 3, device: str = "cpu") -> dict:
+    if episodes < 5:
+        raise ValueError("the demo needs at least 5 episodes (20% are held out for evaluation)")
     t0 = time.time()
     out.mkdir(parents=True, exist_ok=True)
     root = write_synthetic_dataset(out / "dataset", SynthConfig(episodes=episodes), overwrite=True)
@@ -54,7 +56,7 @@ def run_demo(out: Path, episodes: int = 16, epochs: int = 3, device: str = "cpu"
     from hint.patterns.dataset import load_router_frames
 
     frames = load_router_frames(
-        ds, model.config.vocab, cache=out / "router" / "cache" / "frames.npz", progress=False
+        ds, model.config.vocab, cache=out / "router" / "cache", progress=False
     )
     report = evaluate_router(model, frames, result.val_episodes, device=device)
     write_report(report, out / "eval")

@@ -64,3 +64,22 @@ def test_layout_mismatch_is_reported():
         extract_signals(np.zeros((5, 7)), np.zeros((5, 7)), 10, StateLayout.aloha())
     sig = extract_signals(np.zeros((5, 7)), np.zeros((5, 7)), 10, StateLayout.single_arm())
     assert sig.speed.shape == (5, 1)
+
+
+def test_pre_contact_keeps_its_minimum_length():
+    """A speed minimum right before the grasp still gives a min-length approach."""
+    from hint.patterns.annotate import AnnotatorConfig, Calibration, Signals
+
+    T = 20
+    speed = np.abs(np.arange(T) - 8.0)[:, None] + 1.0  # minimum at frame 8 = grasp - 2
+    grip = np.zeros((T, 1))
+    grip[10:16] = 1.0
+    sig = Signals(
+        aperture=np.ones((T, 1)), grip_force=grip, arm_effort=np.zeros((T, 1)), speed=speed
+    )
+    from hint.patterns.vocabulary import SINGLE_ARM
+
+    labels = annotate_episode(sig, 10, Calibration(0.5, None), SINGLE_ARM, AnnotatorConfig())
+    assert labels[:8].tolist() == [1] * 8
+    assert labels[8:10].tolist() == [2, 2]  # pre_contact, two frames
+    assert labels[10:16].tolist() == [4] * 6  # transport (single-arm id 4)

@@ -39,3 +39,11 @@ def test_routing_report_perfect_predictions():
     assert rep["switch"]["switch_sr"] == 1.0 and rep["switch"]["spurious_transitions"] == 0
     assert rep["progress_mae"] == pytest.approx(0.0)
     assert rep["pattern_sr"]["pre_contact_right"] == 1.0
+
+
+def test_one_event_cannot_switch_two_boundaries():
+    true = np.array([1] * 10 + [2] * 3 + [6] * 3 + [2] * 6)
+    events = [Transition(1, 2, 12, TransitionReason.GATED)]
+    out = switch_events(true, events, k=5)
+    assert [s["switched"] for s in out] == [True, False, False]
+    assert out[0]["event"] == 0 and out[0]["delay"] == 2

@@ -17,8 +17,9 @@ def _episode():
     return ep, state, effort, cfg
 
 
-def test_online_steps_match_the_training_windows(synth_frames):
-    """Online history padding and preprocessing equal the offline samples."""
+def test_online_steps_match_the_training_windows(synth_dataset, synth_frames):
+    """Online history padding and preprocessing (from native-size camera frames)
+    reproduce the offline training samples exactly."""
     torch.manual_seed(0)
     router = PatternRouter(RouterConfig(image_size=(48, 64))).eval()
     online = OnlinePatternRouter(router)
@@ -26,11 +27,12 @@ def test_online_steps_match_the_training_windows(synth_frames):
     rows = synth_frames.episode_rows(synth_frames.episodes[0])[:15]
     samples = RouterSamples(synth_frames, rows, router.config.history)
     for i, r in enumerate(rows):
-        # rebuild the observation the dataset frame came from (cached uint8 images)
+        item = synth_dataset[int(r)]  # decoded 60x80 frames, float in [0, 1]
         images = {
-            v: synth_frames.images[r, j].transpose(1, 2, 0)
-            for j, v in enumerate(router.config.views)
+            v: (item[f"observation.images.{v}"] * 255).round().byte().permute(1, 2, 0).numpy()
+            for v in router.config.views
         }
+        assert images[View.GLOBAL].shape == (60, 80, 3)
         step = online.step(Observation(images, synth_frames.state[r], synth_frames.effort[r]))
         s = samples[i]
         with torch.no_grad():
@@ -38,7 +40,7 @@ def test_online_steps_match_the_training_windows(synth_frames):
                 to_unit_range(s["images"][None]), s["state"][None], s["effort"][None]
             )
         assert step.raw_label == int(logits.argmax()) + 1
-        np.testing.assert_allclose(step.progress, prog[0].numpy(), atol=1e-5)
+        np.testing.assert_allclose(step.progress, prog[0].numpy(), atol=1e-6)
         assert step.routed_views == router.config.vocab.routed_views(step.label)
         assert step.latency_ms > 0
 
@@ -55,3 +57,7 @@ def test_online_rejects_incomplete_observations():
     bad[0] = np.nan
     with pytest.raises(ValueError, match="state contains NaN"):
         online.step(Observation(images, bad, effort[0]))
+    with pytest.raises(ValueError, match=r"state must have shape \(14,\)"):
+        online.step(Observation(images, state[0][:7], effort[0]))
+    online.step(Observation(images, state[0], effort[0]))  # the bad step left no trace
+    assert online.step(Observation(images, state[1], effort[1])).latency_ms > 0

@@ -33,7 +33,7 @@ def test_schedule_and_weights():
     assert (w[np.array([1, 1, 1, 2]) - 1]).mean() == pytest.approx(1.0)
 
 
-def test_frames_and_history_windows(synth_dataset, synth_frames):
+def test_frames_and_history_windows(synth_dataset, synth_frames, tmp_path):
     frames = synth_frames
     assert frames.images.shape == (synth_dataset.num_frames, 3, 3, 48, 64)
     assert frames.images.dtype == np.uint8
@@ -43,6 +43,22 @@ def test_frames_and_history_windows(synth_dataset, synth_frames):
     assert hist[start + 3].tolist() == [start] * 9 + [start + 1, start + 2, start + 3]
     sample = RouterSamples(frames, np.array([start + 3]), 12)[0]
     assert sample["state"].shape == (12, 14) and 0 <= int(sample["label"]) < 6
+    # a subset of episodes decodes only those, cached to a memory map and reused
+    sub = load_router_frames(
+        synth_dataset, BIMANUAL, (48, 64), cache=tmp_path / "c", episodes=[1, 4], progress=False
+    )
+    assert sub.episodes == [1, 4] and isinstance(sub.images, np.memmap)
+    np.testing.assert_array_equal(
+        sub.images[: len(frames.episode_rows(1))], frames.images[frames.episode_rows(1)]
+    )
+    stamp = (tmp_path / "c" / "images.npy").stat().st_mtime_ns
+    again = load_router_frames(
+        synth_dataset, BIMANUAL, (48, 64), cache=tmp_path / "c", episodes=[1, 4], progress=False
+    )
+    np.testing.assert_array_equal(again.images, sub.images)
+    assert (tmp_path / "c" / "images.npy").stat().st_mtime_ns == stamp  # not re-decoded
+    with pytest.raises(ValueError, match="not in the dataset"):
+        load_router_frames(synth_dataset, BIMANUAL, episodes=[99], progress=False)
 
 
 def test_tiny_training_run_beats_chance(synth_dataset, synth_frames, tmp_path):
@@ -101,6 +117,8 @@ def test_bad_datasets_give_clear_errors(tmp_path):
     ds = _write(tmp_path / "noeffort", 3, with_effort=False)
     with pytest.raises(DatasetSchemaError, match=r"missing \['observation.effort'\]"):
         load_router_frames(ds, BIMANUAL, progress=False)
+    with pytest.raises(DatasetSchemaError, match=r"missing \['observation.effort'\]"):
+        train_router(ds, tmp_path / "run", SMALL, progress=False)
     ds = _write(tmp_path / "badlabel", 3, labels=[1, 7, 1])
     with pytest.raises(ValueError, match="frame 1 has unknown pattern label 7"):
         read_episodes(ds)

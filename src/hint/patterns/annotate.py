@@ -222,6 +222,7 @@ def annotate_episode(
             if v[t] <= v[t - 1] and v[t] <= v[t + 1]:  # the latest speed minimum
                 start = t + 1  # the minimum ends the free move; the approach follows
                 break
+        start = max(lo, min(start, s - cfg.min_pre_contact_frames))
         labels[start:s][~holding_any[start:s]] = ids["pre_contact"][a]
     return _merge_short(labels, cfg.min_segment_frames, vocab)
 

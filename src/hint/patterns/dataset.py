@@ -28,9 +28,9 @@ from hint.types import View
 
 @dataclass
 class RouterFrames:
-    """All frames of a dataset at router resolution, in dataset row order."""
+    """Whole episodes at router resolution; each episode's rows are contiguous."""
 
-    images: np.ndarray  # (N, V, 3, h, w) uint8
+    images: np.ndarray  # (N, V, 3, h, w) uint8 (memory-mapped when cached)
     state: np.ndarray  # (N, S) float32
     effort: np.ndarray  # (N, E) float32
     labels: np.ndarray  # (N,) int64, 1-based
@@ -50,33 +50,33 @@ class RouterFrames:
     def episodes(self) -> list[int]:
         return [int(e) for e in np.unique(self.episode)]
 
-    def save(self, path: Path, meta: dict) -> None:
-        path.parent.mkdir(parents=True, exist_ok=True)
-        np.savez(path, **{k: getattr(self, k) for k in self.__dataclass_fields__})
-        path.with_suffix(".json").write_text(json.dumps(meta))
 
-    @classmethod
-    def load(cls, path: Path, meta: dict) -> RouterFrames | None:
-        meta_path = path.with_suffix(".json")
-        if not (path.is_file() and meta_path.is_file()):
-            return None
-        if json.loads(meta_path.read_text()) != meta:
-            return None  # dataset or resolution changed: rebuild
-        with np.load(path) as z:
-            return cls(**{k: z[k] for k in cls.__dataclass_fields__})
+_LOW_DIM = ("state", "effort", "labels", "targets", "mask", "episode", "frame")
+
+
+def _load_cache(cache: Path, meta: dict) -> RouterFrames | None:
+    files = [cache / "meta.json", cache / "images.npy", cache / "arrays.npz"]
+    if not all(f.is_file() for f in files):
+        return None
+    if json.loads(files[0].read_text()) != meta:
+        return None  # dataset, labels, episodes or resolution changed: rebuild
+    with np.load(files[2]) as z:
+        arrays = {k: z[k] for k in _LOW_DIM}
+    return RouterFrames(images=np.load(files[1], mmap_mode="r"), **arrays)
 
 
 class _DecodeFrames(Dataset):
-    """Decodes and resizes the camera frames of given dataset rows."""
+    """Decodes and resizes the camera frames of the given dataset rows."""
 
-    def __init__(self, dataset, views, size) -> None:
-        self.dataset, self.keys, self.size = dataset, [image_key(v) for v in views], size
+    def __init__(self, dataset, rows: np.ndarray, views, size) -> None:
+        self.dataset, self.rows = dataset, rows
+        self.keys, self.size = [image_key(v) for v in views], size
 
     def __len__(self) -> int:
-        return len(self.dataset)
+        return len(self.rows)
 
     def __getitem__(self, i: int) -> torch.Tensor:
-        item = self.dataset[i]
+        item = self.dataset[int(self.rows[i])]
         return resize_images(torch.stack([item[k] for k in self.keys]), self.size)
 
 
@@ -85,54 +85,83 @@ def load_router_frames(
     vocab: Vocabulary,
     image_size: tuple[int, int] = (120, 160),
     cache: str | Path | None = None,
+    episodes: list[int] | None = None,
     workers: int = 0,
     progress: bool = True,
 ) -> RouterFrames:
-    """Decode every frame once (or reuse ``cache``) and attach labels/progress."""
+    """Decode the frames of ``episodes`` (default: all) once, attach labels/progress.
+
+    With ``cache`` (a folder) the images go to a memory-mapped ``images.npy``
+    there instead of RAM, and a later call with the same dataset, labels,
+    episodes and resolution reuses them without decoding.
+    """
     views: tuple[View, ...] = vocab.views
     check_columns(dataset.features, views)
-    episodes: list[EpisodeArrays] = read_episodes(dataset, vocab)
+    all_eps: list[EpisodeArrays] = read_episodes(dataset, vocab)
+    if episodes is not None:
+        known = {e.episode_index for e in all_eps}
+        unknown = sorted(set(episodes) - known)
+        if unknown:
+            raise ValueError(
+                f"episodes {unknown[:10]} are not in the dataset ({len(known)} episodes)"
+            )
+        wanted = set(episodes)
+        all_eps = [e for e in all_eps if e.episode_index in wanted]
+    if not all_eps:
+        raise ValueError("no episodes selected")
     meta = {
         "root": str(Path(dataset.root).resolve()),
         "frames": int(dataset.num_frames),
+        "episodes": [e.episode_index for e in all_eps],
         "size": list(image_size),
         "views": [str(v) for v in views],
         "labels_sha1": hashlib.sha1(
-            b"".join(e.labels.astype(np.int64).tobytes() for e in episodes)
+            b"".join(e.labels.astype(np.int64).tobytes() for e in all_eps)
         ).hexdigest(),
     }
-    if cache is not None:
-        cached = RouterFrames.load(Path(cache), meta)
-        if cached is not None:
-            return cached
+    cache = Path(cache) if cache is not None else None
+    if cache is not None and (cached := _load_cache(cache, meta)) is not None:
+        return cached
 
-    n = dataset.num_frames
-    images = np.empty((n, len(views), 3, *image_size), dtype=np.uint8)
+    dataset_rows = np.concatenate([np.arange(e.start, e.start + len(e)) for e in all_eps])
+    n = len(dataset_rows)
+    shape = (n, len(views), 3, *image_size)
+    if cache is not None:
+        cache.mkdir(parents=True, exist_ok=True)
+        (cache / "meta.json").unlink(missing_ok=True)  # invalid until fully written
+        images = np.lib.format.open_memmap(cache / "images.npy", "w+", np.uint8, shape)
+    else:
+        images = np.empty(shape, dtype=np.uint8)
     loader = DataLoader(
-        _DecodeFrames(dataset, views, image_size), batch_size=16, num_workers=workers
+        _DecodeFrames(dataset, dataset_rows, views, image_size),
+        batch_size=16,
+        num_workers=workers,
     )
-    row = 0
+    pos = 0
     for batch in tqdm(loader, desc="decoding frames", disable=not progress, unit="batch"):
-        images[row : row + len(batch)] = batch.numpy()
-        row += len(batch)
+        images[pos : pos + len(batch)] = batch.numpy()
+        pos += len(batch)
 
-    state = np.empty((n, episodes[0].state.shape[1]), np.float32)
-    effort = np.empty((n, episodes[0].effort.shape[1]), np.float32)
-    labels = np.empty(n, np.int64)
-    targets = np.empty((n, 4), np.float32)
-    mask = np.empty((n, 4), bool)
-    episode = np.empty(n, np.int64)
-    frame = np.empty(n, np.int64)
-    for ep in episodes:
-        rows = slice(ep.start, ep.start + len(ep))
-        state[rows], effort[rows], labels[rows] = ep.state, ep.effort, ep.labels
-        targets[rows], mask[rows] = progress_targets(ep.labels, vocab)
-        episode[rows] = ep.episode_index
-        frame[rows] = np.arange(len(ep))
-    frames = RouterFrames(images, state, effort, labels, targets, mask, episode, frame)
+    parts = {k: [] for k in _LOW_DIM}
+    for ep in all_eps:
+        targets, mask = progress_targets(ep.labels, vocab)
+        for key, value in (
+            ("state", ep.state),
+            ("effort", ep.effort),
+            ("labels", ep.labels),
+            ("targets", targets),
+            ("mask", mask),
+            ("episode", np.full(len(ep), ep.episode_index, np.int64)),
+            ("frame", np.arange(len(ep), dtype=np.int64)),
+        ):
+            parts[key].append(value)
+    arrays = {k: np.concatenate(v) for k, v in parts.items()}
     if cache is not None:
-        frames.save(Path(cache), meta)
-    return frames
+        images.flush()
+        np.savez(cache / "arrays.npz", **arrays)
+        (cache / "meta.json").write_text(json.dumps(meta))
+        images = np.load(cache / "images.npy", mmap_mode="r")
+    return RouterFrames(images=images, **arrays)
 
 
 def history_rows(frames: RouterFrames, history: int) -> np.ndarray:
@@ -158,7 +187,7 @@ class RouterSamples(Dataset):
         r = int(self.rows[i])
         f, h = self.frames, self.hist[r]
         return {
-            "images": torch.from_numpy(f.images[r]),
+            "images": torch.from_numpy(np.array(f.images[r])),  # copy out of the memmap
             "state": torch.from_numpy(f.state[h]),
             "effort": torch.from_numpy(f.effort[h]),
             "label": torch.tensor(f.labels[r] - 1),  # 0-based class index

@@ -25,6 +25,8 @@ def evaluate_router(
 ) -> dict:
     """Routing report over ``episodes`` of ``frames``."""
     vocab = model.config.vocab
+    if not episodes:
+        raise ValueError("no episodes to evaluate (is the validation split empty?)")
     rows = np.concatenate([frames.episode_rows(e) for e in episodes])
     model.to(device)
     pred, prog = predict(model, frames, rows, device, progress=progress)
@@ -57,22 +59,39 @@ def evaluate_checkpoint(
     """Load, evaluate on the checkpoint's validation episodes (or all), write the report."""
     model = PatternRouter.from_pretrained(checkpoint)
     ds = open_dataset(dataset)
-    frames = load_router_frames(
-        ds, model.config.vocab, model.config.image_size, workers=workers, progress=progress
-    )
+    notes = []
     if split == "val":
-        episodes = [int(e) for e in model.config.metadata.get("val_episodes", [])]
-        missing = sorted(set(episodes) - set(frames.episodes))
-        if not episodes or missing:
-            raise ValueError(
-                "the checkpoint records no validation episodes present in this dataset "
-                f"(recorded {episodes[:10]}); use --split all"
+        meta = model.config.metadata
+        episodes = [int(e) for e in meta.get("val_episodes", [])]
+        if not episodes:
+            raise ValueError("the checkpoint records no validation episodes; use --split all")
+        trained_on = meta.get("dataset")
+        if trained_on and Path(trained_on).resolve() != Path(dataset).resolve():
+            notes.append(
+                f"the checkpoint was trained on '{trained_on}', not '{dataset}': its validation "
+                "episode ids may not be held out here"
             )
+            print(f"warning: {notes[-1]}")
     elif split == "all":
-        episodes = frames.episodes
+        episodes = None
     else:
         raise ValueError(f"split must be 'val' or 'all', got {split!r}")
+    frames = load_router_frames(
+        ds,
+        model.config.vocab,
+        model.config.image_size,
+        episodes=episodes,
+        workers=workers,
+        progress=progress,
+    )
+    episodes = frames.episodes
     report = evaluate_router(model, frames, episodes, gate, k, device, progress)
-    report = {"checkpoint": str(checkpoint), "dataset": str(dataset), "split": split, **report}
+    report = {
+        "checkpoint": str(checkpoint),
+        "dataset": str(dataset),
+        "split": split,
+        "notes": notes,
+        **report,
+    }
     write_report(report, out_dir)
     return report

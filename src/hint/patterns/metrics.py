@@ -3,7 +3,8 @@
 - Pattern SR per label: fraction of that label's frames predicted correctly
   (recall), plus their mean and the overall frame accuracy.
 - Confusion matrix: rows = true label, columns = predicted label.
-- Progress MAE: on the supervised heads (active family, and the family just left).
+- Progress MAE: of phi on the active family's head; also over every supervised
+  head (adds the family just left, target 1).
 - Switch SR: a true boundary (label change to L at frame t) counts as switched
   when the gated transition to L fires within frames [t-k, t+k]. k defaults to
   the gate's persistence: by design the gate may wait that long for a stable
@@ -45,13 +46,46 @@ def progress_mae(pred: np.ndarray, targets: np.ndarray, mask: np.ndarray) -> flo
     return float(np.abs(pred - targets)[mask].mean()) if mask.any() else float("nan")
 
 
+def _active_mask(labels: np.ndarray, vocab: Vocabulary) -> np.ndarray:
+    mask = np.zeros((len(labels), 4), dtype=bool)
+    mask[np.arange(len(labels)), vocab.family_index(labels)] = True
+    return mask
+
+
 def switch_events(true_labels: np.ndarray, transitions: Sequence[Transition], k: int) -> list[dict]:
-    """One record per true boundary: was a gated transition to its label within ±k?"""
+    """One record per true boundary: did a gated transition to its label fire within ±k?
+
+    Matching is one-to-one (each event serves at most one boundary, nearest
+    first), so one event cannot be credited to two nearby boundaries. Each
+    record carries ``event`` = the index of the matched transition or None.
+    """
+    bounds = boundaries(true_labels)
+    pairs = sorted(
+        (abs(e.frame - t), b, i)
+        for b, (t, _, to) in enumerate(bounds)
+        for i, e in enumerate(transitions)
+        if e.to_label == to and abs(e.frame - t) <= k
+    )
+    match: dict[int, int] = {}
+    used: set[int] = set()
+    for _, b, i in pairs:
+        if b not in match and i not in used:
+            match[b] = i
+            used.add(i)
     out = []
-    for t, frm, to in boundaries(true_labels):
-        hits = [e.frame for e in transitions if e.to_label == to and abs(e.frame - t) <= k]
-        delay = min(hits, key=lambda f: abs(f - t)) - t if hits else None
-        out.append({"frame": t, "from": frm, "to": to, "switched": bool(hits), "delay": delay})
+    for b, (t, frm, to) in enumerate(bounds):
+        i = match.get(b)
+        delay = transitions[i].frame - t if i is not None else None
+        out.append(
+            {
+                "frame": t,
+                "from": frm,
+                "to": to,
+                "switched": i is not None,
+                "delay": delay,
+                "event": i,
+            }
+        )
     return out
 
 
@@ -83,8 +117,7 @@ def routing_report(
         for s in ep_switches:
             s["episode"] = int(ep)
         switches += ep_switches
-        matched = {s["frame"] + s["delay"] for s in ep_switches if s["switched"]}
-        spurious += sum(1 for e in events if e.frame not in matched)
+        spurious += len(events) - sum(s["switched"] for s in ep_switches)
     n_switch = len(switches)
     n_ok = sum(s["switched"] for s in switches)
     delays = [s["delay"] for s in switches if s["switched"]]
@@ -97,7 +130,9 @@ def routing_report(
         "mean_pattern_sr": float(np.mean(valid)) if valid else float("nan"),
         "confusion": conf.tolist(),
         "labels": [p.name for p in vocab.patterns],
-        "progress_mae": progress_mae(pred_progress, targets, mask),
+        # phi of the active family, and all supervised heads (phi + "just left" = 1)
+        "progress_mae": progress_mae(pred_progress, targets, _active_mask(true, vocab)),
+        "progress_mae_supervised": progress_mae(pred_progress, targets, mask),
         "switch": {
             "k": k,
             "boundaries": n_switch,

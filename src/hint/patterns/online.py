@@ -66,6 +66,12 @@ class OnlinePatternRouter:
             )
         if obs.effort is None:
             raise ValueError("the router needs joint effort (observation.effort)")
+        for name, x, dim in (
+            ("state", obs.state, cfg.state_dim),
+            ("effort", obs.effort, cfg.effort_dim),
+        ):
+            if x.shape != (dim,):  # checked before it enters the history window
+                raise ValueError(f"{name} must have shape ({dim},) for this router, got {x.shape}")
         t0 = time.perf_counter()
         frames = np.stack([obs.images[v].transpose(2, 0, 1) for v in cfg.views])
         images = preprocess_images(frames, cfg.image_size)[None].to(self.device)

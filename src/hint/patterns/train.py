@@ -4,8 +4,9 @@
 5 warm-up epochs of 50, batch 64, label smoothing 0.05, grad clip 5.0, loss =
 weighted CE + 0.5 weighted MSE, frames sampled uniformly (no rebalancing, no
 augmentation). "Weighted" means inverse-frequency class weights (computed on
-the training split, mean 1 over frames) on both terms; the MSE only covers the
-progress head of each frame's active family.
+the training split, mean 1 over frames) on both terms; the MSE covers the
+supervised progress heads of each frame (see ``labels.progress_targets``: the
+active family's phi, and 1.0 for the family just left).
 """
 
 from __future__ import annotations
@@ -22,6 +23,7 @@ import torch.nn.functional as F
 from torch.utils.data import DataLoader
 from tqdm.auto import tqdm
 
+from hint.data.schema import check_columns
 from hint.patterns.dataset import RouterFrames, RouterSamples, load_router_frames
 from hint.patterns.router import PatternRouter, RouterConfig, to_unit_range
 
@@ -148,6 +150,7 @@ def train_router(
             "--device cuda requested but torch sees no CUDA device; use --device cpu"
         )
 
+    check_columns(dataset.features, (router_config or RouterConfig()).views)
     state_dim = dataset.features["observation.state"]["shape"][0]
     effort_dim = dataset.features["observation.effort"]["shape"][0]
     router_config = replace(
@@ -159,7 +162,7 @@ def train_router(
             dataset,
             vocab,
             router_config.image_size,
-            cache=out_dir / "cache" / "frames.npz",
+            cache=out_dir / "cache",
             workers=cfg.workers,
             progress=progress,
         )
