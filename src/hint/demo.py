@@ -16,6 +16,7 @@ from pathlib import Path
 from hint.data.schema import open_dataset, read_episodes
 from hint.data.synthetic import SynthConfig, write_synthetic_dataset
 from hint.patterns.annotate import agreement, annotate_dataset
+from hint.patterns.dataset import load_router_frames
 from hint.patterns.evaluate import evaluate_router
 from hint.patterns.metrics import write_report
 from hint.patterns.router import PatternRouter, RouterConfig
@@ -53,8 +54,6 @@ def run_demo(out: Path, episodes: int = 16, epochs: int = 3, device: str = "cpu"
     print(f"[3/4] router trained ({result.history[-1]['step']} steps) -> {result.checkpoint}")
 
     model = PatternRouter.from_pretrained(result.checkpoint)
-    from hint.patterns.dataset import load_router_frames
-
     frames = load_router_frames(
         ds, model.config.vocab, cache=out / "router" / "cache", progress=False
     )
