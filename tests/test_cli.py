@@ -119,6 +119,7 @@ def test_annotate_train_eval_from_the_command_line(synth_root, tmp_path, capsys)
     assert metrics["switch"]["k"] == 2 and metrics["episodes"] == 10
     assert len(metrics["confusion"]) == 6
     assert (ev / "confusion.png").stat().st_size > 1000
+    assert (ev / "timeline.png").stat().st_size > 1000
     assert "Switch SR" in capsys.readouterr().out
 
 

@@ -190,7 +190,7 @@ def cmd_router_eval(args) -> int:
         f"{report['mean_pattern_sr']:.1%} | progress MAE {report['progress_mae']:.3f} | "
         f"Switch SR {sw['switched']}/{sw['boundaries']} ({sw['switch_sr']:.1%}, ±{sw['k']} frames)"
     )
-    print(f"metrics.json and confusion.png -> {args.out}")
+    print(f"metrics.json, confusion.png and timeline.png -> {args.out}")
     return 0
 
 

@@ -57,7 +57,9 @@ def run_demo(out: Path, episodes: int = 16, epochs: int = 3, device: str = "cpu"
     frames = load_router_frames(
         ds, model.config.vocab, cache=out / "router" / "cache", progress=False
     )
-    report = evaluate_router(model, frames, result.val_episodes, device=device)
+    report = evaluate_router(
+        model, frames, result.val_episodes, device=device, timeline=out / "eval" / "timeline.png"
+    )
     write_report(report, out / "eval")
     sw = report["switch"]
     print(
@@ -67,7 +69,8 @@ def run_demo(out: Path, episodes: int = 16, epochs: int = 3, device: str = "cpu"
         f"{sw['boundaries']} ({sw['switch_sr']:.1%}, ±{sw['k']})"
     )
     print(
-        f"done in {time.time() - t0:.0f} s. Look at {out / 'eval' / 'confusion.png'}, "
+        f"done in {time.time() - t0:.0f} s. Look at {out / 'eval' / 'timeline.png'}, "
+        f"{out / 'eval' / 'confusion.png'}, "
         f"{out / 'router' / 'loss.png'} and {out / 'eval' / 'metrics.json'}"
     )
     return report

@@ -9,7 +9,7 @@ import numpy as np
 from hint.data.schema import open_dataset
 from hint.patterns.dataset import RouterFrames, load_router_frames
 from hint.patterns.gate import TransitionGate
-from hint.patterns.metrics import routing_report, write_report
+from hint.patterns.metrics import plot_timelines, routing_report, write_report
 from hint.patterns.router import PatternRouter
 from hint.patterns.train import predict
 
@@ -22,8 +22,9 @@ def evaluate_router(
     k: int | None = None,
     device: str = "cpu",
     progress: bool = True,
+    timeline: str | Path | None = None,
 ) -> dict:
-    """Routing report over ``episodes`` of ``frames``."""
+    """Routing report over ``episodes`` of ``frames``; optionally a timeline PNG."""
     vocab = model.config.vocab
     if not episodes:
         raise ValueError("no episodes to evaluate (is the validation split empty?)")
@@ -32,6 +33,9 @@ def evaluate_router(
     pred, prog = predict(model, frames, rows, device, progress=progress)
     gate = gate or TransitionGate(vocab=vocab)
     gate.vocab = vocab
+    if timeline is not None:
+        Path(timeline).parent.mkdir(parents=True, exist_ok=True)
+        plot_timelines(frames.labels[rows], pred, prog, frames.episode[rows], vocab, gate, timeline)
     return routing_report(
         frames.labels[rows],
         pred,
@@ -85,7 +89,9 @@ def evaluate_checkpoint(
         progress=progress,
     )
     episodes = frames.episodes
-    report = evaluate_router(model, frames, episodes, gate, k, device, progress)
+    report = evaluate_router(
+        model, frames, episodes, gate, k, device, progress, Path(out_dir) / "timeline.png"
+    )
     report = {
         "checkpoint": str(checkpoint),
         "dataset": str(dataset),

@@ -183,6 +183,52 @@ def plot_confusion(report: dict, path: str | Path) -> None:
     plt.close(fig)
 
 
+def plot_timelines(
+    true: np.ndarray,
+    pred: np.ndarray,
+    pred_progress: np.ndarray,
+    episodes: np.ndarray,
+    vocab: Vocabulary,
+    gate: TransitionGate,
+    path: str | Path,
+    max_episodes: int = 6,
+) -> None:
+    """Per episode: ground-truth, raw router and gated pattern as colour bands."""
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+    from matplotlib.colors import ListedColormap
+    from matplotlib.patches import Patch
+
+    ids = [int(e) for e in np.unique(episodes)][:max_episodes]
+    colors = plt.get_cmap("tab10").colors[: vocab.num_labels]
+    cmap = ListedColormap(colors)
+    fig, axes = plt.subplots(len(ids), 1, figsize=(10, 1.3 * len(ids) + 0.8), squeeze=False)
+    for ax, ep in zip(axes[:, 0], ids, strict=True):
+        rows = np.flatnonzero(episodes == ep)
+        gated, events = run_gate(pred[rows], pred_progress[rows], gate)
+        bands = np.stack([true[rows], pred[rows], gated]) - 1
+        ax.imshow(
+            bands,
+            aspect="auto",
+            cmap=cmap,
+            vmin=-0.5,
+            vmax=vocab.num_labels - 0.5,
+            interpolation="nearest",
+        )
+        for e in events:
+            ax.axvline(e.frame - 0.5, ymin=0, ymax=1 / 3, color="black", lw=1)  # accepted
+        ax.set_yticks([0, 1, 2], ["true", "raw", "gated"], fontsize=8)
+        ax.set_title(f"episode {ep}", fontsize=8, loc="left")
+    axes[-1, 0].set_xlabel("frame")
+    handles = [Patch(color=c, label=p.name) for c, p in zip(colors, vocab.patterns, strict=True)]
+    fig.legend(handles=handles, loc="lower center", ncol=min(6, len(handles)), fontsize=7)
+    fig.tight_layout(rect=(0, 0.06, 1, 1))
+    fig.savefig(path, dpi=110)
+    plt.close(fig)
+
+
 def write_report(report: dict, out_dir: str | Path) -> Path:
     out_dir = Path(out_dir)
     out_dir.mkdir(parents=True, exist_ok=True)
