@@ -26,92 +26,107 @@ def test_help_lists_only_working_commands(capsys):
     assert "paper" in capsys.readouterr().out  # train --help explains the recipe
 
 
+def _hint(*args) -> int:
+    return main([str(a) for a in args])
+
+
 def test_annotate_train_eval_from_the_command_line(synth_root, tmp_path, capsys):
+    from hint.data.schema import open_dataset, read_episodes
+    from hint.patterns.labels import Segment, segments_to_labels
+
     ann = tmp_path / "ann"
     assert (
-        main(
-            [
-                "router",
-                "annotate",
-                "--dataset",
-                str(synth_root),
-                "--out",
-                str(ann),
-                "--write-dataset",
-            ]
-        )
-        == 0
+        _hint("router", "annotate", "--dataset", synth_root, "--out", ann, "--write-dataset") == 0
     )
     agreement = json.loads((ann / "agreement.json").read_text())
     assert agreement["frame_accuracy"] > 0.9
     segments = json.loads((ann / "segments.json").read_text())
     assert segments["vocabulary"] == "bimanual" and len(segments["episodes"]) == 10
-
-    from hint.data.schema import open_dataset, read_episodes
-
     labelled = read_episodes(open_dataset(ann / "dataset"))
-    assert sum(len(e) for e in labelled) == sum(
-        len(e) for e in read_episodes(open_dataset(synth_root))
-    )
+    assert sum(map(len, labelled)) == sum(map(len, read_episodes(open_dataset(synth_root))))
 
-    # manual segments file as labels: written back verbatim
+    # manual segments: used as the reference and written back verbatim
+    manual_segments = dict(segments["episodes"])
+    manual_segments["0"] = [[0, 9, 1], [10, len(labelled[0]) - 1, 6]]  # differs from auto
     manual = tmp_path / "manual.json"
-    manual.write_text(json.dumps(segments))
+    manual.write_text(json.dumps({"vocabulary": "bimanual", "episodes": manual_segments}))
+    out = tmp_path / "m"
     assert (
-        main(
-            [
-                "router",
-                "annotate",
-                "--dataset",
-                str(synth_root),
-                "--out",
-                str(tmp_path / "m"),
-                "--labels",
-                str(manual),
-            ]
+        _hint(
+            "router",
+            "annotate",
+            "--dataset",
+            synth_root,
+            "--out",
+            out,
+            "--labels",
+            manual,
+            "--write-dataset",
         )
         == 0
     )
-    assert json.loads((tmp_path / "m" / "agreement.json").read_text())["frame_accuracy"] == 1.0
+    assert json.loads((out / "agreement.json").read_text())["frame_accuracy"] < 1.0
+    for ep in read_episodes(open_dataset(out / "dataset")):
+        segs = [Segment.from_json(x) for x in manual_segments[str(ep.episode_index)]]
+        assert ep.labels.tolist() == segments_to_labels(segs).tolist()
 
-    run = tmp_path / "run"
-    assert (
-        main(
-            [
+    bad = tmp_path / "bad.json"
+    for content, message in (
+        ("[1, 2]", "expected"),
+        ('{"vocabulary": "single_arm", "episodes": {}}', "vocabulary"),
+        ('{"episodes": {"0": [[0, 5, 9]]}}', "episode 0"),
+        ("{not json", "cannot read"),
+    ):
+        bad.write_text(content)
+        capsys.readouterr()
+        assert (
+            _hint(
                 "router",
-                "train",
+                "annotate",
                 "--dataset",
-                str(ann / "dataset"),
+                synth_root,
                 "--out",
-                str(run),
-                "--max-steps",
-                "2",
-                "--batch-size",
-                "8",
-                "--epochs",
-                "1",
-            ]
+                tmp_path / "b",
+                "--labels",
+                bad,
+            )
+            == 2
+        )
+        assert message in capsys.readouterr().err
+
+    run, ev = tmp_path / "run", tmp_path / "eval"
+    assert (
+        _hint(
+            "router",
+            "train",
+            "--dataset",
+            ann / "dataset",
+            "--out",
+            run,
+            "--max-steps",
+            2,
+            "--batch-size",
+            8,
+            "--epochs",
+            1,
         )
         == 0
     )
     assert (run / "checkpoint" / "config.json").is_file()
-    ev = tmp_path / "eval"
     assert (
-        main(
-            [
-                "router",
-                "eval",
-                "--checkpoint",
-                str(run / "checkpoint"),
-                "--dataset",
-                str(ann / "dataset"),
-                "--out",
-                str(ev),
-                "--split",
-                "all",
-                "--k",
-                "2",
-            ]
+        _hint(
+            "router",
+            "eval",
+            "--checkpoint",
+            run / "checkpoint",
+            "--dataset",
+            ann / "dataset",
+            "--out",
+            ev,
+            "--split",
+            "all",
+            "--k",
+            2,
         )
         == 0
     )
