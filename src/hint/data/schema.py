@@ -6,6 +6,18 @@ Columns the pattern layer reads::
     observation.state                                    float32 (S,)
     observation.effort                                   float32 (E,)
     hint.pattern                                         int64 (1,), labels 1..6
+
+Ground-truth columns HINT-Bench writes (``hint bench collect``)::
+
+    hint.subtask                 int64 (1,)    index of the plan step in progress
+    hint.target                  int64 (1,)    active target entity id (-1: none);
+                                               names in meta/hint_entities.json
+    hint.box.<view>              float32 (4,)  target box x1,y1,x2,y2 in pixels of
+                                               that view, NaN when not visible
+    hint.mask.<view>             uint8 (ceil(H*W/8),)  target mask, lossless:
+                                               ``np.packbits`` of the row-major
+                                               bool HxW mask (H, W of the view's
+                                               image column); see pack_mask/unpack_mask
 """
 
 from __future__ import annotations
@@ -24,6 +36,11 @@ IMAGE_PREFIX = "observation.images."
 STATE_KEY = "observation.state"
 EFFORT_KEY = "observation.effort"
 PATTERN_KEY = "hint.pattern"
+SUBTASK_KEY = "hint.subtask"
+TARGET_KEY = "hint.target"
+BOX_PREFIX = "hint.box."
+MASK_PREFIX = "hint.mask."
+ENTITIES_FILE = "hint_entities.json"  # in meta/: {"<id>": "<entity name>", ...}
 
 
 class DatasetSchemaError(ValueError):
@@ -32,6 +49,61 @@ class DatasetSchemaError(ValueError):
 
 def image_key(view: View | str) -> str:
     return IMAGE_PREFIX + str(view)
+
+
+def box_key(view: View | str) -> str:
+    return BOX_PREFIX + str(view)
+
+
+def mask_key(view: View | str) -> str:
+    return MASK_PREFIX + str(view)
+
+
+def packed_mask_size(height: int, width: int) -> int:
+    return (height * width + 7) // 8
+
+
+def pack_mask(mask: np.ndarray) -> np.ndarray:
+    """bool HxW -> uint8 (ceil(H*W/8),), lossless (``np.packbits``, big bit order)."""
+    mask = np.asarray(mask)
+    if mask.ndim != 2:
+        raise ValueError(f"pack_mask expects a 2-D HxW mask, got shape {mask.shape}")
+    return np.packbits(mask.astype(bool).reshape(-1))
+
+
+def unpack_mask(packed, height: int, width: int) -> np.ndarray:
+    """Inverse of pack_mask; accepts numpy or torch values of any integer dtype."""
+    flat = np.asarray(packed).reshape(-1)
+    if flat.size != packed_mask_size(height, width):
+        raise ValueError(
+            f"packed mask has {flat.size} bytes; a {height}x{width} mask needs "
+            f"{packed_mask_size(height, width)}"
+        )
+    bits = np.unpackbits(flat.astype(np.uint8), count=height * width)
+    return bits.reshape(height, width).astype(bool)
+
+
+def ground_truth_features(
+    image_size: tuple[int, int] = (224, 224), views: Sequence[View] = BIMANUAL.views
+) -> dict[str, dict]:
+    """LeRobot ``features`` for HINT-Bench's ground-truth columns (see module doc)."""
+    h, w = image_size
+    features: dict[str, dict] = {
+        SUBTASK_KEY: {"dtype": "int64", "shape": (1,), "names": None},
+        TARGET_KEY: {"dtype": "int64", "shape": (1,), "names": None},
+    }
+    for v in views:
+        features[box_key(v)] = {
+            "dtype": "float32",
+            "shape": (4,),
+            "names": ["x1", "y1", "x2", "y2"],
+        }
+        features[mask_key(v)] = {
+            "dtype": "uint8",
+            "shape": (packed_mask_size(h, w),),
+            "names": None,
+        }
+    return features
 
 
 def hint_features(
