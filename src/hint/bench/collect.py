@@ -1,0 +1,182 @@
+"""Expert demonstrations -> a LeRobotDataset v3 with HINT's ground-truth columns.
+
+Each episode is written and the dataset finalized before the next one starts,
+so a crash loses at most the episode in flight; running the same command
+again resumes after the last complete episode (episode k always uses seed
+``seed + k`` plus however many seeds failed before it, recorded in
+``meta/hint_episodes.jsonl``). Failed expert runs are not written as
+demonstrations but are listed there with ``"written": false``.
+"""
+
+from __future__ import annotations
+
+import json
+import shutil
+from dataclasses import dataclass
+from pathlib import Path
+
+import numpy as np
+from tqdm import tqdm
+
+from hint.bench.env import HintBenchEnv
+from hint.bench.expert import ScriptedExpert
+from hint.bench.scene import VIEWS, mask_box
+from hint.data.schema import (
+    EFFORT_KEY,
+    ENTITIES_FILE,
+    PATTERN_KEY,
+    STATE_KEY,
+    SUBTASK_KEY,
+    TARGET_KEY,
+    box_key,
+    ground_truth_features,
+    hint_features,
+    image_key,
+    mask_key,
+    pack_mask,
+)
+
+EPISODES_FILE = "hint_episodes.jsonl"
+
+
+@dataclass(frozen=True)
+class CollectConfig:
+    task: str = "sorting"
+    split: str = "id"
+    setting: str | None = None
+    episodes: int = 10
+    seed: int = 0
+    image_size: int = 224
+    max_steps: int = 900
+    repo_id: str | None = None
+
+
+def _read_log(root: Path) -> list[dict]:
+    path = root / "meta" / EPISODES_FILE
+    if not path.is_file():
+        return []
+    return [json.loads(line) for line in path.read_text().splitlines() if line.strip()]
+
+
+def _append_log(root: Path, record: dict) -> None:
+    with open(root / "meta" / EPISODES_FILE, "a") as f:
+        f.write(json.dumps(record) + "\n")
+
+
+def record_episode(env: HintBenchEnv, seed: int):
+    """Run the expert once; returns (frames, success, info)."""
+    env.reset(seed=seed)
+    scene, variant = env.scene, env.variant
+    expert = ScriptedExpert(scene, variant, dt=env.dt)
+    vocab = env.task.entity_vocabulary()
+    names = variant.entity_names()
+    obs = env._observation()
+    frames = []
+    for _ in range(env.max_steps):
+        st = expert.step()
+        seg = env.last_segmentation
+        target = st.target
+        frame = {
+            STATE_KEY: obs["agent_pos"],
+            EFFORT_KEY: obs["effort"],
+            "action": st.action,
+            PATTERN_KEY: np.array([st.label], dtype=np.int64),
+            SUBTASK_KEY: np.array([st.subtask], dtype=np.int64),
+            TARGET_KEY: np.array([vocab.index(target) if target else -1], dtype=np.int64),
+            "task": obs["task"],
+        }
+        for v in VIEWS:
+            frame[image_key(v)] = obs["pixels"][str(v)]
+            mask = seg[v] == names.index(target) if target else np.zeros(seg[v].shape, bool)
+            frame[mask_key(v)] = pack_mask(mask)
+            frame[box_key(v)] = mask_box(mask)
+        frames.append(frame)
+        obs, _, _, truncated, _ = env.step(st.action)
+        if st.done or truncated:
+            break
+    score = env.judge.score()
+    return frames, bool(score.full_success), {"score": score.as_dict(), "retries": expert.retries}
+
+
+def collect(out: str | Path, cfg: CollectConfig, progress: bool = True) -> dict:
+    """Write (or resume) a demonstration dataset; returns a summary."""
+    from lerobot.datasets.lerobot_dataset import LeRobotDataset
+
+    root = Path(out)
+    repo_id = cfg.repo_id or f"local/{root.name}"
+    env = HintBenchEnv(
+        task=cfg.task,
+        split=cfg.split,
+        setting=cfg.setting,
+        action_space="joint",
+        image_size=cfg.image_size,
+        max_steps=cfg.max_steps,
+        ground_truth=True,
+    )
+    log = _read_log(root)
+    done = sum(1 for r in log if r["written"])
+    exists = (root / "meta" / "info.json").is_file()
+    if exists:
+        ds_probe = LeRobotDataset(repo_id, root=root)
+        if ds_probe.meta.total_episodes != done:
+            raise RuntimeError(
+                f"{root}: the dataset has {ds_probe.meta.total_episodes} episodes but "
+                f"{EPISODES_FILE} lists {done} written; it was not made by `hint bench collect`"
+                " or was edited; use a new --out folder"
+            )
+    elif root.exists() and any(root.iterdir()):
+        if log:  # crashed before the first episode was finalized
+            shutil.rmtree(root)
+        else:
+            raise FileExistsError(
+                f"{root} exists and is not a HINT-Bench dataset; choose a new --out"
+            )
+    features = hint_features((cfg.image_size, cfg.image_size)) | ground_truth_features(
+        (cfg.image_size, cfg.image_size)
+    )
+    next_seed = cfg.seed + len(log)
+    written, failed = done, 0
+    bar = tqdm(
+        total=cfg.episodes,
+        initial=done,
+        desc=f"collect {cfg.task}/{cfg.split}",
+        disable=not progress,
+    )
+    while written < cfg.episodes:
+        seed = next_seed
+        next_seed += 1
+        frames, success, info = record_episode(env, seed)
+        record = {
+            "seed": seed,
+            "written": success,
+            "frames": len(frames),
+            "instruction": env.variant.instruction,
+            "variant": env.variant_info(),
+            **info,
+        }
+        if success:
+            if (root / "meta" / "info.json").is_file():
+                ds = LeRobotDataset.resume(repo_id, root=root)
+            else:
+                ds = LeRobotDataset.create(
+                    repo_id, fps=round(1 / env.dt), features=features, root=root, use_videos=True
+                )
+                vocab = env.task.entity_vocabulary()
+                (root / "meta" / ENTITIES_FILE).write_text(
+                    json.dumps({str(i): n for i, n in enumerate(vocab)}, indent=1)
+                )
+            for f in frames:
+                ds.add_frame(f)
+            ds.save_episode()
+            ds.finalize()
+            record["episode_index"] = written
+            written += 1
+            bar.update(1)
+        else:
+            failed += 1
+            (root / "meta").mkdir(parents=True, exist_ok=True)
+        _append_log(root, record)
+        bar.set_postfix(failed=failed)
+    bar.close()
+    env.close()
+    return {"episodes": written, "failed_this_run": failed, "root": str(root)}

@@ -1,0 +1,288 @@
+"""Scripted experts with per-frame ground truth.
+
+The expert reads privileged simulator state (entity poses) and drives the arms
+through the same end-effector IK a policy using ``action_space="ee"`` gets.
+Every subtask is a chain of moves, each labelled with its routed pattern and
+active target, so the labels are exact by construction:
+
+    free_move (1)          gripper open, to above the object        target: object
+    pre_contact (2 | 3)    descend and close on the object           target: object
+    transport_contact (6)  lift, carry, lower over the goal, release target: goal
+    dexterous_contact (4|5) insertion moves for tasks that need them target: goal
+
+A grasp that did not lift the object is retried (up to ``max_retries``) from a
+fresh free move, so the labels stay truthful about what the arm is doing.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Callable
+from dataclasses import dataclass, field
+
+import numpy as np
+
+from hint.bench.ik import EndEffectorIK
+from hint.bench.scene import Scene
+from hint.bench.tasks.base import Subtask, Variant
+
+FREE, PRE_LEFT, PRE_RIGHT, DEX_LEFT, DEX_RIGHT, TRANSPORT = 1, 2, 3, 4, 5, 6
+
+Pose = tuple[np.ndarray, float]  # grasp-point xyz, yaw (see hint.bench.ik)
+
+
+@dataclass(frozen=True)
+class ExpertConfig:
+    approach_height: float = 0.10  # above the object's top
+    grasp_height: float = 0.034  # grasp point above the table (fingertips stay clear)
+    carry_height: float = 0.17
+    release_clearance: float = 0.012  # object base above the goal's top at release
+    free_speed: float = 0.35  # m/s
+    carry_speed: float = 0.28
+    max_retries: int = 3
+    park: dict = field(
+        default_factory=lambda: {"left": (-0.3, 0.5, 0.24), "right": (0.3, 0.5, 0.24)}, hash=False
+    )
+
+
+@dataclass
+class Move:
+    label: int
+    subtask: int
+    target: str | None
+    poses: dict[str, Callable[[], Pose]]  # side -> end pose, evaluated when the move starts
+    gripper: dict[str, tuple[float, float]]  # side -> (start, end) opening
+    duration: float | Callable[[float], float]  # seconds, or f(distance)
+    check: Callable[[], list[Move] | None] | None = (
+        None  # at the end: None = ok, else moves to retry
+    )
+
+
+def _wrap(a: float) -> float:
+    return float((a + np.pi) % (2 * np.pi) - np.pi)
+
+
+def _min_jerk(s: float) -> float:
+    s = min(max(s, 0.0), 1.0)
+    return s**3 * (10 - 15 * s + 6 * s * s)
+
+
+@dataclass
+class ExpertStep:
+    action: np.ndarray  # joint action (14)
+    ee_action: np.ndarray  # ee action (10): per arm x, y, z, yaw, gripper
+    label: int
+    subtask: int
+    target: str | None
+    done: bool
+
+
+class ScriptedExpert:
+    """Pick-and-place (and insert) expert for any HINT-Bench variant."""
+
+    def __init__(
+        self, scene: Scene, variant: Variant, dt: float = 0.1, config: ExpertConfig = ExpertConfig()
+    ):
+        self.scene, self.variant, self.dt, self.cfg = scene, variant, dt, config
+        self.ik = EndEffectorIK(scene.robot)
+        self.sides = tuple(a.side for a in scene.robot.arms)
+        self.ik.sync({s: scene.data.qpos[scene.arms[s].qpos] for s in self.sides})
+        # commanded pose per arm, starting from where the arms are
+        self.cmd: dict[str, Pose] = {}
+        for s in self.sides:
+            xyz, R = scene.ee_pose(s)
+            tool_y = R[:, 1]  # = Rz(heading + yaw) @ (0, 1, 0) for a gripper pointing down
+            self.cmd[s] = (xyz, _wrap(np.arctan2(-tool_y[0], tool_y[1]) - self.ik.heading[s]))
+        self.grip = {s: 1.0 for s in self.sides}
+        self.queue: list[Move] = []
+        self.retries: dict[int, int] = {}  # subtask -> grasps retried
+        for i, sub in enumerate(variant.plan):
+            nxt = variant.plan[i + 1] if i + 1 < len(variant.plan) else None
+            self.queue += self._subtask_moves(sub, nxt, first=i == 0)
+        self._move: Move | None = None
+        self._t = 0.0
+        self._start: dict[str, Pose] = {}
+        self._end: dict[str, Pose] = {}
+        self._T = 1.0
+        self.finished = False
+
+    # ------------------------------------------------------------ geometry
+    def _pos(self, name: str) -> np.ndarray:
+        return self.scene.entity_pose(name)[0]
+
+    def _grasp_yaw(self, side: str, name: str) -> float:
+        """Fingers close across the entity's x axis; pick the natural-looking of the two yaws."""
+        pos, R = self.scene.entity_pose(name)
+        psi = np.arctan2(R[1, 0], R[0, 0])
+        base = self.scene.data.xpos[self.scene.model.body(self.scene.robot.arm(side).base_body).id]
+        natural = _wrap(np.arctan2(pos[1] - base[1], pos[0] - base[0]) - self.ik.heading[side])
+        cands = [_wrap(psi - self.ik.heading[side] + k * np.pi / 2) for k in (-1, 1)]
+        return min(cands, key=lambda y: abs(_wrap(y - natural)))
+
+    def _height(self, name: str) -> float:
+        return self.scene.entities[name].height
+
+    # -------------------------------------------------------------- plans
+    def _park(self, side: str) -> Callable[[], Pose]:
+        return lambda: (np.array(self.cfg.park[side], dtype=float), 0.0)
+
+    def _subtask_moves(self, sub: Subtask, nxt: Subtask | None, first: bool) -> list[Move]:
+        cfg, s, obj, goal = self.cfg, sub.arm, sub.object, sub.goal
+        other = [x for x in self.sides if x != s]
+        pre = PRE_LEFT if s == "left" else PRE_RIGHT
+        dex = DEX_LEFT if s == "left" else DEX_RIGHT
+        yaw_box: dict[str, float] = {}
+
+        def above_obj() -> Pose:
+            yaw_box["g"] = self._grasp_yaw(s, obj)
+            p = self._pos(obj)
+            return np.array([p[0], p[1], p[2] + self._height(obj) + cfg.approach_height]), yaw_box[
+                "g"
+            ]
+
+        def at_obj() -> Pose:
+            p = self._pos(obj)
+            return np.array([p[0], p[1], cfg.grasp_height + max(p[2] - 0.002, 0.0)]), yaw_box["g"]
+
+        def hold() -> Pose:
+            return self.cmd[s]
+
+        def lifted() -> Pose:
+            xyz, yaw = self.cmd[s]
+            return np.array([xyz[0], xyz[1], cfg.carry_height]), yaw
+
+        def goal_point(dz: float) -> Callable[[], Pose]:
+            def f() -> Pose:
+                g = self._pos(goal) + np.asarray(sub.goal_offset)
+                # the grasp point sits grasp_height above the object's base
+                z = g[2] + self._height(goal) + cfg.grasp_height + dz
+                yaw = yaw_box["g"] if sub.goal_yaw is None else sub.goal_yaw
+                return np.array([g[0], g[1], max(z, cfg.grasp_height)]), yaw
+
+            return f
+
+        def holding() -> bool:
+            p, (e, _) = self._pos(obj), self.scene.ee_pose(s)
+            return p[2] > 0.03 and np.linalg.norm(p[:2] - e[:2]) < 0.04
+
+        def retry(extra: list[Move]) -> list[Move] | None:
+            if holding() or self.retries.get(sub.index, 0) >= cfg.max_retries:
+                return None
+            self.retries[sub.index] = self.retries.get(sub.index, 0) + 1
+            return pick() + extra
+
+        def pick() -> list[Move]:
+            return [
+                Move(
+                    FREE,
+                    sub.index,
+                    obj,
+                    {s: above_obj},
+                    {s: (1.0, 1.0)},
+                    lambda d: max(0.8, d / cfg.free_speed),
+                ),
+                Move(pre, sub.index, obj, {s: at_obj}, {s: (1.0, 1.0)}, 0.9),
+                Move(pre, sub.index, obj, {s: hold}, {s: (1.0, 0.0)}, 0.6),
+                Move(
+                    TRANSPORT,
+                    sub.index,
+                    goal,
+                    {s: lifted},
+                    {s: (0.0, 0.0)},
+                    0.7,
+                    check=lambda: retry([]),
+                ),
+            ]
+
+        def carry() -> Move:
+            # a dropped object is picked up again from wherever it fell
+            return Move(
+                TRANSPORT,
+                sub.index,
+                goal,
+                {s: goal_point(0.06)},
+                {s: (0.0, 0.0)},
+                lambda d: max(1.2, d / cfg.carry_speed),
+                check=lambda: retry([carry()]),
+            )
+
+        park_others = {o: self._park(o) for o in other}
+        first_pick = pick()
+        first_pick[0] = Move(
+            FREE,
+            sub.index,
+            obj,
+            {s: above_obj, **park_others},
+            {s: (1.0, 1.0), **{o: (1.0, 1.0) for o in other}},
+            lambda d: max(1.0, d / cfg.free_speed),
+        )
+        moves = [*first_pick, carry()]
+        if sub.dexterous:
+            moves.append(Move(dex, sub.index, goal, {s: goal_point(0.0)}, {s: (0.0, 0.0)}, 1.2))
+            moves.append(Move(dex, sub.index, goal, {s: hold}, {s: (0.0, 1.0)}, 0.5))
+        else:
+            moves.append(
+                Move(
+                    TRANSPORT,
+                    sub.index,
+                    goal,
+                    {s: goal_point(cfg.release_clearance)},
+                    {s: (0.0, 0.0)},
+                    0.6,
+                )
+            )
+            moves.append(Move(TRANSPORT, sub.index, goal, {s: hold}, {s: (0.0, 1.0)}, 0.4))
+
+        def up() -> Pose:
+            xyz, yaw = self.cmd[s]
+            return np.array([xyz[0], xyz[1], xyz[2] + 0.07]), yaw
+
+        if nxt is None:
+            moves.append(Move(FREE, len(self.variant.plan), None, {s: up}, {s: (1.0, 1.0)}, 0.6))
+            moves.append(
+                Move(FREE, len(self.variant.plan), None, {s: self._park(s)}, {s: (1.0, 1.0)}, 1.2)
+            )
+        else:
+            moves.append(Move(FREE, nxt.index, nxt.object, {s: up}, {s: (1.0, 1.0)}, 0.5))
+        return moves
+
+    # ----------------------------------------------------------------- run
+    def _begin(self, move: Move) -> None:
+        self._move, self._t = move, 0.0
+        self._start = dict(self.cmd)
+        self._end = {side: f() for side, f in move.poses.items()}
+        dist = max(
+            (np.linalg.norm(self._end[k][0] - self._start[k][0]) for k in self._end), default=0.0
+        )
+        self._T = move.duration(dist) if callable(move.duration) else float(move.duration)
+
+    def step(self) -> ExpertStep:
+        """The next control step: joint and ee actions plus ground truth."""
+        if self._move is None or self._t >= self._T - 1e-9:
+            if self._move is not None and self._move.check is not None:
+                extra = self._move.check()
+                if extra:
+                    self.queue = extra + self.queue
+            if not self.queue:
+                self.finished = True
+            else:
+                self._begin(self.queue.pop(0))
+        move = self._move
+        assert move is not None
+        self._t = min(self._t + self.dt, self._T)
+        a = _min_jerk(self._t / self._T)
+        for side, (p1, y1) in self._end.items():
+            p0, y0 = self._start[side]
+            self.cmd[side] = (p0 + a * (p1 - p0), _wrap(y0 + a * _wrap(y1 - y0)))
+        for side, (g0, g1) in move.gripper.items():
+            self.grip[side] = g0 + a * (g1 - g0)
+        joints, _ = self.ik.solve({s: self.cmd[s] for s in self.sides})
+        action = np.concatenate([np.append(joints[s], self.grip[s]) for s in self.sides]).astype(
+            np.float32
+        )
+        ee = np.concatenate(
+            [[*self.cmd[s][0], self.cmd[s][1], self.grip[s]] for s in self.sides]
+        ).astype(np.float32)
+        done = self.finished or (
+            not self.queue and self._t >= self._T - 1e-9 and move.check is None
+        )
+        return ExpertStep(action, ee, move.label, move.subtask, move.target, done)

@@ -1,0 +1,161 @@
+"""Scoring from simulator state only, for any policy (paper, supplement "Metrics").
+
+Per episode: the semantic decisions y_i (the object first grasped in a
+pick-release cycle, the receptacle it was released in), the subtask credits
+s_j in {0, 0.5, 1} and full-trial success z. The judge watches contacts
+between entities and each arm's fingers, so it needs nothing from the policy.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+
+import numpy as np
+
+from hint.bench.scene import Scene
+from hint.bench.tasks.base import Variant
+
+LIFT_MIN = 0.01  # m above its resting height before a touch counts as a grasp
+
+
+@dataclass
+class Cycle:
+    """One grasp -> release of an object."""
+
+    object: str
+    arm: str
+    t_grasp: int
+    t_release: int | None = None
+    place: str | None = None  # receptacle the object came to rest in (None: elsewhere)
+
+
+@dataclass
+class Score:
+    decisions: list[int]  # y_i
+    credits: list[float]  # s_j
+    full_success: bool  # z
+    cycles: list[dict] = field(default_factory=list)
+
+    @property
+    def intention_score(self) -> float:
+        return float(np.mean(self.decisions)) if self.decisions else 0.0
+
+    @property
+    def subtask_success(self) -> float:
+        return float(np.mean(self.credits)) if self.credits else 0.0
+
+    def as_dict(self) -> dict:
+        return {
+            "decisions": self.decisions,
+            "credits": self.credits,
+            "full_success": self.full_success,
+            "IS": self.intention_score,
+            "SubSR": self.subtask_success,
+            "cycles": self.cycles,
+        }
+
+
+def receptacle_at(scene: Scene, name: str) -> str | None:
+    """The receptacle whose footprint holds entity ``name`` (low enough to be inside)."""
+    p = scene.entity_pose(name)[0]
+    for ent in scene.entities.values():
+        if ent.kind != "receptacle":
+            continue
+        g = scene.entity_pose(ent.name)[0]
+        half = ent.attrs["half"]
+        if abs(p[0] - g[0]) < half and abs(p[1] - g[1]) < half and p[2] < g[2] + ent.height + 0.03:
+            return ent.name
+    return None
+
+
+class EpisodeJudge:
+    """Watches one episode step by step; ``score()`` applies the task's rules."""
+
+    def __init__(self, scene: Scene, variant: Variant):
+        self.scene, self.variant = scene, variant
+        m = scene.model
+        self._fingers = {}
+        for arm in scene.robot.arms:
+            bodies = [m.jnt_bodyid[m.joint(j).id] for j in arm.fingers]
+            self._fingers[arm.side] = set(bodies)
+        self._entity_body = {m.body(ent.body).id: name for name, ent in scene.entities.items()}
+        self._rest_z = {
+            n: scene.entity_pose(n)[0][2] for n, e in scene.entities.items() if e.movable
+        }
+        self.cycles: list[Cycle] = []
+        self._held: dict[str, Cycle] = {}
+        self.t = 0
+
+    def _touching(self) -> dict[str, set[str]]:
+        """entity -> arms with every finger touching it."""
+        m, d = self.scene.model, self.scene.data
+        pairs: set[tuple[str, int]] = set()
+        for c in d.contact[: d.ncon]:
+            b1, b2 = int(m.geom_bodyid[c.geom1]), int(m.geom_bodyid[c.geom2])
+            for a, b in ((b1, b2), (b2, b1)):
+                name = self._entity_body.get(a)
+                if name is not None:
+                    pairs.add((name, b))
+        out: dict[str, set[str]] = {}
+        for side, fingers in self._fingers.items():
+            for name in self._rest_z:
+                if all((name, f) in pairs for f in fingers):
+                    out.setdefault(name, set()).add(side)
+        return out
+
+    def update(self) -> list[dict]:
+        """Advance one control step; returns the events that happened in it."""
+        events: list[dict] = []
+        touching = self._touching()
+        for name in self._rest_z:
+            z = self.scene.entity_pose(name)[0][2]
+            arms = touching.get(name, set())
+            if name not in self._held and arms and z > self._rest_z[name] + LIFT_MIN:
+                cyc = Cycle(object=name, arm=sorted(arms)[0], t_grasp=self.t)
+                self._held[name] = cyc
+                self.cycles.append(cyc)
+                events.append({"type": "grasp", "object": name, "arm": cyc.arm, "t": self.t})
+            elif name in self._held and not arms:
+                cyc = self._held.pop(name)
+                cyc.t_release = self.t
+                events.append({"type": "release", "object": name, "arm": cyc.arm, "t": self.t})
+        # a released object's place is where it rests (re-evaluated until grasped again)
+        for cyc in self.cycles:
+            if cyc.t_release is not None and cyc.object not in self._held:
+                latest = max(c.t_grasp for c in self.cycles if c.object == cyc.object)
+                if cyc.t_grasp == latest:
+                    cyc.place = receptacle_at(self.scene, cyc.object)
+        for name in self._rest_z:
+            if name not in self._held and self.scene.entity_pose(name)[0][2] < 0.03:
+                self._rest_z[name] = min(self._rest_z[name], self.scene.entity_pose(name)[0][2])
+        self.t += 1
+        return events
+
+    def score(self) -> Score:
+        return score_sorting(self.scene, self.variant, self.cycles)
+
+
+def score_sorting(scene: Scene, variant: Variant, cycles: list[Cycle]) -> Score:
+    """Sorting: per item, binary credit for ending in its group's receptacle.
+
+    Decisions, per pick-release cycle (up to one per required subtask): the
+    object is an item not yet in its right receptacle; it was released into
+    the right one. Missing cycles count as wrong decisions.
+    """
+    goal_of = {s.object: s.goal for s in variant.plan}
+    sorted_already: set[str] = set()
+    decisions: list[int] = []
+    for cyc in cycles[: len(variant.plan)]:
+        decisions.append(int(cyc.object in goal_of and cyc.object not in sorted_already))
+        right = cyc.object in goal_of and cyc.place == goal_of[cyc.object]
+        decisions.append(int(right))
+        if right:
+            sorted_already.add(cyc.object)
+    decisions += [0] * (2 * len(variant.plan) - len(decisions))
+    credits = [float(receptacle_at(scene, obj) == goal) for obj, goal in goal_of.items()]
+    return Score(
+        decisions=decisions,
+        credits=credits,
+        full_success=all(c == 1.0 for c in credits),
+        cycles=[c.__dict__.copy() for c in cycles],
+    )
