@@ -247,6 +247,10 @@ def build_parser() -> argparse.ArgumentParser:
     synth.add_argument("--overwrite", action="store_true", help="replace --out if it exists")
     synth.set_defaults(func=cmd_data_synth)
 
+    from hint.bench.cli import add_bench_parser
+
+    add_bench_parser(sub)
+
     router = sub.add_parser("router", help="Pattern Router: annotate, train, evaluate")
     rsub = router.add_subparsers(dest="router_command", required=True, metavar="SUBCOMMAND")
 

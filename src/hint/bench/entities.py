@@ -164,8 +164,17 @@ def _item_shapes() -> dict[str, tuple[tuple[Part, ...], float, float]]:
     s["orange"] = ((_round(0.022, "#ff8c00"), _leaf(0.044, dx=0.004)), 0.044, 0.044)
     s["banana"] = (
         (
-            Part(CAPSULE, (0.012, 0.035), (0, 0, 0.012), _rgb("#ffe135"), (np.pi / 2, 0.25, 0)),
-            Part(SPHERE, (0.005,), (0, 0.046, 0.016), _rgb("#4a3b1a"), collide=False),
+            # straight collision body across which the fingers close; a bent tip for looks
+            Part(CAPSULE, (0.012, 0.028), (0, 0, 0.012), _rgb("#ffe135"), (np.pi / 2, 0, 0)),
+            Part(
+                CAPSULE,
+                (0.009, 0.012),
+                (0.006, 0.038, 0.013),
+                _rgb("#ffe135"),
+                (np.pi / 2, 0.6, 0),
+                collide=False,
+            ),
+            Part(SPHERE, (0.005,), (0.014, 0.05, 0.014), _rgb("#4a3b1a"), collide=False),
         ),
         0.024,
         0.024,

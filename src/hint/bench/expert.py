@@ -33,7 +33,7 @@ Pose = tuple[np.ndarray, float]  # grasp-point xyz, yaw (see hint.bench.ik)
 @dataclass(frozen=True)
 class ExpertConfig:
     approach_height: float = 0.10  # above the object's top
-    grasp_height: float = 0.034  # grasp point above the table (fingertips stay clear)
+    grasp_height: float = 0.029  # grasp point above the table (fingertips stay clear)
     carry_height: float = 0.17
     release_clearance: float = 0.012  # object base above the goal's top at release
     free_speed: float = 0.35  # m/s

@@ -112,6 +112,12 @@ def _add_finger_pads(spec: mujoco.MjSpec) -> None:
                 condim=4,
                 friction=[1.5, 0.02, 0.002],
             )
+    # A firmer squeeze (kp 200 -> 800, ~10 N on a 4 cm object) so that long items
+    # do not pivot out of the two-point grasp while carried.
+    for act in spec.actuators:
+        if act.target.endswith("_finger"):
+            act.gainprm[0] = 800.0
+            act.biasprm[1] = -800.0
 
 
 def _viperx_arm(side: str) -> ArmSpec:

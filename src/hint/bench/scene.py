@@ -24,8 +24,8 @@ PHYSICS_DT = 0.002  # 500 Hz
 @dataclass(frozen=True)
 class CameraConfig:
     image_size: tuple[int, int] = (224, 224)  # (height, width)
-    global_pos: tuple[float, float, float] = (0.0, 0.56, 0.92)
-    global_fovy: float = 52.0
+    global_pos: tuple[float, float, float] = (0.0, 0.53, 0.8)
+    global_fovy: float = 42.0
 
 
 @dataclass(frozen=True)

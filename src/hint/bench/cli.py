@@ -1,0 +1,113 @@
+"""`hint bench ...`: collect demonstrations, render scenes, check the experts."""
+
+from __future__ import annotations
+
+import argparse
+import json
+from pathlib import Path
+
+
+def _common(p: argparse.ArgumentParser) -> None:
+    from hint.bench.tasks import TASKS
+
+    p.add_argument("--task", required=True, choices=sorted(TASKS), help="HINT-Bench task")
+    p.add_argument(
+        "--split", default="id", choices=["id", "ood"], help="variant split (default: id)"
+    )
+    p.add_argument("--setting", default=None, help="task setting, e.g. sorting: easy | mixed")
+    p.add_argument("--image-size", type=int, default=224, help="camera images are SIZE x SIZE")
+
+
+def cmd_collect(args) -> int:
+    from hint.bench.collect import CollectConfig, collect
+
+    cfg = CollectConfig(
+        task=args.task,
+        split=args.split,
+        setting=args.setting,
+        episodes=args.episodes,
+        seed=args.seed,
+        image_size=args.image_size,
+    )
+    summary = collect(args.out, cfg)
+    print(
+        f"{summary['episodes']} episodes in {summary['root']} "
+        f"({summary['failed_this_run']} failed expert runs skipped; see meta/hint_episodes.jsonl)"
+    )
+    return 0
+
+
+def cmd_render(args) -> int:
+    from hint.bench.render import render_views, save_render
+
+    strip, info = render_views(
+        args.task, args.split, args.seed, args.setting, args.image_size, args.step, args.mask
+    )
+    caption = f"{args.task}/{args.split} seed {args.seed}: {info['instruction']}"
+    path = save_render(args.out, strip, caption if args.caption else None)
+    print(f"wrote {path} (global | left_wrist | right_wrist); target: {info['target']}")
+    return 0
+
+
+def cmd_check_expert(args) -> int:
+    from hint.bench.experts_check import check_expert
+
+    report = check_expert(
+        args.task, args.split, args.setting, range(args.seed, args.seed + args.seeds)
+    )
+    line = (
+        f"{args.task}/{args.split}/{report['setting']}: expert succeeded on "
+        f"{report['successes']}/{report['episodes']} seeds ({100 * report['success_rate']:.1f}%)"
+    )
+    print(line)
+    if args.out:
+        Path(args.out).parent.mkdir(parents=True, exist_ok=True)
+        Path(args.out).write_text(json.dumps(report, indent=1))
+    return 0
+
+
+def add_bench_parser(sub) -> None:
+    bench = sub.add_parser("bench", help="HINT-Bench: MuJoCo tasks, experts, demonstrations")
+    bsub = bench.add_subparsers(dest="bench_command", required=True, metavar="SUBCOMMAND")
+
+    col = bsub.add_parser(
+        "collect",
+        help="write scripted-expert demonstrations as a LeRobotDataset v3",
+        description="Runs the task's scripted expert on consecutive seeds and writes every "
+        "successful episode (three views, observation.state/effort, action, task and the "
+        "ground-truth columns hint.pattern, hint.subtask, hint.target, hint.box.<view>, "
+        "hint.mask.<view>). Each episode is finalized before the next starts; rerunning "
+        "the same command resumes.",
+    )
+    _common(col)
+    col.add_argument("--episodes", type=int, default=10, help="episodes to write (default: 10)")
+    col.add_argument("--out", required=True, help="dataset folder (created, or resumed)")
+    col.add_argument("--seed", type=int, default=0, help="first variant seed (default: 0)")
+    col.set_defaults(func=cmd_collect)
+
+    ren = bsub.add_parser(
+        "render",
+        help="save the three camera views of one variant as a PNG",
+        description="Resets the task with --seed and writes global | left_wrist | right_wrist "
+        "side by side; --mask outlines the expert's current target, --step runs the expert "
+        "that many control steps first.",
+    )
+    _common(ren)
+    ren.add_argument("--seed", type=int, default=0)
+    ren.add_argument("--out", required=True, help="PNG path")
+    ren.add_argument("--mask", action="store_true", help="outline the ground-truth target mask")
+    ren.add_argument("--step", type=int, default=0, help="expert steps before rendering")
+    ren.add_argument("--caption", action="store_true", help="print the instruction above the views")
+    ren.set_defaults(func=cmd_render)
+
+    chk = bsub.add_parser(
+        "check-expert",
+        help="measure the scripted expert's success rate over seeds",
+        description="Runs the expert without rendering on --seeds consecutive seeds and "
+        "reports how many episodes ended with full-task success (scored from simulator state).",
+    )
+    _common(chk)
+    chk.add_argument("--seeds", type=int, default=50, help="number of seeds (default: 50)")
+    chk.add_argument("--seed", type=int, default=0, help="first seed (default: 0)")
+    chk.add_argument("--out", help="write the per-seed report as JSON here")
+    chk.set_defaults(func=cmd_check_expert)

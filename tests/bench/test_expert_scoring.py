@@ -1,0 +1,106 @@
+import itertools
+
+import numpy as np
+import pytest
+
+from hint.bench.experts_check import run_expert
+from hint.bench.robot import ALOHA_VIPERX
+from hint.bench.scene import Scene
+from hint.bench.scoring import Cycle, EpisodeJudge, score_sorting
+from hint.bench.tasks.sorting import SortingTask
+
+
+@pytest.mark.parametrize(("split", "setting", "seed"), [("id", "easy", 0), ("ood", "mixed", 1)])
+def test_expert_completes_sorting(split, setting, seed):
+    result = run_expert("sorting", split, setting, seed)
+    assert result["success"], result
+    assert result["credits"] == [1.0] * 4 and result["IS"] == 1.0
+
+
+def test_expert_labels_follow_the_pattern_grammar():
+    from hint.bench.expert import ScriptedExpert
+
+    v = SortingTask().sample(0, "id", "easy")
+    sc = Scene(ALOHA_VIPERX, v.placements)
+    ex = ScriptedExpert(sc, v)
+    labels, targets = [], []
+    for _ in range(40):  # the first subtask: free move, pre-contact, transport
+        st = ex.step()
+        sc.apply_joint_action(st.action)
+        sc.step_physics(50)
+        labels.append(st.label)
+        targets.append(st.target)
+    sc.close()
+    runs = [labels[0]] + [b for a, b in itertools.pairwise(labels) if a != b]
+    pre = 2 if v.plan[0].arm == "left" else 3
+    assert runs[:3] == [1, pre, 6]
+    first_transport = labels.index(6)
+    assert set(targets[:first_transport]) == {v.plan[0].object}  # object before the grasp
+    assert set(targets[first_transport:]) == {v.plan[0].goal}  # goal while carrying
+
+
+def _place(scene, name, xy):
+    """Teleport an item (freejoint) to rest at xy."""
+    jnt = scene.model.joint(scene.entities[name].body + "/free")
+    adr = jnt.qposadr[0]
+    scene.data.qpos[adr : adr + 3] = [xy[0], xy[1], 0.012]
+    scene.data.qpos[adr + 3 : adr + 7] = [1, 0, 0, 0]
+    scene.data.qvel[jnt.dofadr[0] : jnt.dofadr[0] + 6] = 0
+
+
+@pytest.fixture
+def sorted_scene():
+    v = SortingTask().sample(2, "id", "easy")
+    sc = Scene(ALOHA_VIPERX, v.placements)
+    yield v, sc
+    sc.close()
+
+
+def test_scoring_crafted_outcomes(sorted_scene):
+    import mujoco
+
+    v, sc = sorted_scene
+    goal_xy = {p.entity.name: p.pos[:2] for p in v.placements if p.entity.kind == "receptacle"}
+    for i, sub in enumerate(v.plan):
+        g = goal_xy[sub.goal]
+        _place(sc, sub.object, (g[0] + 0.03 * (i % 2) - 0.015, g[1] + 0.03 * (i // 2) - 0.015))
+    mujoco.mj_forward(sc.model, sc.data)
+    cycles = [Cycle(s.object, s.arm, t, t + 1, s.goal) for t, s in enumerate(v.plan)]
+    full = score_sorting(sc, v, cycles)
+    assert full.full_success and full.credits == [1.0] * 4 and full.intention_score == 1.0
+
+    # one item in the other receptacle: its credit is 0, the trial fails, the decision is wrong
+    wrong = v.plan[0]
+    other = next(n for n in goal_xy if n != wrong.goal)
+    _place(sc, wrong.object, goal_xy[other])
+    mujoco.mj_forward(sc.model, sc.data)
+    cycles[0].place = other
+    s = score_sorting(sc, v, cycles)
+    assert s.credits[0] == 0.0 and not s.full_success
+    assert s.decisions[:2] == [1, 0]
+
+    # grasping an item that is already sorted is a wrong object decision
+    again = [cycles[1], Cycle(v.plan[1].object, "left", 9, 10, v.plan[1].goal)]
+    assert score_sorting(sc, v, again).decisions[2] == 0
+    # no cycles at all: every decision is wrong
+    assert score_sorting(sc, v, []).decisions == [0] * 8
+
+
+def test_judge_sees_grasp_and_release():
+    v = SortingTask().sample(0, "id", "easy")
+    from hint.bench.expert import ScriptedExpert
+
+    sc = Scene(ALOHA_VIPERX, v.placements)
+    judge = EpisodeJudge(sc, v)
+    ex = ScriptedExpert(sc, v)
+    events = []
+    for _ in range(80):
+        st = ex.step()
+        sc.apply_joint_action(st.action)
+        sc.step_physics(50)
+        events += judge.update()
+    sc.close()
+    kinds = [(e["type"], e["object"]) for e in events]
+    assert kinds[:2] == [("grasp", v.plan[0].object), ("release", v.plan[0].object)]
+    assert judge.cycles[0].place == v.plan[0].goal
+    assert np.isfinite(judge.score().intention_score)
