@@ -2,12 +2,12 @@
 
 Importing this package registers the gymnasium ids ``hint/Sorting-v0`` (and the
 same under the ``gym_hint/`` namespace that ``lerobot-eval --env.type=hint``
-looks up). Spelling and peg insertion are not implemented yet.
+looks up), ``hint/Spelling-v0``; peg insertion is not implemented yet.
 """
 
 import gymnasium as gym
 
-ENV_IDS = {"Sorting-v0": "sorting"}
+ENV_IDS = {"Sorting-v0": "sorting", "Spelling-v0": "spelling"}
 
 
 def register_envs() -> None:

@@ -52,6 +52,8 @@ class Entity:
     # One convex collision shape for a multi-part movable object (drawn invisibly):
     # several small contacts squeezed between two pads pump energy into the object.
     collider: Part | None = None
+    # 2-D texture (H x W x 3 uint8) drawn on the part whose material is "texture"
+    texture: np.ndarray | None = field(default=None, hash=False, compare=False)
 
     @property
     def body(self) -> str:
@@ -94,6 +96,20 @@ def euler_quat(euler) -> list[float]:
 def add_entity(spec: mujoco.MjSpec, entity: Entity, pos, yaw: float = 0.0) -> None:
     """Add ``entity`` to ``spec`` at world ``pos`` with heading ``yaw`` (radians)."""
     body = spec.worldbody.add_body(name=entity.body, pos=list(pos), quat=euler_quat((0, 0, yaw)))
+    material = None
+    if entity.texture is not None:
+        img = np.ascontiguousarray(entity.texture, dtype=np.uint8)
+        tex = spec.add_texture(
+            name=f"{entity.body}/tex",
+            type=mujoco.mjtTexture.mjTEXTURE_2D,
+            width=img.shape[1],
+            height=img.shape[0],
+            nchannel=3,
+        )
+        tex.data = img.tobytes()
+        mat = spec.add_material(name=f"{entity.body}/mat")
+        mat.textures[mujoco.mjtTextureRole.mjTEXROLE_RGB] = tex.name
+        material = mat.name
     if entity.movable:
         body.add_freejoint(name=entity.body + "/free")
         # The robot model computes inertia from geom groups 4-5 only; be explicit.
@@ -111,7 +127,9 @@ def add_entity(spec: mujoco.MjSpec, entity: Entity, pos, yaw: float = 0.0) -> No
             rgba=list(part.rgba),
             quat=euler_quat(part.euler),
         )
-        if part.material:
+        if part.material == "texture":
+            geom.material = material
+        elif part.material:
             geom.material = part.material
         if not part.collide or entity.collider is not None:
             geom.contype = 0
@@ -119,7 +137,7 @@ def add_entity(spec: mujoco.MjSpec, entity: Entity, pos, yaw: float = 0.0) -> No
         else:
             # condim 6 adds rolling friction: round fruit should not roll away
             geom.condim = 6
-            geom.friction = [1.2, 0.01, 0.002]
+            geom.friction = [1.2, 0.01, 0.01]
     if entity.collider is not None:
         c = entity.collider
         body.add_geom(
@@ -130,7 +148,7 @@ def add_entity(spec: mujoco.MjSpec, entity: Entity, pos, yaw: float = 0.0) -> No
             quat=euler_quat(c.euler),
             group=3,
             condim=6,
-            friction=[1.2, 0.01, 0.002],
+            friction=[1.2, 0.01, 0.01],
         )
 
 
@@ -372,7 +390,7 @@ def basket_entity(name: str, colour: str, half: float = 0.065, wall: float = 0.0
     )
 
 
-def plate_entity(name: str, colour: str, radius: float = 0.07) -> Entity:
+def plate_entity(name: str, colour: str, radius: float = 0.085) -> Entity:
     c = _rgb(COLOURS[colour])
     rim = (*_rgb(COLOURS[colour])[:3], 1.0)
     parts = (
@@ -391,4 +409,72 @@ def plate_entity(name: str, colour: str, radius: float = 0.07) -> Entity:
         attrs={"colour": colour, "type": "plate", "half": radius * 0.8},
         movable=False,
         height=0.01,
+    )
+
+
+# ---------------------------------------------------------------- letter blocks
+LETTER_CELL = 64  # texture pixels per cube face
+
+
+def letter_texture(letter: str, colour: str, ink: str = "#141414") -> np.ndarray:
+    """The top-face image of a letter block: ``letter`` centred on the block colour."""
+    from PIL import Image, ImageDraw, ImageFont
+
+    c = LETTER_CELL
+    bg = tuple(int(255 * x) for x in _rgb(COLOURS[colour])[:3])
+    fg = tuple(int(255 * x) for x in _rgb(ink)[:3])
+    img = Image.new("RGB", (c, c), bg)
+    draw = ImageDraw.Draw(img)
+    font = ImageFont.load_default(size=int(c * 0.78))
+    box = draw.textbbox((0, 0), letter, font=font)
+    w, h = box[2] - box[0], box[3] - box[1]
+    draw.text(((c - w) / 2 - box[0], (c - h) / 2 - box[1]), letter, fill=fg, font=font)
+    # MuJoCo maps texture rows bottom-up; flip so the letter reads upright from above
+    return np.ascontiguousarray(np.asarray(img)[::-1])
+
+
+def letter_block_entity(name: str, letter: str, colour: str, half: float = 0.017) -> Entity:
+    """A cube with ``letter`` printed on its top face (a thin textured label, drawn only)."""
+    rgba = _rgb(COLOURS[colour])
+    return Entity(
+        name=name,
+        kind="block",
+        parts=(
+            Part(BOX, (half, half, half), (0, 0, half), rgba),
+            Part(
+                BOX,
+                (half * 0.92, half * 0.92, 0.0004),
+                (0, 0, 2 * half + 0.0004),
+                (1, 1, 1, 1),
+                material="texture",
+                collide=False,
+            ),
+        ),
+        attrs={"letter": letter, "colour": colour},
+        mass=0.03,
+        grasp_width=2 * half,
+        height=2 * half,
+        texture=letter_texture(letter, colour),
+    )
+
+
+def slot_entity(name: str, index: int, half: float = 0.028, colour: str = "white") -> Entity:
+    """A flat square pad on the table marking position ``index`` of the word."""
+    c = _rgb(COLOURS[colour])
+    t = 0.0015
+    edge = 0.003
+    parts = (
+        Part(BOX, (half, half, t), (0, 0, t), (*(0.55 * x for x in c[:3]), 1.0)),
+        Part(BOX, (half, edge, t), (0, half - edge, 2 * t), c, collide=False),
+        Part(BOX, (half, edge, t), (0, -half + edge, 2 * t), c, collide=False),
+        Part(BOX, (edge, half, t), (half - edge, 0, 2 * t), c, collide=False),
+        Part(BOX, (edge, half, t), (-half + edge, 0, 2 * t), c, collide=False),
+    )
+    return Entity(
+        name=name,
+        kind="slot",
+        parts=parts,
+        attrs={"index": index, "half": half},
+        movable=False,
+        height=2 * t,
     )

@@ -23,6 +23,7 @@ import numpy as np
 
 from hint.bench.ik import EndEffectorIK
 from hint.bench.scene import Scene
+from hint.bench.scoring import receptacle_at
 from hint.bench.tasks.base import Subtask, Variant
 
 FREE, PRE_LEFT, PRE_RIGHT, DEX_LEFT, DEX_RIGHT, TRANSPORT = 1, 2, 3, 4, 5, 6
@@ -166,6 +167,8 @@ class ScriptedExpert:
 
         def retry(extra: list[Move]) -> list[Move] | None:
             if holding() or self.retries.get(sub.index, 0) >= cfg.max_retries:
+                return None
+            if receptacle_at(self.scene, obj) == goal:  # slipped, but into the goal: done
                 return None
             self.retries[sub.index] = self.retries.get(sub.index, 0) + 1
             return pick() + extra

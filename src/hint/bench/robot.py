@@ -101,7 +101,9 @@ def _add_finger_pads(spec: mujoco.MjSpec) -> None:
             mesh.conaffinity = 0
             # gym_aloha's 30 N finger friction exceeds the 7 N the position servo
             # can push, so the squeeze on an object was left to the solver.
-            spec.joint(f"vx300s_{side}/{finger}_finger").frictionloss = 1.0
+            joint = spec.joint(f"vx300s_{side}/{finger}_finger")
+            joint.frictionloss = 1.0
+            joint.damping = [10.0, 0.0, 0.0]  # ~critical for the firmer servo below: no bouncing on contact
             body.add_geom(
                 name=f"vx300s_{side}/{finger}_pad",
                 type=mujoco.mjtGeom.mjGEOM_BOX,
@@ -111,6 +113,10 @@ def _add_finger_pads(spec: mujoco.MjSpec) -> None:
                 rgba=[0.9, 0.9, 0.9, 1.0],
                 condim=4,
                 friction=[1.5, 0.02, 0.002],
+                # stiff contact (timeconst 2 physics steps) so a squeezed object is not
+                # pressed 5+ mm into the pad
+                solref=[0.004, 1.0],
+                solimp=[0.95, 0.99, 0.001, 0.5, 2.0],
             )
     # A firmer squeeze (kp 200 -> 800, ~10 N on a 4 cm object) so that long items
     # do not pivot out of the two-point grasp while carried.

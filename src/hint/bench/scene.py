@@ -162,6 +162,10 @@ class Scene:
         b = self.model.body(self.entities[name].body).id
         return self.data.xpos[b].copy(), self.data.xmat[b].reshape(3, 3).copy()
 
+    def entity_center(self, name: str) -> np.ndarray:
+        """World position of an entity's centre of mass (robust to objects lying upside down)."""
+        return self.data.xipos[self.model.body(self.entities[name].body).id].copy()
+
     def ee_pose(self, side: str) -> tuple[np.ndarray, np.ndarray]:
         s = self.model.site(f"ee/{side}").id
         return self.data.site_xpos[s].copy(), self.data.site_xmat[s].reshape(3, 3).copy()

@@ -55,15 +55,18 @@ class Score:
         }
 
 
+CONTAINER_KINDS = ("receptacle", "slot")
+
+
 def receptacle_at(scene: Scene, name: str) -> str | None:
-    """The receptacle whose footprint holds entity ``name`` (low enough to be inside)."""
-    p = scene.entity_pose(name)[0]
+    """The receptacle or slot whose footprint holds entity ``name`` (low enough to be in it)."""
+    p = scene.entity_center(name)
     for ent in scene.entities.values():
-        if ent.kind != "receptacle":
+        if ent.kind not in CONTAINER_KINDS:
             continue
         g = scene.entity_pose(ent.name)[0]
         half = ent.attrs["half"]
-        if abs(p[0] - g[0]) < half and abs(p[1] - g[1]) < half and p[2] < g[2] + ent.height + 0.03:
+        if abs(p[0] - g[0]) < half and abs(p[1] - g[1]) < half and p[2] < g[2] + ent.height + 0.04:
             return ent.name
     return None
 
@@ -132,7 +135,7 @@ class EpisodeJudge:
         return events
 
     def score(self) -> Score:
-        return score_sorting(self.scene, self.variant, self.cycles)
+        return SCORERS[self.variant.task](self.scene, self.variant, self.cycles)
 
 
 def score_sorting(scene: Scene, variant: Variant, cycles: list[Cycle]) -> Score:
@@ -159,3 +162,43 @@ def score_sorting(scene: Scene, variant: Variant, cycles: list[Cycle]) -> Score:
         full_success=all(c == 1.0 for c in credits),
         cycles=[c.__dict__.copy() for c in cycles],
     )
+
+
+def face_up(scene: Scene, name: str, tol: float = 0.9) -> bool:
+    """The entity's top face (+z of its frame) points up."""
+    return bool(scene.entity_pose(name)[1][2, 2] > tol)
+
+
+def score_spelling(scene: Scene, variant: Variant, cycles: list[Cycle]) -> Score:
+    """Spelling: per slot, 1 for the right letter face-up in it, 0.5 for the right letter
+    face-down there or placed in another slot, else 0. Decisions per cycle: the block
+    grasped is the next letter still missing; it was released in that letter's slot."""
+    goal_of = {s.object: s.goal for s in variant.plan}
+    credits = []
+    for sub in variant.plan:
+        where = receptacle_at(scene, sub.object)
+        if where == sub.goal:
+            credits.append(1.0 if face_up(scene, sub.object) else 0.5)
+        elif where is not None and where.startswith("slot_"):
+            credits.append(0.5)
+        else:
+            credits.append(0.0)
+    decisions: list[int] = []
+    placed: set[str] = set()
+    for cyc in cycles[: len(variant.plan)]:
+        needed = next((s.object for s in variant.plan if s.object not in placed), None)
+        decisions.append(int(cyc.object == needed))
+        right = cyc.object in goal_of and cyc.place == goal_of[cyc.object]
+        decisions.append(int(right))
+        if right:
+            placed.add(cyc.object)
+    decisions += [0] * (2 * len(variant.plan) - len(decisions))
+    return Score(
+        decisions=decisions,
+        credits=credits,
+        full_success=all(c == 1.0 for c in credits),
+        cycles=[c.__dict__.copy() for c in cycles],
+    )
+
+
+SCORERS = {"sorting": score_sorting, "spelling": score_spelling}

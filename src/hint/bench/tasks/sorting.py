@@ -80,19 +80,25 @@ class SortingTask:
         make = basket_entity if kind == "basket" else plate_entity
         receptacles = {c: make(f"{c}_{kind}", c) for c in colours}
 
-        # layouts: receptacle slots (x, y) and item regions; everything stays within
-        # ~0.5 m of both arm bases so either arm can serve either receptacle
+        # layouts: receptacle slots (x, y) and item regions. Receptacles stay near the
+        # centre line: a ViperX reaches ~0.55 m with the gripper pointing down, and
+        # either arm must be able to serve either receptacle.
         if split == "id":
             slots = [(0.0, 0.43), (0.0, 0.65)]
             regions = [(-0.27, -0.13, 0.34, 0.72), (0.13, 0.27, 0.34, 0.72)]
         else:
             layout = int(rng.integers(0, 2))
-            if layout == 0:  # receptacles side by side in front, items behind them
-                slots = [(-0.075, 0.36), (0.075, 0.36)]
-                regions = [(-0.26, -0.06, 0.52, 0.72), (0.06, 0.26, 0.52, 0.72)]
-            else:  # receptacles on a diagonal, items around them
-                slots = [(-0.06, 0.4), (0.07, 0.64)]
-                regions = [(-0.27, -0.12, 0.5, 0.74), (0.14, 0.27, 0.33, 0.5)]
+            if layout == 0:  # receptacles on a diagonal, items in the corners
+                slots = [(-0.035, 0.41), (0.035, 0.63)]
+                regions = [
+                    (-0.28, -0.14, 0.33, 0.46),
+                    (0.14, 0.28, 0.6, 0.74),
+                    (-0.28, -0.14, 0.6, 0.74),
+                    (0.14, 0.28, 0.33, 0.46),
+                ]
+            else:  # receptacles further apart, items close to the centre line
+                slots = [(0.0, 0.38), (0.0, 0.66)]
+                regions = [(-0.2, -0.1, 0.42, 0.62), (0.1, 0.2, 0.42, 0.62)]
         order = rng.permutation(2)
         placements = [
             Placement(receptacles[c], (slots[i][0], slots[i][1], 0.0))
@@ -129,9 +135,15 @@ class SortingTask:
             for s in ("left", "right"):
                 if sides[s]:
                     sequence.append((s, sides[s].pop(0)))
+        # items sharing a receptacle are released at different spots so none lands on another
+        spots = [(-1, -1), (1, 1), (-1, 1), (1, -1), (0, 0)]
+        used = {name: 0 for name in target_of.values()}
+        spread = 0.026 if kind == "basket" else 0.032
         plan = []
         for i, (side, ent) in enumerate(sequence):
             goal = target_of[ent.attrs["group"]]
+            sx, sy = spots[used[goal] % len(spots)]
+            used[goal] += 1
             goal_colour = fruit_colour if ent.attrs["group"] == "fruit" else veg_colour
             prep = _instruction_preposition(kind)
             plan.append(
@@ -141,6 +153,7 @@ class SortingTask:
                     goal=goal,
                     arm=side,
                     instruction=f"put the {_display(ent.attrs['category'])} {prep} the {goal_colour} {kind}",
+                    goal_offset=(sx * spread, sy * spread, 0.0),
                 )
             )
         return Variant(
