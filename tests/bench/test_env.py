@@ -33,7 +33,7 @@ def test_reset_is_deterministic(env):
 
 def test_registered_ids_and_ee_action_space():
     e = gym.make("hint/Sorting-v0", split="ood", setting="mixed", action_space="ee", image_size=48)
-    assert gym.make("gym_hint/Sorting-v0", image_size=48).unwrapped.task.name == "sorting"
+    assert gym.make("gym_hint/Sorting-v0", image_size=48).unwrapped.task_spec.name == "sorting"
     e.reset(seed=0)
     u = e.unwrapped
     target = np.array([-0.2, 0.5, 0.15, 0.0, 1.0, 0.25, 0.5, 0.22, 0.0, 1.0], np.float32)

@@ -68,7 +68,7 @@ def record_episode(env: HintBenchEnv, seed: int):
     env.reset(seed=seed)
     scene, variant = env.scene, env.variant
     expert = ScriptedExpert(scene, variant, dt=env.dt)
-    vocab = env.task.entity_vocabulary()
+    vocab = env.task_spec.entity_vocabulary()
     names = variant.entity_names()
     obs = env._observation()
     frames = []
@@ -161,7 +161,7 @@ def collect(out: str | Path, cfg: CollectConfig, progress: bool = True) -> dict:
                 ds = LeRobotDataset.create(
                     repo_id, fps=round(1 / env.dt), features=features, root=root, use_videos=True
                 )
-                vocab = env.task.entity_vocabulary()
+                vocab = env.task_spec.entity_vocabulary()
                 (root / "meta" / ENTITIES_FILE).write_text(
                     json.dumps({str(i): n for i, n in enumerate(vocab)}, indent=1)
                 )

@@ -65,16 +65,19 @@ class HintBenchEnv(gym.Env):
             raise ValueError(f"control_hz must divide the 500 Hz physics rate, got {control_hz}")
         if render_mode not in (None, "rgb_array"):
             raise ValueError(f"render_mode must be None or 'rgb_array', got {render_mode!r}")
-        self.task = TASKS[task]()
+        self.task_spec = TASKS[task]()
         self.split = split
-        self.setting = setting or self.task.settings[0]
-        self.task.sample(0, split, self.setting)  # validates split/setting with a clear message
+        self.setting = setting or self.task_spec.settings[0]
+        self.task_spec.sample(
+            0, split, self.setting
+        )  # validates split/setting with a clear message
         self.action_kind = action_space
         self.robot = ROBOTS[robot]
         self.cameras = CameraConfig(image_size=size)
         self.substeps = substeps
         self.dt = 1.0 / control_hz
         self.max_steps = max_steps or int(120 * control_hz)
+        self._max_episode_steps = self.max_steps  # what lerobot-eval's rollout reads
         self.render_mode = render_mode
         # also render segmentation each step (entity index maps in last_segmentation)
         self.ground_truth = ground_truth
@@ -120,7 +123,7 @@ class HintBenchEnv(gym.Env):
     def reset(self, *, seed: int | None = None, options: dict | None = None):
         super().reset(seed=seed)
         episode_seed = int(self.np_random.integers(0, 2**31 - 1)) if seed is None else int(seed)
-        self.variant = self.task.sample(episode_seed, self.split, self.setting)
+        self.variant = self.task_spec.sample(episode_seed, self.split, self.setting)
         if self.scene is not None:
             self.scene.close()
         self.scene = Scene(self.robot, self.variant.placements, self.cameras)
@@ -153,7 +156,16 @@ class HintBenchEnv(gym.Env):
         info = {"is_success": bool(score.full_success), "hint_events": events}
         if terminated or truncated:
             info["hint_score"] = score.as_dict()
-        return self._observation(), 0.0 + float(score.subtask_success), terminated, truncated, info
+        # reward: fraction of subtask credit earned so far (Sub.SR of this episode)
+        return self._observation(), float(score.subtask_success), terminated, truncated, info
+
+    # LeRobot's rollout reads the language instruction from these (lerobot-eval)
+    def task_description(self) -> str:
+        return self.variant.instruction if self.variant is not None else ""
+
+    @property
+    def task(self) -> str:
+        return self.task_description()
 
     def render(self):
         if self._last_rgb is None:

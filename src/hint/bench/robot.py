@@ -103,7 +103,11 @@ def _add_finger_pads(spec: mujoco.MjSpec) -> None:
             # can push, so the squeeze on an object was left to the solver.
             joint = spec.joint(f"vx300s_{side}/{finger}_finger")
             joint.frictionloss = 1.0
-            joint.damping = [10.0, 0.0, 0.0]  # ~critical for the firmer servo below: no bouncing on contact
+            joint.damping = [
+                10.0,
+                0.0,
+                0.0,
+            ]  # ~critical for the firmer servo below: no bouncing on contact
             body.add_geom(
                 name=f"vx300s_{side}/{finger}_pad",
                 type=mujoco.mjtGeom.mjGEOM_BOX,
