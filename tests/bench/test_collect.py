@@ -1,0 +1,60 @@
+import json
+
+import numpy as np
+import pytest
+
+from hint.bench.collect import EPISODES_FILE, CollectConfig, collect
+from hint.data.schema import ENTITIES_FILE, box_key, mask_key, unpack_mask, video_backend
+
+
+@pytest.fixture(scope="module")
+def collected(tmp_path_factory):
+    root = tmp_path_factory.mktemp("bench") / "spell"
+    cfg = CollectConfig(task="spelling", split="id", episodes=1, seed=0, image_size=64)
+    summary = collect(root, cfg, progress=False)
+    return root, cfg, summary
+
+
+def test_dataset_round_trip_through_lerobot(collected):
+    from lerobot.datasets.lerobot_dataset import LeRobotDataset
+
+    root, _, summary = collected
+    assert summary["episodes"] == 1
+    ds = LeRobotDataset("local/spell", root=root, video_backend=video_backend())
+    assert ds.num_episodes == 1 and ds.num_frames > 100
+    for key in ("observation.images.global", "observation.state", "observation.effort", "action"):
+        assert key in ds.features
+    hf = ds.hf_dataset.with_format("numpy")
+    labels = np.asarray(hf["hint.pattern"]).reshape(-1)
+    assert labels[0] == 1 and set(labels) <= {1, 2, 3, 6} and 6 in labels
+    subtasks = np.asarray(hf["hint.subtask"]).reshape(-1)
+    assert np.all(np.diff(subtasks) >= 0) and subtasks.max() == 3  # 3 letters, then "done"
+    entities = json.loads((root / "meta" / ENTITIES_FILE).read_text())
+    targets = {entities[str(t)] for t in np.asarray(hf["hint.target"]).reshape(-1) if t >= 0}
+    word = json.loads((root / "meta" / EPISODES_FILE).read_text().splitlines()[0])["variant"][
+        "plan"
+    ]
+    assert {s["object"] for s in word} | {s["goal"] for s in word} == targets
+
+    # a frame where the target is visible overhead: the box is the mask's tight box
+    boxes = np.asarray(hf[box_key("global")])
+    row = int(np.flatnonzero(np.isfinite(boxes[:, 0]))[10])
+    frame = ds[row]
+    mask = unpack_mask(frame[mask_key("global")], 64, 64)
+    ys, xs = np.nonzero(mask)
+    np.testing.assert_allclose(boxes[row], [xs.min(), ys.min(), xs.max() + 1, ys.max() + 1])
+    assert frame["observation.images.global"].shape == (3, 64, 64)
+    assert frame["task"].startswith(("Spell", "Use", "Put", "Arrange", "Write"))
+
+
+def test_rerun_resumes_without_rewriting(collected):
+    root, cfg, _ = collected
+    again = collect(root, cfg, progress=False)
+    assert again["episodes"] == 1 and again["failed_this_run"] == 0
+    assert len((root / "meta" / EPISODES_FILE).read_text().splitlines()) == 1
+
+
+def test_refuses_a_foreign_folder(tmp_path):
+    (tmp_path / "notes.txt").write_text("mine")
+    with pytest.raises(FileExistsError, match="not a HINT-Bench dataset"):
+        collect(tmp_path, CollectConfig(episodes=1), progress=False)
