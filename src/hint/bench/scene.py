@@ -19,6 +19,7 @@ from hint.types import View
 
 VIEWS: tuple[View, ...] = (View.GLOBAL, View.LEFT_WRIST, View.RIGHT_WRIST)
 PHYSICS_DT = 0.002  # 500 Hz
+_GEOM_TYPE = int(mujoco.mjtObj.mjOBJ_GEOM)
 
 
 @dataclass(frozen=True)
@@ -195,17 +196,21 @@ class Scene:
         """RGB uint8 HxWx3 per view and, optionally, entity-index maps (int32 HxW, -1 = none)."""
         r = self.renderer
         rgb, seg = {}, {}
+        # All RGB views first, then all segmentation views: switching the renderer
+        # between modes once per observation instead of once per view.
         for v in views:
-            cam = self.view_cameras[View(v)]
-            r.disable_segmentation_rendering()
-            r.update_scene(self.data, camera=cam)
+            r.update_scene(self.data, camera=self.view_cameras[View(v)])
             rgb[View(v)] = r.render().copy()
-            if segmentation:
-                r.enable_segmentation_rendering()
-                r.update_scene(self.data, camera=cam)
-                ids = r.render()
-                geom = np.where(ids[..., 1] == mujoco.mjtObj.mjOBJ_GEOM, ids[..., 0], -1)
-                seg[View(v)] = self._geom_entity[geom]  # -1 indexes the background slot
+        if segmentation:
+            r.enable_segmentation_rendering()
+            try:
+                for v in views:
+                    r.update_scene(self.data, camera=self.view_cameras[View(v)])
+                    ids = r.render()
+                    # compare with a plain int: a pybind enum makes numpy loop over objects
+                    geom = np.where(ids[..., 1] == _GEOM_TYPE, ids[..., 0], -1)
+                    seg[View(v)] = self._geom_entity[geom]  # -1 indexes the background slot
+            finally:
                 r.disable_segmentation_rendering()
         return rgb, seg
 
