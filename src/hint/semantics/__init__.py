@@ -1,0 +1,1 @@
+"""What & where: task manager, VLM clients, grounders, trackers and output parsing."""
