@@ -6,7 +6,8 @@ validation and trivial geometry, so that any stage can be tested on its own:
 - ``Family`` / ``Pattern``: the manipulation-pattern vocabulary (which & when).
 - ``View``: camera names, in the order policies and the router see them.
 - ``Role`` / ``Commitment``: the Task Manager's semantic commitment (what).
-- ``Box`` / ``TargetState``: where the committed target is in one view.
+- ``Box`` / ``TargetState`` / ``TargetSource``: where the committed target is in
+  one view, and how that was obtained.
 - ``Transition``: an accepted pattern change emitted by the gate.
 - ``Observation``: one synchronized robot observation.
 """
@@ -141,6 +142,15 @@ class Commitment:
     subtask_index: int  # r_k, index into the plan
 
 
+class TargetSource(StrEnum):
+    """How a target state was produced this frame."""
+
+    GROUNDED = "grounded"  # the grounder boxed it (transition or retry)
+    TRACKED = "tracked"  # the tracker propagated it
+    REGROUNDED = "regrounded"  # tracking confidence fell low; grounded again, same phrase
+    HELD = "held"  # this frame failed (no detection, VLM error): last state kept
+
+
 @dataclass(frozen=True, eq=False)
 class TargetState:
     """Where the committed target is in one view at one frame.
@@ -153,6 +163,7 @@ class TargetState:
     box: Box | None
     confidence: float
     mask: np.ndarray | None = None
+    source: TargetSource = TargetSource.GROUNDED
 
     def __post_init__(self) -> None:
         if not 0.0 <= self.confidence <= 1.0:

@@ -1,0 +1,76 @@
+import numpy as np
+
+from hint.semantics.grounder import OracleGrounder
+from hint.semantics.manager import StaticPlanner
+from hint.semantics.perception import Perception
+from hint.semantics.plan import sorting_plan
+from hint.semantics.tracker import OracleTracker
+from hint.types import TargetSource, View
+
+G, L = View.GLOBAL, View.LEFT_WRIST
+IMG = {v: np.zeros((32, 48, 3), np.uint8) for v in View}
+
+
+class Scene:
+    def __init__(self):
+        self.visible = {"apple", "blue basket", "carrot", "red basket"}
+        self.boxes = {
+            "apple": (2, 2),
+            "blue basket": (10, 20),
+            "carrot": (20, 4),
+            "red basket": (5, 30),
+        }
+
+    def target_mask(self, view, entity):
+        m = np.zeros((32, 48), bool)
+        if entity in self.visible:
+            y, x = self.boxes[entity]
+            m[y : y + 6, x : x + 6] = True
+        return m
+
+
+def _perception(scene):
+    plan = sorting_plan(
+        "fruits go to the blue basket and vegetables to the red one",
+        [{"label": "apple", "category": "fruit"}, {"label": "carrot", "category": "vegetable"}],
+        {"fruit": "blue basket", "vegetable": "red basket"},
+    )
+    return Perception(StaticPlanner(plan), OracleGrounder(scene), OracleTracker(scene))
+
+
+def test_episode_walks_the_plan_with_routed_views():
+    scene = Scene()
+    p = _perception(scene)
+    plan = p.on_reset("sort", IMG)
+    assert len(plan) == 2 and p.privileged
+    s = p.on_transition(1, IMG)  # free_move -> global, object
+    assert set(s) == {G} and s[G].source is TargetSource.GROUNDED
+    assert p.commitment.target == "apple" and s[G].box.as_xyxy() == (2, 2, 8, 8)
+    assert p.on_frame(IMG)[G].source is TargetSource.TRACKED
+    s = p.on_transition(2, IMG)  # pre_contact -> left wrist
+    assert set(s) == {L} and p.commitment.target == "apple"
+    s = p.on_transition(6, IMG)  # transport -> global, goal
+    assert p.commitment.target == "blue basket" and s[G].box.as_xyxy() == (20, 10, 26, 16)
+    s = p.on_transition(1, IMG)  # cycle closed: next subtask
+    assert p.commitment.target == "carrot" and p.commitment.subtask_index == 1
+    p.on_transition(6, IMG)
+    assert p.on_transition(1, IMG) == {} and p.commitment is None
+    assert p.on_frame(IMG) == {}
+    report = p.report()
+    assert report["privileged"] is True and report["completed"] == [0, 1]
+
+
+def test_lost_target_is_held_counted_and_retried():
+    scene = Scene()
+    p = _perception(scene)
+    p.on_reset("sort", IMG)
+    p.on_transition(1, IMG)
+    scene.visible.discard("apple")
+    held = p.on_frame(IMG)[G]
+    assert held.source is TargetSource.HELD and held.box is not None  # last good box kept
+    assert p.commitment.target == "apple"  # the commitment is unchanged
+    assert p.failures["no_detection"] == 1
+    scene.visible.add("apple")
+    assert p.on_frame(IMG)[G].source is TargetSource.GROUNDED
+    p.on_reset("sort", IMG)
+    assert p.failures == {} and p.states == {}
