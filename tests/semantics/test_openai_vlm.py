@@ -12,9 +12,10 @@ import pytest
 from PIL import Image
 
 from hint.semantics.grounder import GroundingError, QwenGrounder, QwenGrounderConfig
-from hint.semantics.plan import TaskFamily
+from hint.semantics.plan import SORTING_INVENTORY_SCHEMA, PlanError, TaskFamily
+from hint.semantics.planner import VLMPlanner, VLMPlannerConfig
 from hint.semantics.vlm import OpenAIVLM, VLMError, VLMTimeout, VLMUnavailable
-from hint.types import Commitment, Role, View
+from hint.types import Commitment, Role, TargetSource, View
 
 
 class Server:
@@ -145,3 +146,53 @@ def test_qwen_grounder_through_the_server(server):
     assert g.ground(IMAGE, View.GLOBAL, c) is None
     with pytest.raises(GroundingError, match="unreadable"):
         g.ground(IMAGE, View.GLOBAL, c)
+
+
+def test_vlm_planner_builds_plans_from_schema_answers(server):
+    server.script = [
+        (200, '{"fruit": "blue basket", "vegetable": "red basket"}', 0),
+        (200, '```json\n{"objects": [{"label": "kiwi", "category": "fruit"},'
+              ' {"label": "leek", "category": "vegetable"}]}\n```', 0),
+        (200, "dog", 0),
+        (200, '{"label": "x"}', 0),
+    ]  # fmt: skip
+    vlm = OpenAIVLM(base_url=server.url, backoff_s=0.0)
+    images = {View.GLOBAL: IMAGE}
+    plan = VLMPlanner(vlm, VLMPlannerConfig(TaskFamily.SORTING)).plan("sort them", images)
+    assert [(s.obj, s.goal) for s in plan.subtasks] == [
+        ("kiwi", "blue basket"),
+        ("leek", "red basket"),
+    ]
+    rules_req, inventory_req = server.requests[0][2], server.requests[1][2]
+    assert len(rules_req["messages"][0]["content"]) == 1  # text only
+    assert inventory_req["messages"][0]["content"][0]["type"] == "image_url"
+    assert inventory_req["response_format"]["json_schema"]["schema"] == SORTING_INVENTORY_SCHEMA
+    spelled = VLMPlanner(vlm, VLMPlannerConfig(TaskFamily.SPELLING)).plan("spell it", images)
+    assert spelled.facts["word"] == "dog"
+    with pytest.raises(PlanError, match=r"VLM planner \(peg\) failed"):
+        VLMPlanner(vlm, VLMPlannerConfig(TaskFamily.PEG)).plan("pegs", images)
+
+
+def test_perception_holds_when_the_vlm_grounder_times_out(server):
+    from hint.semantics.manager import StaticPlanner
+    from hint.semantics.perception import Perception
+    from hint.semantics.plan import pick_place_plan
+    from hint.semantics.tracker import OracleTracker
+
+    class Scene:
+        def target_mask(self, view, entity):
+            m = np.zeros(IMAGE.shape[:2], bool)
+            m[5:10, 10:20] = True
+            return m
+
+    server.script = [(200, "late", 1.0), (200, '[{"bbox_2d": [250, 250, 500, 500]}]', 0)]
+    vlm = OpenAIVLM(base_url=server.url, timeout_s=0.2, max_retries=0)
+    plan = pick_place_plan("cup to tray", {"steps": [{"object": "cup", "goal": "tray"}]})
+    p = Perception(StaticPlanner(plan), QwenGrounder(vlm), OracleTracker(Scene()))
+    p.on_reset("cup to tray", {View.GLOBAL: IMAGE})
+    images = {v: IMAGE for v in View}
+    assert p.on_transition(1, images)[View.GLOBAL].source is TargetSource.HELD
+    assert p.failures["grounder_error"] == 1 and p.commitment.target == "cup"
+    state = p.on_frame(images)[View.GLOBAL]  # retried on the next frame
+    assert state.source is TargetSource.GROUNDED and state.box.as_xyxy() == (10, 5, 20, 10)
+    assert p.privileged  # the oracle tracker reads ground truth

@@ -15,7 +15,7 @@ from typing import Protocol
 import numpy as np
 
 from hint.patterns.vocabulary import BIMANUAL, Vocabulary
-from hint.semantics.plan import ExecutionContext, Plan
+from hint.semantics.plan import ExecutionContext, Plan, SceneFacts
 from hint.types import Commitment, Role, View
 
 
@@ -26,7 +26,7 @@ class Planner(Protocol):
         self,
         instruction: str,
         images: Mapping[View, np.ndarray],
-        inventory: Sequence[str] | None = None,
+        scene: SceneFacts | Sequence[str] | None = None,
     ) -> Plan: ...
 
 
@@ -53,9 +53,9 @@ class TaskManager:
         self,
         instruction: str,
         images: Mapping[View, np.ndarray],
-        inventory: Sequence[str] | None = None,
+        scene: SceneFacts | Sequence[str] | None = None,
     ) -> Plan:
-        plan = self.planner.plan(instruction, images, inventory)
+        plan = self.planner.plan(instruction, images, scene)
         self._context = ExecutionContext(plan)
         self._role = None
         return plan
@@ -102,6 +102,6 @@ class StaticPlanner:
         self,
         instruction: str,
         images: Mapping[View, np.ndarray],
-        inventory: Sequence[str] | None = None,
+        scene: SceneFacts | Sequence[str] | None = None,
     ) -> Plan:
         return self._plan

@@ -22,7 +22,7 @@ import numpy as np
 from hint.patterns.vocabulary import BIMANUAL, Vocabulary
 from hint.semantics.grounder import Grounder
 from hint.semantics.manager import Planner, TaskManager
-from hint.semantics.plan import Plan
+from hint.semantics.plan import Plan, SceneFacts
 from hint.semantics.tracker import TargetTracking, Tracker, TrackingConfig
 from hint.types import Commitment, TargetState, View
 
@@ -58,12 +58,12 @@ class Perception:
         self,
         instruction: str,
         images: Mapping[View, np.ndarray],
-        inventory: Sequence[str] | None = None,
+        scene: SceneFacts | Sequence[str] | None = None,
     ) -> Plan:
         self.machine.reset()
         self.commitment = None
         self.states = {}
-        return self.manager.reset(instruction, images, inventory)
+        return self.manager.reset(instruction, images, scene)
 
     def on_transition(
         self, pattern_label: int, images: Mapping[View, np.ndarray]

@@ -93,6 +93,42 @@ class ExecutionContext:
         return replace(self, completed=(*self.completed, self.active), active=self.active + 1)
 
 
+@dataclass(frozen=True)
+class BlockFacts:
+    """A peg-task block as the scene reports it (global-view pixels, y down)."""
+
+    position: tuple[float, float]
+    holes: tuple[str, ...] = ()  # hole shapes, top to bottom
+
+
+@dataclass(frozen=True)
+class SceneFacts:
+    """What a planner may know about the scene besides the images.
+
+    ``items``: names of the movable entities (sorting inventory, e.g. from a
+    detector or the simulator); ``blocks``: colour -> facts (peg task);
+    ``pegs``: peg shape -> colour.
+    """
+
+    items: tuple[str, ...] = ()
+    blocks: Mapping[str, BlockFacts] = field(default_factory=dict)
+    pegs: Mapping[str, str] = field(default_factory=dict)
+
+    @classmethod
+    def coerce(cls, scene: SceneFacts | Sequence[str] | None) -> SceneFacts:
+        if scene is None:
+            return cls()
+        if isinstance(scene, SceneFacts):
+            return scene
+        if isinstance(scene, str):
+            raise TypeError("scene must be SceneFacts or a sequence of item names, not a str")
+        return cls(items=tuple(scene))
+
+
+class PlanError(ValueError):
+    """The instruction (or the planner's output) does not give a valid plan."""
+
+
 # ---------------------------------------------------------------- schemas (supplement)
 
 CATEGORIES = ("fruit", "vegetable")
