@@ -236,3 +236,136 @@ class TargetTracking:
         if last is None:
             return TargetState(view, None, 0.0, None, TargetSource.HELD)
         return TargetState(view, last.box, last.confidence, last.mask, TargetSource.HELD)
+
+
+# ---------------------------------------------------------------- SAM2 (transformers streaming)
+
+SAM2_HUB_ID = "facebook/sam2.1-hiera-small"  # the paper's Hiera-S
+
+
+@dataclass(frozen=True)
+class Sam2TrackerConfig:
+    window: int = 24  # frames of memory kept per camera (besides the conditioning frame)
+    device: str = "cpu"
+    mask_threshold: float = 0.0  # on mask logits
+
+
+class Sam2Tracker:
+    """SAM2.1 video propagation, one streaming session per camera.
+
+    ``start`` opens a fresh session from a box (a new box always re-initialises);
+    ``update`` streams one frame. Confidence is sigmoid(object_score_logits). The
+    session keeps every frame and output by default, so each step prunes what
+    fell out of the ``window``: old frames are set to None (not deleted, the
+    session's frame counter is the dict's length) and old non-conditioning
+    outputs are dropped, keeping memory flat over arbitrarily long episodes.
+    """
+
+    privileged = False
+
+    def __init__(self, model, processor, config: Sam2TrackerConfig | None = None) -> None:
+        self.config = config or Sam2TrackerConfig()
+        if self.config.window < model.config.num_maskmem:
+            raise ValueError(
+                f"window {self.config.window} is shorter than the model's "
+                f"{model.config.num_maskmem}-frame memory"
+            )
+        self.model = model.eval().to(self.config.device)
+        self.processor = processor
+        self._sessions: dict[View, object] = {}
+        self._pruned: dict[View, int] = {}  # frames below this index are already pruned
+        self.last_logit: dict[View, float] = {}
+
+    @classmethod
+    def from_pretrained(
+        cls, path_or_id: str = SAM2_HUB_ID, config: Sam2TrackerConfig | None = None
+    ) -> Sam2Tracker:
+        from transformers import Sam2VideoModel, Sam2VideoProcessor
+
+        try:
+            processor = Sam2VideoProcessor.from_pretrained(path_or_id)
+            model = Sam2VideoModel.from_pretrained(path_or_id)
+        except (OSError, ValueError) as e:
+            raise TrackerError(
+                f"Sam2Tracker: cannot load weights from {path_or_id!r} ({type(e).__name__}: {e}). "
+                f"Download {SAM2_HUB_ID} (e.g. `hf download {SAM2_HUB_ID} --local-dir DIR`) and "
+                "pass that directory (no network here)."
+            ) from e
+        return cls(model, processor, config)
+
+    def _pixels(self, image: np.ndarray):
+        return self.processor(images=image, return_tensors="pt")["pixel_values"][0].to(
+            self.config.device
+        )
+
+    def _result(self, view: View, out, height: int, width: int) -> Track:
+        import torch
+
+        logit = float(out.object_score_logits.reshape(-1)[0])
+        self.last_logit[view] = logit
+        masks = self.processor.post_process_masks(
+            [out.pred_masks.cpu()],
+            original_sizes=[[height, width]],
+            mask_threshold=self.config.mask_threshold,
+            binarize=True,
+        )[0]
+        mask = masks.reshape(-1, height, width)[0].numpy().astype(bool)
+        confidence = float(torch.sigmoid(torch.tensor(logit)))
+        return Track(mask, mask_to_box(mask), confidence)
+
+    def start(self, view: View, image: np.ndarray, box: Box, target: str) -> Track:
+        import torch
+
+        self.forget(view)
+        h, w = image.shape[:2]
+        dev = self.config.device
+        session = self.processor.init_video_session(
+            inference_device=dev,
+            inference_state_device=dev,
+            video_storage_device=dev,
+            max_vision_features_cache_size=1,
+        )
+        self.processor.add_inputs_to_inference_session(
+            session,
+            frame_idx=0,
+            obj_ids=1,
+            input_boxes=[[[box.x1, box.y1, box.x2, box.y2]]],
+            original_size=(h, w),
+        )
+        with torch.inference_mode():
+            out = self.model(inference_session=session, frame=self._pixels(image))
+        self._sessions[view] = session
+        self._pruned[view] = 0  # frame 0's pixels go too; its conditioning output stays
+        return self._result(view, out, h, w)
+
+    def update(self, view: View, image: np.ndarray) -> Track:
+        import torch
+
+        session = self._sessions.get(view)
+        if session is None:
+            raise TrackerError(f"no SAM2 session for {view}; start() it from a box first")
+        h, w = image.shape[:2]
+        try:
+            with torch.inference_mode():
+                out = self.model(inference_session=session, frame=self._pixels(image))
+        except RuntimeError as e:
+            raise TrackerError(f"SAM2 failed on {view}: {e}") from e
+        self._prune(view, session, out.frame_idx)
+        return self._result(view, out, h, w)
+
+    def _prune(self, view: View, session, frame_idx: int) -> None:
+        keep_from = frame_idx - self.config.window + 1
+        for i in range(self._pruned[view], max(keep_from, self._pruned[view])):
+            session.processed_frames[i] = None  # keep the key: len() is the frame counter
+            for obj_idx in session.output_dict_per_obj:
+                session.output_dict_per_obj[obj_idx]["non_cond_frame_outputs"].pop(i, None)
+                session.frames_tracked_per_obj[obj_idx].pop(i, None)
+        self._pruned[view] = max(keep_from, self._pruned[view])
+
+    def session(self, view: View):
+        return self._sessions.get(view)
+
+    def forget(self, view: View) -> None:
+        self._sessions.pop(view, None)
+        self._pruned.pop(view, None)
+        self.last_logit.pop(view, None)
