@@ -72,3 +72,63 @@ def tiny_sam2(size: int = SAM_SIZE):
         Sam2VideoVideoProcessor(size={"height": size, "width": size}),
     )
     return model, processor
+
+
+DINO_WORDS = ["apple", "blue", "basket", "red", "carrot", "letter", "block", "a", "the"]
+
+
+def tiny_grounding_dino(tmp_path, size: int = 128):
+    """GroundingDinoForObjectDetection (tiny Swin + tiny BERT) and its processor with a
+    WordPiece vocab written to ``tmp_path``."""
+    from transformers import (
+        BertConfig,
+        BertTokenizer,
+        GroundingDinoConfig,
+        GroundingDinoForObjectDetection,
+        GroundingDinoImageProcessor,
+        GroundingDinoProcessor,
+        SwinConfig,
+    )
+
+    vocab = ["[PAD]", "[UNK]", "[CLS]", "[SEP]", "[MASK]", ".", ",", *DINO_WORDS]
+    vocab_file = tmp_path / "vocab.txt"
+    vocab_file.write_text("\n".join(vocab) + "\n")
+    tokenizer = BertTokenizer(str(vocab_file))
+    backbone = SwinConfig(
+        image_size=size,
+        patch_size=4,
+        embed_dim=16,
+        depths=[1, 1, 1, 1],
+        num_heads=[1, 1, 2, 2],
+        window_size=4,
+        out_features=["stage2", "stage3", "stage4"],
+    )
+    text = BertConfig(
+        vocab_size=len(vocab),
+        hidden_size=32,
+        num_hidden_layers=1,
+        num_attention_heads=2,
+        intermediate_size=37,
+        max_position_embeddings=64,
+    )
+    config = GroundingDinoConfig(
+        backbone_config=backbone,
+        text_config=text,
+        d_model=32,
+        num_queries=10,
+        encoder_layers=1,
+        decoder_layers=2,  # 1 breaks the bbox_embed weight tying regex in transformers 5.5
+        encoder_ffn_dim=32,
+        decoder_ffn_dim=32,
+        encoder_attention_heads=2,
+        decoder_attention_heads=2,
+        num_feature_levels=4,
+        encoder_n_points=2,
+        decoder_n_points=2,
+        max_text_len=32,
+    )
+    model = GroundingDinoForObjectDetection(config).eval()
+    image_processor = GroundingDinoImageProcessor(
+        size={"shortest_edge": size, "longest_edge": size}
+    )
+    return model, GroundingDinoProcessor(image_processor=image_processor, tokenizer=tokenizer)
