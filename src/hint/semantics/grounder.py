@@ -139,8 +139,12 @@ class QwenGrounder:
         self.vlm = vlm
         self.config = config or QwenGrounderConfig()
 
+    @staticmethod
+    def prompt(target: str) -> str:
+        return QWEN_PROMPT.format(target=target)
+
     def ground(self, image: np.ndarray, view: View, commitment: Commitment) -> Grounding | None:
-        prompt = QWEN_PROMPT.format(target=commitment.target)
+        prompt = self.prompt(commitment.target)
         try:
             text = self.vlm.generate(prompt, [image], self.config.max_new_tokens)
         except VLMError as e:

@@ -173,3 +173,79 @@ class _Retryable(Exception):
     def __init__(self, error: VLMError) -> None:
         super().__init__(str(error))
         self.error = error
+
+
+# ---------------------------------------------------------------- in-process (transformers)
+
+QWEN3_VL_HUB_ID = "Qwen/Qwen3-VL-8B-Instruct"  # the paper's Task Manager / grounder
+
+
+@dataclass(frozen=True)
+class TransformersVLMConfig:
+    device: str = "cpu"
+    dtype: str = "auto"  # torch dtype name for from_pretrained ("bfloat16" on GPUs)
+
+
+class TransformersVLM:
+    """Qwen3-VL through transformers: chat template, images, greedy generation.
+
+    ``json_schema`` cannot constrain in-process decoding here; the schema is
+    appended to the prompt as an instruction and callers validate the reply
+    (``hint.semantics.parse.parse_json``).
+    """
+
+    def __init__(self, model: Any, processor: Any, config: TransformersVLMConfig | None = None):
+        self.config = config or TransformersVLMConfig()
+        self.model = model.eval().to(self.config.device)
+        self.processor = processor
+
+    @classmethod
+    def from_pretrained(
+        cls, path_or_id: str = QWEN3_VL_HUB_ID, config: TransformersVLMConfig | None = None
+    ) -> TransformersVLM:
+        from transformers import AutoProcessor, Qwen3VLForConditionalGeneration
+
+        config = config or TransformersVLMConfig()
+        try:
+            processor = AutoProcessor.from_pretrained(path_or_id)
+            model = Qwen3VLForConditionalGeneration.from_pretrained(path_or_id, dtype=config.dtype)
+        except (OSError, ValueError) as e:
+            raise VLMUnavailable(
+                f"TransformersVLM: cannot load Qwen3-VL from {path_or_id!r} "
+                f"({type(e).__name__}: {e}). Download {QWEN3_VL_HUB_ID} (e.g. `hf download "
+                f"{QWEN3_VL_HUB_ID} --local-dir DIR`) and pass DIR, or serve it with vLLM/SGLang "
+                "and use OpenAIVLM (no network here)."
+            ) from e
+        return cls(model, processor, config)
+
+    def messages(self, prompt: str, n_images: int, json_schema) -> list[dict[str, Any]]:
+        if json_schema is not None:
+            prompt += "\nAnswer with JSON matching this schema: " + json.dumps(json_schema)
+        content: list[dict[str, Any]] = [{"type": "image"} for _ in range(n_images)]
+        content.append({"type": "text", "text": prompt})
+        return [{"role": "user", "content": content}]
+
+    def generate(
+        self,
+        prompt: str,
+        images: Sequence[np.ndarray] = (),
+        max_new_tokens: int = 128,
+        json_schema: Mapping[str, Any] | None = None,
+    ) -> str:
+        import torch
+
+        images = [_check_image(im) for im in images]
+        text = self.processor.apply_chat_template(
+            self.messages(prompt, len(images), json_schema),
+            tokenize=False,
+            add_generation_prompt=True,
+        )
+        inputs = self.processor(text=[text], images=images or None, return_tensors="pt")
+        inputs = inputs.to(self.config.device)
+        try:
+            with torch.inference_mode():
+                out = self.model.generate(**inputs, max_new_tokens=max_new_tokens, do_sample=False)
+        except RuntimeError as e:
+            raise VLMError(f"Qwen3-VL generation failed: {e}") from e
+        new = out[:, inputs["input_ids"].shape[1] :]
+        return self.processor.batch_decode(new, skip_special_tokens=True)[0]
