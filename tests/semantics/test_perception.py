@@ -1,8 +1,8 @@
 import numpy as np
 
+from hint.semantics import Perception
 from hint.semantics.grounder import OracleGrounder
 from hint.semantics.manager import StaticPlanner
-from hint.semantics.perception import Perception
 from hint.semantics.plan import sorting_plan
 from hint.semantics.tracker import OracleTracker
 from hint.types import TargetSource, View

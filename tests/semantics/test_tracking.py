@@ -218,3 +218,21 @@ def test_reusing_grounder_caches_static_views_until_forgotten():
     calls = len(inner.calls)
     assert m.on_frame(IMG)[G].source is TargetSource.REGROUNDED
     assert len(inner.calls) == calls + 1
+
+
+def test_recorded_segmentation_serves_the_active_target_only():
+    from hint.data.schema import TARGET_KEY, mask_key, pack_mask
+    from hint.semantics.oracle import RecordedSegmentation
+
+    mask = np.zeros((40, 60), bool)
+    mask[3:9, 4:14] = True
+    source = RecordedSegmentation({0: "apple", 1: "blue basket"}, {G: (40, 60)})
+    source.set_frame({TARGET_KEY: np.array([0]), mask_key(G): pack_mask(mask)})
+    assert source.active_entity == "apple"
+    assert np.array_equal(source.target_mask(G, "apple"), mask)
+    assert source.target_mask(G, "blue basket") is None  # not the recorded target
+    assert source.target_mask(L, "apple") is None  # view not recorded
+    found = OracleGrounder(source).ground(IMG[G], G, commit("apple"))
+    assert found.box.as_xyxy() == (4, 3, 14, 9)
+    source.set_frame({TARGET_KEY: np.array([-1]), mask_key(G): pack_mask(mask)})
+    assert source.active_entity is None and source.target_mask(G, "apple") is None
