@@ -143,6 +143,19 @@ def test_tracker_error_falls_back_to_regrounding():
     assert m.failures["tracker_error"] == 1
 
 
+def test_tracker_start_error_keeps_the_box_and_grounds_again():
+    class FailingStart(ScriptedTracker):
+        def start(self, view, image, box, target):
+            raise TrackerError("no memory")
+
+    grounder = ScriptedGrounder()
+    m = TargetTracking(grounder, FailingStart())
+    s = m.on_transition(commit("apple"), (L,), IMG)[L]
+    assert s.source is TargetSource.GROUNDED and s.box == BOX
+    assert m.on_frame(IMG)[L].source is TargetSource.GROUNDED  # retried, no update call
+    assert len(grounder.calls) == 2 and m.failures["tracker_error"] == 2
+
+
 def test_missing_routed_image_is_a_clear_error():
     m = TargetTracking(ScriptedGrounder(), ScriptedTracker())
     with pytest.raises(KeyError, match="left_wrist has no image"):

@@ -222,10 +222,11 @@ class TargetTracking:
             return self._held(view)
         try:
             track = self.tracker.start(view, image, found.box, mem.phrase)
-        except TrackerError:
+            mem.tracking = True
+        except TrackerError:  # the box is still good this frame; start again next frame
             self.failures["tracker_error"] += 1
             track = Track(None, None, 0.0)
-        mem.tracking = True
+            mem.tracking = False
         mask = track.mask if track.mask is not None else found.mask
         state = TargetState(view, found.box, found.confidence, mask, source)
         mem.last = state
