@@ -179,3 +179,17 @@ def test_peg_errors_are_clear(planner):
         planner.plan("the red block, then the white rectangular peg", {}, PEG_SCENE)
     with pytest.raises(PlanError, match="no block right of"):
         resolve_relation("blue", "right", BLOCKS)
+
+
+def test_task_manager_runs_a_grammar_plan(planner):
+    from hint.semantics.manager import TaskManager
+
+    m = TaskManager(planner)
+    m.reset("spell CAT", {})
+    targets = [m.on_transition(label).target for label in (1, 2, 4, 1, 3, 5, 1, 6)]
+    assert targets == [
+        "letter C block", "letter C block", "slot 1",
+        "letter A block", "letter A block", "slot 2",
+        "letter T block", "slot 3",
+    ]  # fmt: skip
+    assert m.on_transition(1) is None and m.context.completed == (0, 1, 2)

@@ -2,7 +2,7 @@
 
 from __future__ import annotations
 
-SAM_SIZE = 128  # model input side; the real SAM2.1 uses 1024
+SAM_SIZE = 64  # model input side; the real SAM2.1 uses 1024
 
 
 def tiny_sam2(size: int = SAM_SIZE):
