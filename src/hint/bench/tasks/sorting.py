@@ -23,10 +23,10 @@ PLATE_COLOURS_OOD = ("green", "yellow", "purple", "white", "orange")
 
 TEMPLATES = (
     "Classify fruits and vegetables into the {f} and {v} {r}s, respectively.",
-    "Put the fruits in the {f} {r} and the vegetables in the {v} {r}.",
+    "Put the fruits {p} the {f} {r} and the vegetables {p} the {v} {r}.",
     "Sort the items: fruits go to the {f} {r}, vegetables go to the {v} {r}.",
-    "Place every fruit into the {f} {r} and every vegetable into the {v} {r}.",
-    "Vegetables belong in the {v} {r} and fruits in the {f} {r}; sort them all.",
+    "Place every fruit {into} the {f} {r} and every vegetable {into} the {v} {r}.",
+    "Vegetables belong {p} the {v} {r} and fruits {p} the {f} {r}; sort them all.",
 )
 
 
@@ -117,7 +117,10 @@ class SortingTask:
             )
 
         template = TEMPLATES[int(rng.integers(len(TEMPLATES)))]
-        instruction = template.format(f=fruit_colour, v=veg_colour, r=kind)
+        prep = _instruction_preposition(kind)
+        instruction = template.format(
+            f=fruit_colour, v=veg_colour, r=kind, p=prep, into="into" if prep == "in" else "onto"
+        )
         target_of = {
             "fruit": receptacles[fruit_colour].name,
             "vegetable": receptacles[veg_colour].name,
