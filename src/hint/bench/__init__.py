@@ -2,12 +2,12 @@
 
 Importing this package registers the gymnasium ids ``hint/Sorting-v0`` (and the
 same under the ``gym_hint/`` namespace that ``lerobot-eval --env.type=hint``
-looks up), ``hint/Spelling-v0``; peg insertion is not implemented yet.
+looks up), ``hint/Spelling-v0`` and ``hint/PegInsertion-v0``.
 """
 
 import gymnasium as gym
 
-ENV_IDS = {"Sorting-v0": "sorting", "Spelling-v0": "spelling"}
+ENV_IDS = {"Sorting-v0": "sorting", "Spelling-v0": "spelling", "PegInsertion-v0": "peg"}
 
 
 def register_envs() -> None:

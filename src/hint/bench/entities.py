@@ -478,3 +478,122 @@ def slot_entity(name: str, index: int, half: float = 0.028, colour: str = "white
         movable=False,
         height=2 * t,
     )
+
+
+# ------------------------------------------------------------ peg insertion
+PEG_SHAPES = ("circular", "rectangular", "l_shaped")
+HOLE_CELL = 0.005  # grid of the holed block's top layer
+PEG_CLEARANCE = 0.0012  # per side: tight enough that insertion needs care
+
+
+def _hole_cells(shape: str, n: int) -> np.ndarray:
+    """bool (n, n) grid [iy, ix], True where the top layer is cut away."""
+    c = (np.arange(n) - (n - 1) / 2) * HOLE_CELL
+    x, y = np.meshgrid(c, c)
+    if shape == "circular":
+        return x**2 + y**2 < 0.0105**2
+    if shape == "rectangular":
+        return (np.abs(x) < 0.008) & (np.abs(y) < 0.013)
+    if shape == "l_shaped":
+        return ((np.abs(x) < 0.008) & (np.abs(y) < 0.013)) | (
+            (x > 0) & (x < 0.018) & (y > -0.013) & (y < -0.002)
+        )
+    raise ValueError(f"unknown peg shape {shape!r}; choose one of {PEG_SHAPES}")
+
+
+def holed_block_entity(name: str, colour: str, shape: str, half: float = 0.0225) -> Entity:
+    """A base block with a ``shape`` hole (2 cm deep) and a white mark on its +y edge."""
+    n = round(2 * half / HOLE_CELL)
+    hole = _hole_cells(shape, n)
+    floor, top = 0.01, 0.03
+    rgba = _rgb(COLOURS[colour])
+    parts = [Part(BOX, (half, half, floor / 2), (0, 0, floor / 2), rgba)]
+    for iy in range(n):
+        ix = 0
+        while ix < n:  # one box per run of solid cells in a row
+            if hole[iy, ix]:
+                ix += 1
+                continue
+            start = ix
+            while ix < n and not hole[iy, ix]:
+                ix += 1
+            x0, x1 = -half + start * HOLE_CELL, -half + ix * HOLE_CELL
+            yc = -half + (iy + 0.5) * HOLE_CELL
+            size = ((x1 - x0) / 2, HOLE_CELL / 2, (top - floor) / 2)
+            parts.append(Part(BOX, size, ((x0 + x1) / 2, yc, (floor + top) / 2), rgba))
+    parts.append(
+        Part(
+            BOX,
+            (half * 0.5, 0.002, 0.0005),
+            (0, half - 0.003, top + 0.0005),
+            (1, 1, 1, 1),
+            collide=False,
+        )
+    )
+    return Entity(
+        name=name,
+        kind="base",
+        parts=tuple(parts),
+        attrs={"colour": colour, "shape": shape, "half": 0.004, "grasp_z": 0.040},
+        mass=0.05,
+        grasp_width=2 * half,
+        height=top,
+        collider=None,
+    )
+
+
+def peg_entity(name: str, shape: str, colour: str = "white", height: float = 0.06) -> Entity:
+    """A peg whose cross-section fits the ``shape`` hole with PEG_CLEARANCE per side."""
+    k = PEG_CLEARANCE
+    rgba = _rgb(COLOURS[colour])
+    h = height / 2
+    if shape == "circular":
+        parts = (Part(CYLINDER, (0.0105 - 0.0025 - k, h), (0, 0, h), rgba),)
+    elif shape == "rectangular":
+        parts = (Part(BOX, (0.0075 - k, 0.0125 - k, h), (0, 0, h), rgba),)
+    elif shape == "l_shaped":
+        parts = (
+            Part(BOX, (0.0075 - k, 0.0125 - k, h), (0, 0, h), rgba),
+            Part(BOX, (0.00625 - k / 2, 0.005 - k, h), (0.01125 - k / 2, -0.0075, h), rgba),
+        )
+    else:
+        raise ValueError(f"unknown peg shape {shape!r}; choose one of {PEG_SHAPES}")
+    return Entity(
+        name=name,
+        kind="peg",
+        parts=parts,
+        attrs={"shape": shape, "colour": colour, "grasp_z": 0.052},
+        mass=0.02,
+        height=height,
+    )
+
+
+def fixture_entity(
+    name: str = "fixture", inner_half: float = 0.0305, wall: float = 0.015
+) -> Entity:
+    """A square pocket the base block is seated in; a white mark on its +y wall."""
+    c = _rgb(COLOURS["black"])
+    t = 0.005
+    o = inner_half + t
+    parts = (
+        Part(BOX, (o, o, 0.0015), (0, 0, 0.0015), c),
+        Part(BOX, (t, o, wall / 2), (inner_half + t, 0, wall / 2), c),
+        Part(BOX, (t, o, wall / 2), (-inner_half - t, 0, wall / 2), c),
+        Part(BOX, (o, t, wall / 2), (0, inner_half + t, wall / 2), c),
+        Part(BOX, (o, t, wall / 2), (0, -inner_half - t, wall / 2), c),
+        Part(
+            BOX,
+            (0.012, t * 0.8, 0.0005),
+            (0, inner_half + t, wall + 0.0005),
+            (1, 1, 1, 1),
+            collide=False,
+        ),
+    )
+    return Entity(
+        name=name,
+        kind="fixture",
+        parts=parts,
+        attrs={"half": inner_half},
+        movable=False,
+        height=0.003,  # the pocket floor: what a seated block rests on
+    )

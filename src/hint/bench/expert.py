@@ -53,9 +53,9 @@ class Move:
     poses: dict[str, Callable[[], Pose]]  # side -> end pose, evaluated when the move starts
     gripper: dict[str, tuple[float, float]]  # side -> (start, end) opening
     duration: float | Callable[[float], float]  # seconds, or f(distance)
-    check: Callable[[], list[Move] | None] | None = (
-        None  # at the end: None = ok, else moves to retry
-    )
+    # at the end of the move: None = fine, else moves to run first (a retry)
+    check: Callable[[], list[Move] | None] | None = None
+    track: bool = False  # re-evaluate the end pose every step (closed-loop insertion)
 
 
 def _wrap(a: float) -> float:
@@ -122,6 +122,14 @@ class ScriptedExpert:
     def _height(self, name: str) -> float:
         return self.scene.entities[name].height
 
+    def _grasp_z(self, name: str) -> float:
+        """Grasp point above the object's base (tall pegs and seated blocks are held higher)."""
+        return float(self.scene.entities[name].attrs.get("grasp_z", self.cfg.grasp_height))
+
+    def _yaw_of(self, name: str) -> float:
+        R = self.scene.entity_pose(name)[1]
+        return float(np.arctan2(R[1, 0], R[0, 0]))
+
     # -------------------------------------------------------------- plans
     def _park(self, side: str) -> Callable[[], Pose]:
         return lambda: (np.array(self.cfg.park[side], dtype=float), 0.0)
@@ -142,7 +150,17 @@ class ScriptedExpert:
 
         def at_obj() -> Pose:
             p = self._pos(obj)
-            return np.array([p[0], p[1], cfg.grasp_height + max(p[2] - 0.002, 0.0)]), yaw_box["g"]
+            return np.array([p[0], p[1], self._grasp_z(obj) + max(p[2] - 0.002, 0.0)]), yaw_box["g"]
+
+        def note_grasp() -> None:
+            """How the object sits in the hand: yaw and horizontal offset in the tool frame."""
+            (p_ee, _), (_, yaw) = self.scene.ee_pose(s), self.cmd[s]
+            theta = self.ik.heading[s] + yaw
+            yaw_box["delta"] = _wrap(self._yaw_of(obj) - theta)
+            d = self._pos(obj)[:2] - p_ee[:2]
+            c, si = np.cos(-theta), np.sin(-theta)
+            yaw_box["offset"] = np.array([c * d[0] - si * d[1], si * d[0] + c * d[1]])
+            yaw_box["servo"] = np.zeros(2)
 
         def hold() -> Pose:
             return self.cmd[s]
@@ -151,13 +169,29 @@ class ScriptedExpert:
             xyz, yaw = self.cmd[s]
             return np.array([xyz[0], xyz[1], cfg.carry_height]), yaw
 
-        def goal_point(dz: float) -> Callable[[], Pose]:
+        def goal_point(dz: float, servo: bool = False) -> Callable[[], Pose]:
             def f() -> Pose:
                 g = self._pos(goal) + np.asarray(sub.goal_offset)
-                # the grasp point sits grasp_height above the object's base
-                z = g[2] + self._height(goal) + cfg.grasp_height + dz
-                yaw = yaw_box["g"] if sub.goal_yaw is None else sub.goal_yaw
-                return np.array([g[0], g[1], max(z, cfg.grasp_height)]), yaw
+                # the grasp point sits grasp_z above the object's base
+                z = g[2] + self._height(goal) + self._grasp_z(obj) + dz
+                yaw = yaw_box["g"]
+                if sub.goal_yaw is not None and "delta" in yaw_box:
+                    # object yaw wanted = goal yaw + goal_yaw (mod the shape's symmetry)
+                    want = self._yaw_of(goal) + sub.goal_yaw - yaw_box["delta"] - self.ik.heading[s]
+                    sym = sub.yaw_symmetry
+                    k = np.round((self.cmd[s][1] - want) / sym)
+                    yaw = _wrap(want + k * sym)
+                xy = g[:2].copy()
+                precise = sub.dexterous or sub.goal_yaw is not None
+                if precise and "offset" in yaw_box:  # put the object, not the hand, on target
+                    th = self.ik.heading[s] + yaw
+                    c, si = np.cos(th), np.sin(th)
+                    o = yaw_box["offset"]
+                    xy -= np.array([c * o[0] - si * o[1], si * o[0] + c * o[1]])
+                    if servo:  # privileged visual servoing on the object's measured position
+                        yaw_box["servo"] += 0.4 * (g[:2] - self._pos(obj)[:2])
+                        xy += yaw_box["servo"]
+                return np.array([xy[0], xy[1], max(z, cfg.grasp_height)]), yaw
 
             return f
 
@@ -184,7 +218,9 @@ class ScriptedExpert:
                     lambda d: max(0.8, d / cfg.free_speed),
                 ),
                 Move(pre, sub.index, obj, {s: at_obj}, {s: (1.0, 1.0)}, 0.9),
-                Move(pre, sub.index, obj, {s: hold}, {s: (1.0, 0.0)}, 0.6),
+                Move(
+                    pre, sub.index, obj, {s: hold}, {s: (1.0, 0.0)}, 0.6, check=lambda: note_grasp()
+                ),
                 Move(
                     TRANSPORT,
                     sub.index,
@@ -219,19 +255,35 @@ class ScriptedExpert:
             lambda d: max(1.0, d / cfg.free_speed),
         )
         moves = [*first_pick, carry()]
+        release = cfg.release_clearance if sub.release_dz is None else sub.release_dz
         if sub.dexterous:
-            moves.append(Move(dex, sub.index, goal, {s: goal_point(0.0)}, {s: (0.0, 0.0)}, 1.2))
-            moves.append(Move(dex, sub.index, goal, {s: hold}, {s: (0.0, 1.0)}, 0.5))
-        else:
+            # align just above the hole, then insert slowly under closed-loop correction
             moves.append(
                 Move(
                     TRANSPORT,
                     sub.index,
                     goal,
-                    {s: goal_point(cfg.release_clearance)},
+                    {s: goal_point(0.008, servo=True)},
                     {s: (0.0, 0.0)},
-                    0.6,
+                    1.0,
+                    track=True,
                 )
+            )
+            moves.append(
+                Move(
+                    dex,
+                    sub.index,
+                    goal,
+                    {s: goal_point(release, servo=True)},
+                    {s: (0.0, 0.0)},
+                    1.6,
+                    track=True,
+                )
+            )
+            moves.append(Move(dex, sub.index, goal, {s: hold}, {s: (0.0, 1.0)}, 0.5))
+        else:
+            moves.append(
+                Move(TRANSPORT, sub.index, goal, {s: goal_point(release)}, {s: (0.0, 0.0)}, 0.6)
             )
             moves.append(Move(TRANSPORT, sub.index, goal, {s: hold}, {s: (0.0, 1.0)}, 0.4))
 
@@ -272,10 +324,14 @@ class ScriptedExpert:
         move = self._move
         assert move is not None
         self._t = min(self._t + self.dt, self._T)
+        if move.track:
+            self._end = {side: f() for side, f in move.poses.items()}
         a = _min_jerk(self._t / self._T)
         for side, (p1, y1) in self._end.items():
             p0, y0 = self._start[side]
-            self.cmd[side] = (p0 + a * (p1 - p0), _wrap(y0 + a * _wrap(y1 - y0)))
+            # plain (not shortest-way) interpolation of yaw: targets stay in (-pi, pi), and
+            # turning through +-pi would drive the wrist-rotate joint into its limit
+            self.cmd[side] = (p0 + a * (p1 - p0), y0 + a * (_wrap(y1) - y0))
         for side, (g0, g1) in move.gripper.items():
             self.grip[side] = g0 + a * (g1 - g0)
         joints, _ = self.ik.solve({s: self.cmd[s] for s in self.sides})

@@ -55,16 +55,28 @@ class Score:
         }
 
 
-CONTAINER_KINDS = ("receptacle", "slot")
+CONTAINER_KINDS = ("receptacle", "slot", "fixture", "base")
+INSERT_MIN_DEPTH = 0.008  # a peg counts as inserted once its base is this far below the block top
+HOLE_TOLERANCE = 0.004  # peg reference point within this of the block's hole reference
 
 
 def receptacle_at(scene: Scene, name: str) -> str | None:
     """The receptacle or slot whose footprint holds entity ``name`` (low enough to be in it)."""
     p = scene.entity_center(name)
-    for ent in scene.entities.values():
+    # blocks first: a peg inserted in a seated block is in the block, not the fixture
+    for ent in sorted(scene.entities.values(), key=lambda e: e.kind != "base"):
         if ent.kind not in CONTAINER_KINDS:
             continue
         g = scene.entity_pose(ent.name)[0]
+        if ent.kind == "base":  # a peg is "in" a block when it is inserted in its hole
+            if name in scene.entities and scene.entities[name].kind == "peg":
+                q = scene.entity_pose(name)[0]
+                if (
+                    np.linalg.norm(q[:2] - g[:2]) < HOLE_TOLERANCE
+                    and q[2] < g[2] + ent.height - INSERT_MIN_DEPTH
+                ):
+                    return ent.name
+            continue
         half = ent.attrs["half"]
         if abs(p[0] - g[0]) < half and abs(p[1] - g[1]) < half and p[2] < g[2] + ent.height + 0.04:
             return ent.name
@@ -201,4 +213,47 @@ def score_spelling(scene: Scene, variant: Variant, cycles: list[Cycle]) -> Score
     )
 
 
-SCORERS = {"sorting": score_sorting, "spelling": score_spelling}
+def _yaw(scene: Scene, name: str) -> float:
+    R = scene.entity_pose(name)[1]
+    return float(np.arctan2(R[1, 0], R[0, 0]))
+
+
+SEAT_TOLERANCE = 0.009  # per axis: the pocket leaves 8 mm of play around the block
+SEAT_YAW_TOLERANCE = 0.35  # rad between the block's and the fixture's marks
+
+
+def seated(scene: Scene, block: str, fixture: str = "fixture") -> tuple[bool, bool]:
+    """(the block sits in the fixture pocket, and with its mark aligned)."""
+    b, f = scene.entity_pose(block)[0], scene.entity_pose(fixture)[0]
+    inside = bool(
+        np.abs(b[:2] - f[:2]).max() < SEAT_TOLERANCE
+        and b[2] < f[2] + 0.012
+        and face_up(scene, block)
+    )
+    d = (_yaw(scene, block) - _yaw(scene, fixture) + np.pi) % (2 * np.pi) - np.pi
+    return inside, inside and abs(d) < SEAT_YAW_TOLERANCE
+
+
+def score_peg(scene: Scene, variant: Variant, cycles: list[Cycle]) -> Score:
+    """Peg insertion: stage 1 scores 1 for the named block seated with its mark aligned,
+    0.5 for it seated the wrong way round; stage 2 scores 1 for the matching peg
+    inserted into that block. Decisions: the block grasped first, where it went; the
+    peg grasped next, where it went."""
+    seat, insert = variant.plan
+    inside, aligned = seated(scene, seat.object, seat.goal)
+    credits = [1.0 if aligned else 0.5 if inside else 0.0]
+    credits.append(float(receptacle_at(scene, insert.object) == insert.goal))
+    decisions: list[int] = []
+    for sub, cyc in zip(variant.plan, cycles[: len(variant.plan)], strict=False):
+        decisions.append(int(cyc.object == sub.object))
+        decisions.append(int(cyc.object == sub.object and cyc.place == sub.goal))
+    decisions += [0] * (2 * len(variant.plan) - len(decisions))
+    return Score(
+        decisions=decisions,
+        credits=credits,
+        full_success=all(c == 1.0 for c in credits),
+        cycles=[c.__dict__.copy() for c in cycles],
+    )
+
+
+SCORERS = {"sorting": score_sorting, "spelling": score_spelling, "peg": score_peg}

@@ -23,7 +23,9 @@ class Subtask:
     instruction: str  # e.g. "put the apple in the blue basket"
     dexterous: bool = False  # ends with a dexterous-contact (insertion) phase
     goal_offset: tuple[float, float, float] = (0.0, 0.0, 0.0)  # release point relative to the goal
-    goal_yaw: float | None = None  # required object heading at release (None: any)
+    goal_yaw: float | None = None  # required object yaw relative to the goal's (None: any)
+    yaw_symmetry: float = 2 * np.pi  # the object looks the same rotated by this
+    release_dz: float | None = None  # object base above the goal's top at release (None: default)
 
 
 @dataclass(frozen=True)
