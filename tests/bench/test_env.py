@@ -33,7 +33,12 @@ def test_reset_is_deterministic(env):
 
 def test_registered_ids_and_ee_action_space():
     e = gym.make("hint/Sorting-v0", split="ood", setting="mixed", action_space="ee", image_size=48)
-    assert gym.make("gym_hint/Sorting-v0", image_size=48).unwrapped.task_spec.name == "sorting"
+    for env_id, name in [
+        ("gym_hint/Sorting-v0", "sorting"),
+        ("hint/Spelling-v0", "spelling"),
+        ("hint/PegInsertion-v0", "peg"),
+    ]:
+        assert gym.make(env_id, image_size=48).unwrapped.task_spec.name == name
     e.reset(seed=0)
     u = e.unwrapped
     target = np.array([-0.2, 0.5, 0.15, 0.0, 1.0, 0.25, 0.5, 0.22, 0.0, 1.0], np.float32)
