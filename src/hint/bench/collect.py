@@ -70,7 +70,7 @@ def record_episode(env: HintBenchEnv, seed: int):
     expert = ScriptedExpert(scene, variant, dt=env.dt)
     vocab = env.task_spec.entity_vocabulary()
     names = variant.entity_names()
-    obs = env._observation()
+    obs = env.observe()
     frames = []
     for _ in range(env.max_steps):
         st = expert.step()

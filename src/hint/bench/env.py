@@ -131,7 +131,7 @@ class HintBenchEnv(gym.Env):
         self.judge = EpisodeJudge(self.scene, self.variant)
         self._ik = None
         self._t = 0
-        return self._observation(), {"is_success": False, "hint_variant": self.variant_info()}
+        return self.observe(), {"is_success": False, "hint_variant": self.variant_info()}
 
     def step(self, action):
         if self.scene is None:
@@ -151,13 +151,13 @@ class HintBenchEnv(gym.Env):
         self._t += 1
         events = self.judge.update()
         score = self.judge.score()
-        terminated = score.full_success and not self.judge._held
+        terminated = score.full_success and not self.judge.holding
         truncated = self._t >= self.max_steps
         info = {"is_success": bool(score.full_success), "hint_events": events}
         if terminated or truncated:
             info["hint_score"] = score.as_dict()
         # reward: fraction of subtask credit earned so far (Sub.SR of this episode)
-        return self._observation(), float(score.subtask_success), terminated, truncated, info
+        return self.observe(), float(score.subtask_success), terminated, truncated, info
 
     # LeRobot's rollout reads the language instruction from these (lerobot-eval)
     def task_description(self) -> str:
@@ -190,7 +190,8 @@ class HintBenchEnv(gym.Env):
             np.float32
         )
 
-    def _observation(self):
+    def observe(self):
+        """Render and return the current observation (also stores segmentation if ground_truth)."""
         rgb, seg = self.scene.render(VIEWS, segmentation=self.ground_truth)
         self._last_rgb = rgb
         self.last_segmentation = seg

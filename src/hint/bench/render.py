@@ -51,7 +51,7 @@ def render_views(
             st = expert.step()
             target, label = st.target, st.label
             env.step(st.action)
-        obs = env._observation()
+        obs = env.observe()
         names = env.variant.entity_names()
         panels = []
         for v in VIEWS:

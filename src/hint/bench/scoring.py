@@ -101,6 +101,11 @@ class EpisodeJudge:
         self._held: dict[str, Cycle] = {}
         self.t = 0
 
+    @property
+    def holding(self) -> bool:
+        """Some arm holds an entity right now."""
+        return bool(self._held)
+
     def _touching(self) -> dict[str, set[str]]:
         """entity -> arms with every finger touching it."""
         m, d = self.scene.model, self.scene.data
