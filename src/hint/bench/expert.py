@@ -98,7 +98,7 @@ class ScriptedExpert:
         self.retries: dict[int, int] = {}  # subtask -> grasps retried
         for i, sub in enumerate(variant.plan):
             nxt = variant.plan[i + 1] if i + 1 < len(variant.plan) else None
-            self.queue += self._subtask_moves(sub, nxt, first=i == 0)
+            self.queue += self._subtask_moves(sub, nxt)
         self._move: Move | None = None
         self._t = 0.0
         self._start: dict[str, Pose] = {}
@@ -134,7 +134,7 @@ class ScriptedExpert:
     def _park(self, side: str) -> Callable[[], Pose]:
         return lambda: (np.array(self.cfg.park[side], dtype=float), 0.0)
 
-    def _subtask_moves(self, sub: Subtask, nxt: Subtask | None, first: bool) -> list[Move]:
+    def _subtask_moves(self, sub: Subtask, nxt: Subtask | None) -> list[Move]:
         cfg, s, obj, goal = self.cfg, sub.arm, sub.object, sub.goal
         other = [x for x in self.sides if x != s]
         pre = PRE_LEFT if s == "left" else PRE_RIGHT
