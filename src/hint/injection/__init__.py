@@ -1,0 +1,1 @@
+"""How: highlight, patch prior, attention bias engine, policy adapters."""

@@ -1,0 +1,96 @@
+import numpy as np
+import pytest
+import torch
+
+from hint.injection.highlight import blend_table, contour, highlight, highlight_torch
+
+
+def _disk(h, w, cy, cx, r):
+    yy, xx = np.mgrid[:h, :w]
+    return (yy - cy) ** 2 + (xx - cx) ** 2 <= r * r
+
+
+def test_formula_inside_mask_and_untouched_outside(rng):
+    img = rng.integers(0, 256, (40, 50, 3), dtype=np.uint8)
+    mask = _disk(40, 50, 20, 25, 9)
+    out = highlight(img, mask, contour_px=0)
+    expect = (1 - 0.32) * img.astype(np.float64) + 0.32 * np.array([0, 220, 120])
+    assert np.abs(out[mask].astype(np.float64) - expect[mask]).max() <= 0.5 + 1e-6
+    assert np.array_equal(out[~mask], img[~mask])
+    assert out.dtype == np.uint8 and out.shape == img.shape
+
+
+def test_contour_is_a_band_of_contour_px_on_the_inner_boundary():
+    mask = np.zeros((30, 30), bool)
+    mask[5:25, 8:22] = True  # 20 x 14 rectangle
+    ring = contour(mask, 3)
+    inner = np.zeros_like(mask)
+    inner[8:22, 11:19] = True
+    assert np.array_equal(ring, mask & ~inner)
+    img = np.full((30, 30, 3), 10, np.uint8)
+    out = highlight(img, mask)
+    assert (out[ring] == 255).all()
+    assert (out[inner] != 255).all()
+
+
+def test_no_contour_along_the_image_edge():
+    mask = np.zeros((20, 20), bool)
+    mask[:10, :10] = True  # touches the top and left frame edges
+    ring = contour(mask, 2)
+    assert not ring[0, :7].any() and not ring[:7, 0].any()
+    assert ring[9, 3] and ring[3, 8]
+
+
+def test_empty_mask_returns_the_image_unchanged(rng):
+    img = rng.integers(0, 256, (8, 9, 3), dtype=np.uint8)
+    out = highlight(img, np.zeros((8, 9), bool))
+    assert np.array_equal(out, img) and out is not img
+
+
+def test_input_is_not_modified(rng):
+    img = rng.integers(0, 256, (16, 16, 3), dtype=np.uint8)
+    before = img.copy()
+    highlight(img, _disk(16, 16, 8, 8, 5))
+    assert np.array_equal(img, before)
+
+
+def test_bad_inputs_have_clear_errors():
+    img = np.zeros((8, 8, 3), np.uint8)
+    with pytest.raises(TypeError, match="uint8"):
+        highlight(img.astype(np.float32), np.zeros((8, 8), bool))
+    with pytest.raises(ValueError, match="does not match"):
+        highlight(img, np.zeros((8, 7), bool))
+    with pytest.raises(TypeError, match="bool"):
+        highlight(img, np.zeros((8, 8), np.uint8))
+    with pytest.raises(ValueError, match="HxWx3"):
+        highlight(np.zeros((8, 8), np.uint8), np.zeros((8, 8), bool))
+    with pytest.raises(ValueError, match="alpha"):
+        highlight(img, np.zeros((8, 8), bool), alpha=1.5)
+
+
+def test_torch_batch_gives_the_same_pixels(rng):
+    b, h, w = 3, 37, 45
+    imgs = rng.integers(0, 256, (b, h, w, 3), dtype=np.uint8)
+    masks = np.stack([_disk(h, w, 18, 22, 10), _disk(h, w, 0, 0, 14), np.zeros((h, w), bool)])
+    expect = np.stack([highlight(imgs[i], masks[i]) for i in range(b)])
+    x = torch.from_numpy(imgs).permute(0, 3, 1, 2).float() / 255.0
+    got = highlight_torch(x, torch.from_numpy(masks))
+    got_u8 = torch.round(got * 255).to(torch.uint8).permute(0, 2, 3, 1).numpy()
+    assert np.array_equal(got_u8, expect)
+    # outside the masks the tensor is returned bit for bit
+    outside = ~torch.from_numpy(masks)[:, None].expand_as(x)
+    assert torch.equal(got[outside], x[outside])
+
+
+def test_torch_table_agrees_for_every_level():
+    levels = torch.arange(256, dtype=torch.float32).view(1, 1, 1, 256).expand(1, 3, 1, 256)
+    got = highlight_torch(levels / 255.0, torch.ones(1, 1, 256, dtype=torch.bool), contour_px=0)
+    got = torch.round(got[0, :, 0] * 255).to(torch.uint8).numpy()
+    assert np.array_equal(got, blend_table())
+
+
+def test_torch_bad_inputs():
+    with pytest.raises(ValueError, match="does not match"):
+        highlight_torch(torch.zeros(1, 3, 4, 4), torch.zeros(1, 4, 5, dtype=torch.bool))
+    with pytest.raises(TypeError, match="float"):
+        highlight_torch(torch.zeros(1, 3, 4, 4, dtype=torch.uint8), torch.zeros(1, 4, 4).bool())
