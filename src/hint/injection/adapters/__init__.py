@@ -1,0 +1,4 @@
+"""Policy adapters: where each LeRobot policy's image tokens and action queries are.
+
+- ``act.ACTInjector``: LeRobot ``ACTPolicy`` (decoder cross-attention).
+"""

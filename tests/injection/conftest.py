@@ -1,0 +1,9 @@
+"""Fixtures: tiny real LeRobot policies (see tiny_policies.py)."""
+
+import pytest
+from tiny_policies import build_act
+
+
+@pytest.fixture(scope="module")
+def act_policy():
+    return build_act()
