@@ -7,3 +7,10 @@ from tiny_policies import build_act
 @pytest.fixture(scope="module")
 def act_policy():
     return build_act()
+
+
+@pytest.fixture(scope="module")
+def pi05_policy():
+    from tiny_policies import build_pi05
+
+    return build_pi05()

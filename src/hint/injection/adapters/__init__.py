@@ -1,4 +1,5 @@
 """Policy adapters: where each LeRobot policy's image tokens and action queries are.
 
 - ``act.ACTInjector``: LeRobot ``ACTPolicy`` (decoder cross-attention).
+- ``pi05.PI05Injector``: LeRobot ``PI05Policy`` (SigLIP layers + Gemma action queries).
 """
