@@ -216,9 +216,12 @@ def test_flash_and_flex_are_refused_clearly(pol):
     try:
         for impl in ("flash_attention_2", "flex_attention"):
             vision.config._attn_implementation = impl
-            with inj, inj.step({"global": prior()}):
-                with pytest.raises(UnsupportedAttentionError, match=impl):
-                    run(pol, batch)
+            with (
+                inj,
+                inj.step({"global": prior()}),
+                pytest.raises(UnsupportedAttentionError, match=impl),
+            ):
+                run(pol, batch)
     finally:
         vision.config._attn_implementation = "eager"
     assert no_hooks(pol)
