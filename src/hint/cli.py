@@ -27,6 +27,23 @@ def cmd_data_synth(args) -> int:
     return 0
 
 
+def cmd_data_render(args) -> int:
+    from hint.data.render import RenderOptions, render_dataset
+
+    both = not (args.highlight or args.prior)  # neither flag: render both
+    opts = RenderOptions(
+        highlight=args.highlight or both,
+        prior=args.prior or both,
+        grid=args.grid,
+        letterbox=args.letterbox,
+        part_episodes=args.part_episodes,
+    )
+    out = render_dataset(args.input, args.out, opts)
+    what = " + ".join(n for n, on in (("highlight", opts.highlight), ("prior", opts.prior)) if on)
+    print(f"rendered {what} (grid {opts.grid}x{opts.grid}) -> {out}")
+    return 0
+
+
 # --------------------------------------------------------------------- router
 def _load_segments_file(path: Path, vocab):
     from hint.patterns.labels import Segment, segments_to_labels
@@ -246,6 +263,34 @@ def build_parser() -> argparse.ArgumentParser:
     synth.add_argument("--seed", type=int, default=0)
     synth.add_argument("--overwrite", action="store_true", help="replace --out if it exists")
     synth.set_defaults(func=cmd_data_synth)
+
+    render = data.add_parser(
+        "render",
+        help="write a training copy with highlighted routed views and patch-prior columns",
+        description="Reads a LeRobotDataset with HINT ground truth (hint.pattern, "
+        "hint.mask.<view>) and writes a new one: routed views highlighted, and "
+        "hint.prior.<view> (float32, grid*grid) per view, with the same functions the "
+        "online loop uses. The input is never modified; an interrupted run resumes. "
+        "With neither --highlight nor --prior, both are rendered.",
+    )
+    render.add_argument("--in", dest="input", required=True, help="input dataset folder")
+    render.add_argument("--out", required=True, help="output dataset folder (new)")
+    render.add_argument("--highlight", action="store_true", help="highlight routed views")
+    render.add_argument("--prior", action="store_true", help="write hint.prior.<view> columns")
+    render.add_argument(
+        "--grid", type=int, default=16, help="patch grid: 16 for pi0.5 (224/14), 32 for Wall-OSS"
+    )
+    render.add_argument(
+        "--letterbox",
+        type=int,
+        default=None,
+        metavar="SIZE",
+        help="priors in the letterboxed SIZExSIZE frame (pi0.5 pads non-square cameras to 224)",
+    )
+    render.add_argument(
+        "--part-episodes", type=int, default=10, help="episodes per resumable part (default 10)"
+    )
+    render.set_defaults(func=cmd_data_render)
 
     router = sub.add_parser("router", help="Pattern Router: annotate, train, evaluate")
     rsub = router.add_subparsers(dest="router_command", required=True, metavar="SUBCOMMAND")

@@ -1,0 +1,229 @@
+"""Offline renderer: a LeRobotDataset with HINT ground truth -> a policy-training copy.
+
+For every frame, the views routed by the ground-truth pattern (``hint.pattern``
+through the vocabulary) get the target highlight from ``hint.mask.<view>``, and
+every view gets a prior column ``hint.prior.<view>`` (float32, grid*grid; zeros
+on non-routed views). These are the functions the online loop calls
+(``hint.injection.highlight.highlight`` and ``hint.injection.prior.view_priors``),
+so what a policy is trained on is what it is shown at deployment (the paper's
+train-test symmetry). Every other column is copied as is.
+
+The input is only read. The output is built in parts of ``part_episodes``
+episodes in ``<out>.parts`` beside it; a part counts once LeRobot has finalised it and
+its marker file is written, so an interrupted run resumes at the first missing
+part. At the end the parts are merged with LeRobot's ``aggregate_datasets``, the
+frame and episode counts are checked against the input, and the parts are removed.
+"""
+
+from __future__ import annotations
+
+import json
+import shutil
+from dataclasses import asdict, dataclass, field
+from pathlib import Path
+
+import numpy as np
+from tqdm.auto import tqdm
+
+from hint.data.schema import (
+    PATTERN_KEY,
+    DatasetSchemaError,
+    image_key,
+    mask_key,
+    open_dataset,
+    unpack_mask,
+)
+from hint.injection.highlight import HighlightStyle, highlight
+from hint.injection.prior import view_priors
+from hint.patterns.vocabulary import BIMANUAL, Vocabulary
+
+PRIOR_PREFIX = "hint.prior."
+MARKER = "hint_render.json"  # in meta/ of a finished output, and in each finished part
+_DEFAULT_COLUMNS = {"index", "episode_index", "frame_index", "timestamp", "task_index"}
+
+
+def prior_key(view) -> str:
+    return PRIOR_PREFIX + str(view)
+
+
+@dataclass(frozen=True)
+class RenderOptions:
+    highlight: bool = True
+    prior: bool = True
+    grid: int = 16
+    letterbox: int | None = None  # policy input size for letterboxed priors (pi0.5 pads)
+    style: HighlightStyle = field(default_factory=HighlightStyle)
+    part_episodes: int = 10
+
+    def __post_init__(self) -> None:
+        if not (self.highlight or self.prior):
+            raise ValueError("nothing to render: enable highlight and/or prior")
+        if self.grid < 1 or self.part_episodes < 1:
+            raise ValueError("grid and part_episodes must be >= 1")
+
+    def key(self) -> dict:
+        d = asdict(self)
+        d.pop("part_episodes")
+        d["style"] = asdict(self.style)
+        return json.loads(json.dumps(d))  # tuples -> lists, as read back from JSON
+
+
+def _views(features: dict, vocab: Vocabulary) -> list[str]:
+    views = [str(v) for v in vocab.views if image_key(v) in features]
+    missing = [mask_key(v) for v in views if mask_key(v) not in features]
+    if PATTERN_KEY not in features:
+        missing.insert(0, PATTERN_KEY)
+    if missing or not views:
+        raise DatasetSchemaError(
+            f"render needs HINT ground truth: missing {missing or ['observation.images.<view>']}. "
+            "HINT-Bench (`hint bench collect`) writes these columns."
+        )
+    return views
+
+
+def output_features(features: dict, views: list[str], opts: RenderOptions) -> dict:
+    out = {}
+    for key, ft in features.items():
+        if key in _DEFAULT_COLUMNS:
+            continue
+        out[key] = {"dtype": ft["dtype"], "shape": tuple(ft["shape"]), "names": ft.get("names")}
+    if opts.prior:
+        for v in views:
+            if prior_key(v) in out:
+                raise DatasetSchemaError(
+                    f"input already has '{prior_key(v)}'; render from the source"
+                )
+            out[prior_key(v)] = {"dtype": "float32", "shape": (opts.grid**2,), "names": None}
+    return out
+
+
+def _to_hwc_uint8(img) -> np.ndarray:
+    arr = np.asarray(img)
+    if arr.ndim == 3 and arr.shape[0] == 3:  # LeRobot decodes CHW float in [0, 1]
+        arr = arr.transpose(1, 2, 0)
+    if arr.dtype != np.uint8:
+        arr = np.rint(np.clip(arr, 0.0, 1.0) * 255.0).astype(np.uint8)
+    return np.ascontiguousarray(arr)
+
+
+def render_frame(item: dict, features: dict, views: list[str], opts: RenderOptions, vocab):
+    """One LeRobot item (as ``dataset[i]`` returns it) -> a frame dict for ``add_frame``."""
+    label = int(np.asarray(item[PATTERN_KEY]).reshape(-1)[0])
+    routed = [str(v) for v in vocab.routed_views(label)]
+    frame, masks = {}, {}
+    for key, ft in features.items():
+        if key in _DEFAULT_COLUMNS or key.startswith(PRIOR_PREFIX):
+            continue
+        value = item[key]
+        if ft["dtype"] in ("video", "image"):
+            frame[key] = _to_hwc_uint8(value)
+        else:
+            frame[key] = np.asarray(value).astype(ft["dtype"]).reshape(ft["shape"])
+    for v in views:
+        h, w = features[image_key(v)]["shape"][:2]
+        masks[v] = unpack_mask(item[mask_key(v)], h, w)
+        if opts.highlight and v in routed:
+            s = opts.style
+            frame[image_key(v)] = highlight(
+                frame[image_key(v)], masks[v], s.color, s.alpha, s.contour_px, s.contour_color
+            )
+    if opts.prior:
+        size = None if opts.letterbox is None else (opts.letterbox, opts.letterbox)
+        for v, p in view_priors(masks, routed, grid=opts.grid, letterbox=size).items():
+            frame[prior_key(v)] = p
+    frame["task"] = item["task"]
+    return frame
+
+
+def _render_part(src, root: Path, episodes: list[int], feats, views, opts, vocab, bar) -> None:
+    from lerobot.datasets.lerobot_dataset import LeRobotDataset
+
+    shutil.rmtree(root, ignore_errors=True)  # an unfinished part from an interrupted run
+    use_videos = any(ft["dtype"] == "video" for ft in feats.values())
+    out = LeRobotDataset.create(
+        f"local/{root.name}",
+        fps=src.fps,
+        features=feats,
+        root=root,
+        robot_type=src.meta.robot_type,
+        use_videos=use_videos,
+    )
+    ep_index = np.asarray(src.hf_dataset.with_format("numpy")["episode_index"])
+    for ep in episodes:
+        rows = np.flatnonzero(ep_index == ep)
+        for i in rows:
+            out.add_frame(render_frame(src[int(i)], src.features, views, opts, vocab))
+            bar.update(1)
+        out.save_episode()
+    out.finalize()
+    (root / MARKER).write_text(json.dumps({"episodes": episodes, "frames": int(out.num_frames)}))
+
+
+def render_dataset(
+    in_root: str | Path,
+    out_root: str | Path,
+    opts: RenderOptions | None = None,
+    vocab: Vocabulary = BIMANUAL,
+    progress: bool = True,
+) -> Path:
+    """Render ``in_root`` into a new dataset at ``out_root`` (resumable; see module doc)."""
+    from lerobot.datasets.aggregate import aggregate_datasets
+
+    opts = opts or RenderOptions()
+    in_root, out_root = Path(in_root).resolve(), Path(out_root).resolve()
+    if out_root == in_root or in_root in out_root.parents:
+        raise ValueError(f"--out must be outside the input dataset ({in_root})")
+    src = open_dataset(in_root)
+    views = _views(src.features, vocab)
+    feats = output_features(src.features, views, opts)
+    job = {"source": str(in_root), "options": opts.key()}
+
+    done_marker = out_root / "meta" / MARKER
+    if done_marker.is_file():
+        if json.loads(done_marker.read_text()).get("job") == job:
+            return out_root  # already rendered with these options
+        raise FileExistsError(f"'{out_root}' holds a different render; choose another --out")
+    # parts live beside the output: LeRobot's merge creates the output folder itself
+    parts_dir = out_root.with_name(out_root.name + ".parts")
+    if out_root.exists() and not parts_dir.is_dir():
+        raise FileExistsError(f"'{out_root}' already exists; choose another --out")
+    parts_dir.mkdir(parents=True, exist_ok=True)
+    job_file = parts_dir / "job.json"
+    if job_file.is_file() and json.loads(job_file.read_text()) != job:
+        raise FileExistsError(
+            f"'{parts_dir}' is an unfinished render with other options; delete it or use them"
+        )
+    job_file.write_text(json.dumps(job))
+
+    episodes = sorted(
+        int(e) for e in np.unique(src.hf_dataset.with_format("numpy")["episode_index"])
+    )
+    chunks = [
+        episodes[i : i + opts.part_episodes] for i in range(0, len(episodes), opts.part_episodes)
+    ]
+    part_roots = [parts_dir / f"part-{k:05d}" for k in range(len(chunks))]
+    finished = [r for r in part_roots if (r / MARKER).is_file()]
+    remaining = src.num_frames - sum(
+        json.loads((r / MARKER).read_text())["frames"] for r in finished
+    )
+    with tqdm(total=remaining, desc="render frames", unit="frame", disable=not progress) as bar:
+        for root, eps in zip(part_roots, chunks, strict=True):
+            if root not in finished:
+                _render_part(src, root, eps, feats, views, opts, vocab, bar)
+
+    shutil.rmtree(out_root, ignore_errors=True)  # a merge interrupted by an earlier run
+    aggregate_datasets(
+        [f"local/{r.name}" for r in part_roots],
+        f"local/{out_root.name}",
+        roots=part_roots,
+        aggr_root=out_root,
+    )
+    result = open_dataset(out_root)
+    if (result.num_frames, result.num_episodes) != (src.num_frames, src.num_episodes):
+        raise RuntimeError(
+            f"rendered {result.num_frames} frames / {result.num_episodes} episodes, the input has "
+            f"{src.num_frames} / {src.num_episodes}; the parts are kept in {parts_dir}"
+        )
+    done_marker.write_text(json.dumps({"job": job, "frames": int(result.num_frames)}))
+    shutil.rmtree(parts_dir)
+    return out_root

@@ -1,0 +1,148 @@
+"""`hint data render` on a small LeRobotDataset with HINT ground truth, written with LeRobot."""
+
+import json
+
+import numpy as np
+import pytest
+
+from hint.data import render as render_mod
+from hint.data.render import RenderOptions, prior_key, render_dataset
+from hint.data.schema import (
+    PATTERN_KEY,
+    DatasetSchemaError,
+    ground_truth_features,
+    hint_features,
+    image_key,
+    mask_key,
+    open_dataset,
+    pack_mask,
+    unpack_mask,
+)
+from hint.injection.highlight import highlight
+from hint.injection.prior import patch_prior
+from hint.patterns.vocabulary import BIMANUAL
+
+H, W = 28, 42
+VIEWS = ("global", "left_wrist", "right_wrist")
+LABELS = [[1, 2, 4, 6], [3, 5, 6]]  # every routed label appears
+
+
+def write_gt_dataset(root, use_videos=False):
+    from lerobot.datasets.lerobot_dataset import LeRobotDataset
+
+    rng = np.random.default_rng(0)
+    feats = hint_features(image_size=(H, W), use_videos=use_videos)
+    feats.update(ground_truth_features((H, W)))
+    ds = LeRobotDataset.create("local/gt", fps=10, features=feats, root=root, use_videos=use_videos)
+    yy, xx = np.mgrid[:H, :W]
+    for labels in LABELS:
+        for label in labels:
+            frame = {}
+            for v in VIEWS:
+                frame[image_key(v)] = rng.integers(0, 256, (H, W, 3), dtype=np.uint8)
+                cy, cx, r = rng.integers(4, H - 4), rng.integers(4, W - 4), rng.integers(3, 9)
+                mask = (yy - cy) ** 2 + (xx - cx) ** 2 <= r * r
+                frame[mask_key(v)] = pack_mask(mask)
+                frame[f"hint.box.{v}"] = np.array([cx - r, cy - r, cx + r, cy + r], np.float32)
+            frame["observation.state"] = rng.random(14, dtype=np.float32)
+            frame["observation.effort"] = rng.random(14, dtype=np.float32)
+            frame["action"] = rng.random(14, dtype=np.float32)
+            frame[PATTERN_KEY] = np.array([label], np.int64)
+            frame["hint.subtask"] = np.array([0], np.int64)
+            frame["hint.target"] = np.array([1], np.int64)
+            frame["task"] = "sort the fruit"
+            ds.add_frame(frame)
+        ds.save_episode()
+    ds.finalize()
+    return root
+
+
+@pytest.fixture(scope="module")
+def gt_root(tmp_path_factory):
+    return write_gt_dataset(tmp_path_factory.mktemp("gt") / "in")
+
+
+def _u8(t):
+    return np.rint(np.asarray(t).transpose(1, 2, 0) * 255).astype(np.uint8)
+
+
+def test_render_highlights_routed_views_and_writes_priors(gt_root, tmp_path):
+    before = sorted(p.name for p in gt_root.rglob("*"))
+    out = render_dataset(gt_root, tmp_path / "out", RenderOptions(grid=4), progress=False)
+    assert sorted(p.name for p in gt_root.rglob("*")) == before  # input untouched
+    src, dst = open_dataset(gt_root), open_dataset(out)
+    assert dst.num_frames == src.num_frames and dst.num_episodes == src.num_episodes
+    assert dst.features[prior_key("global")]["shape"] == (16,)
+    assert dst.features[prior_key("global")]["dtype"] == "float32"
+    for i in range(src.num_frames):
+        a, b = src[i], dst[i]
+        routed = [str(v) for v in BIMANUAL.routed_views(int(a[PATTERN_KEY]))]
+        for v in VIEWS:
+            mask = unpack_mask(a[mask_key(v)], H, W)
+            img = _u8(a[image_key(v)])
+            expect = highlight(img, mask) if v in routed else img
+            assert np.array_equal(_u8(b[image_key(v)]), expect), (i, v)
+            prior = np.asarray(b[prior_key(v)])
+            assert prior.dtype == np.float32
+            if v in routed:
+                assert np.allclose(prior, patch_prior(mask, 4)) and prior.any()
+            else:
+                assert not prior.any()
+        for key in ("observation.state", "action", "hint.box.global", mask_key("left_wrist")):
+            assert np.array_equal(np.asarray(a[key]), np.asarray(b[key]))
+        assert a["task"] == b["task"]
+    assert not (tmp_path / "out.parts").exists()
+    # a second run with the same options finds the finished render
+    assert render_dataset(gt_root, out, RenderOptions(grid=4), progress=False) == out
+    with pytest.raises(FileExistsError, match="different render"):
+        render_dataset(gt_root, out, RenderOptions(grid=8), progress=False)
+
+
+def test_an_interrupted_render_resumes_at_the_missing_part(gt_root, tmp_path, monkeypatch):
+    opts = RenderOptions(highlight=False, grid=2, part_episodes=1)
+    real, calls = render_mod._render_part, []
+
+    def crash_on_second(src, root, episodes, *args):
+        calls.append(episodes)
+        if len(calls) == 2:
+            raise KeyboardInterrupt
+        return real(src, root, episodes, *args)
+
+    monkeypatch.setattr(render_mod, "_render_part", crash_on_second)
+    with pytest.raises(KeyboardInterrupt):
+        render_dataset(gt_root, tmp_path / "out", opts, progress=False)
+    assert (tmp_path / "out.parts" / "part-00000" / "hint_render.json").is_file()
+    calls.clear()
+    monkeypatch.setattr(render_mod, "_render_part", lambda *a: (calls.append(a[2]), real(*a)))
+    out = render_dataset(gt_root, tmp_path / "out", opts, progress=False)
+    assert calls == [[1]]  # only the unfinished part
+    dst, src = open_dataset(out), open_dataset(gt_root)
+    assert dst.num_frames == src.num_frames and dst.num_episodes == 2
+    assert np.array_equal(_u8(dst[0][image_key("global")]), _u8(src[0][image_key("global")]))
+    assert json.loads((out / "meta" / "hint_render.json").read_text())["frames"] == 7
+
+
+def test_clear_errors(gt_root):
+    with pytest.raises(ValueError, match="outside the input"):
+        render_dataset(gt_root, gt_root / "x", progress=False)
+    with pytest.raises(ValueError, match="nothing to render"):
+        RenderOptions(highlight=False, prior=False)
+    with pytest.raises(DatasetSchemaError, match=r"hint\.mask\.left_wrist"):
+        render_mod._views(hint_features(), BIMANUAL)  # images and labels, no ground truth
+
+
+def test_cli_data_render(gt_root, tmp_path, capsys):
+    from hint.cli import main
+
+    out = tmp_path / "cli"
+    assert (
+        main(["data", "render", "--in", str(gt_root), "--out", str(out), "--prior", "--grid", "2"])
+        == 0
+    )
+    assert "rendered prior (grid 2x2)" in capsys.readouterr().out
+    dst, src = open_dataset(out), open_dataset(gt_root)
+    assert dst.features[prior_key("right_wrist")]["shape"] == (4,)
+    # --prior alone leaves the images as they were
+    assert np.array_equal(_u8(dst[0][image_key("global")]), _u8(src[0][image_key("global")]))
+    assert main(["data", "render", "--in", str(gt_root), "--out", str(gt_root / "x")]) == 2
+    assert "outside the input" in capsys.readouterr().err
