@@ -94,3 +94,18 @@ def test_torch_bad_inputs():
         highlight_torch(torch.zeros(1, 3, 4, 4), torch.zeros(1, 4, 5, dtype=torch.bool))
     with pytest.raises(TypeError, match="float"):
         highlight_torch(torch.zeros(1, 3, 4, 4, dtype=torch.uint8), torch.zeros(1, 4, 4).bool())
+
+
+def test_opencv_and_numpy_paths_agree(rng, monkeypatch):
+    from hint.injection import highlight as hl
+
+    imgs = rng.integers(0, 256, (4, 50, 60, 3), dtype=np.uint8)
+    masks = [_disk(50, 60, 25, 30, 12), _disk(50, 60, 0, 59, 20), _disk(50, 60, 40, 10, 2)]
+    masks.append(rng.random((50, 60)) > 0.5)  # ragged mask, many boundaries
+    fast = [highlight(im, m) for im, m in zip(imgs, masks, strict=True)]
+    rings = [contour(m, 3) for m in masks]
+    monkeypatch.setattr(hl, "_cv2", None)
+    monkeypatch.setattr(hl, "_TABLES", {})
+    slow = [highlight(im, m) for im, m in zip(imgs, masks, strict=True)]
+    assert all(np.array_equal(a, b) for a, b in zip(fast, slow, strict=True))
+    assert all(np.array_equal(contour(m, 3), r) for m, r in zip(masks, rings, strict=True))

@@ -67,6 +67,9 @@ def build_pi05(
     chunk_size=4,
     lang_len=6,
     dtype="float32",
+    width=32,
+    vision_hidden=32,
+    num_steps=2,
 ):
     """A tiny real PI05Policy: LeRobot's size table and SigLIP sizes patched for construction.
 
@@ -82,7 +85,12 @@ def build_pi05(
 
     def tiny_gemma(variant):
         return modeling_pi05.GemmaConfig(
-            width=32, depth=depth, mlp_dim=64, num_heads=8, num_kv_heads=1, head_dim=8
+            width=width,
+            depth=depth,
+            mlp_dim=2 * width,
+            num_heads=8,
+            num_kv_heads=1,
+            head_dim=width // 8,
         )
 
     paligemma_cls = modeling_pi05.PaliGemmaForConditionalGenerationWithPiGemma
@@ -90,7 +98,7 @@ def build_pi05(
 
     def small_vision_init(self, config):
         vc = config.vision_config
-        vc.hidden_size, vc.intermediate_size = 32, 64
+        vc.hidden_size, vc.intermediate_size = vision_hidden, 2 * vision_hidden
         vc.num_hidden_layers, vc.num_attention_heads = vision_depth, 2
         vc.projection_dim = config.text_config.hidden_size
         original_init(self, config)
@@ -104,7 +112,7 @@ def build_pi05(
         output_features={"action": PolicyFeature(FeatureType.ACTION, (14,))},
         chunk_size=chunk_size,
         n_action_steps=chunk_size,
-        num_inference_steps=2,
+        num_inference_steps=num_steps,
         tokenizer_max_length=lang_len,
         dtype=dtype,
         device="cpu",

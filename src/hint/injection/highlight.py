@@ -5,9 +5,11 @@
 
 Two implementations give the same pixels:
 
-- ``highlight``: one uint8 HxWx3 image and a bool HxW mask (numpy). The blend is a
-  per-channel lookup table computed once, and only the mask's bounding box is
-  touched, so a small target costs a few microseconds.
+- ``highlight``: one uint8 HxWx3 image and a bool HxW mask (numpy). The blend is
+  defined by a per-channel table (float32 formula, rounded); OpenCV's SIMD
+  ``addWeighted`` is used when it reproduces that table on all 256 levels
+  (checked once per colour/opacity), else the table itself. Only the mask's
+  bounding box is touched.
 - ``highlight_torch``: a batch of float (B,3,H,W) images in [0, 1] (what LeRobot
   decodes) and bool (B,H,W) masks. Inside the mask it quantises to the uint8
   grid, applies the same float32 formula and rounds, so ``highlight_torch(I/255)
@@ -24,6 +26,11 @@ from __future__ import annotations
 from dataclasses import dataclass
 
 import numpy as np
+
+try:  # OpenCV (a LeRobot dependency) has SIMD lookup tables and erosion; numpy otherwise
+    import cv2 as _cv2
+except ImportError:  # pragma: no cover
+    _cv2 = None
 
 GREEN = (0, 220, 120)
 WHITE = (255, 255, 255)
@@ -61,14 +68,45 @@ def blend_table(color=GREEN, alpha: float = 0.32) -> np.ndarray:
     return table
 
 
-_TABLES: dict[tuple, np.ndarray] = {}
+_TABLES: dict[tuple, tuple[np.ndarray, bool]] = {}
 
 
-def _table(color, alpha) -> np.ndarray:
+def _table(color, alpha) -> tuple[np.ndarray, bool]:
+    """The blend table, and whether OpenCV's addWeighted reproduces it exactly.
+
+    The blend is per channel and per value, so agreement on all 256 levels of each
+    channel is agreement on every image; otherwise the table lookup is used.
+    """
     key = (tuple(int(c) for c in color), float(alpha))
     if key not in _TABLES:
-        _TABLES[key] = blend_table(color, alpha)
+        table = blend_table(color, alpha)
+        fast = False
+        if _cv2 is not None:
+            ramp = np.repeat(np.arange(256, dtype=np.uint8)[None, :, None], 3, axis=2)
+            got = _cv2.addWeighted(ramp, 1.0 - alpha, _solid(ramp.shape, color), alpha, 0.0)
+            fast = bool(np.array_equal(got[0].T, table))
+        _TABLES[key] = (table, fast)
     return _TABLES[key]
+
+
+_SOLIDS: dict[tuple, np.ndarray] = {}
+
+
+def _solid(shape, color) -> np.ndarray:
+    """A read-only HxWx3 image of one colour (a view of a cached, grown-on-demand one)."""
+    key = tuple(int(c) for c in color)
+    h, w = shape[:2]
+    have = _SOLIDS.get(key)
+    if have is None or have.shape[0] < h or have.shape[1] < w:
+        hh, ww = (
+            max(h, 0 if have is None else have.shape[0]),
+            max(w, 0 if have is None else have.shape[1]),
+        )
+        have = np.empty((hh, ww, 3), dtype=np.uint8)
+        have[...] = np.asarray(key, dtype=np.uint8)
+        have.setflags(write=False)
+        _SOLIDS[key] = have
+    return have[:h, :w]
 
 
 def _dilate_outside(mask: np.ndarray, r: int) -> np.ndarray:
@@ -92,6 +130,11 @@ def contour(mask: np.ndarray, px: int) -> np.ndarray:
     """Inner boundary band of width ``px`` (bool HxW)."""
     if px == 0:
         return np.zeros_like(mask)
+    if _cv2 is not None:
+        # erosion by a (2px+1) square, replicated border == "not near an outside pixel"
+        kernel = np.ones((2 * px + 1, 2 * px + 1), np.uint8)
+        inner = _cv2.erode(mask.view(np.uint8), kernel, borderType=_cv2.BORDER_REPLICATE)
+        return mask & ~inner.view(bool)
     return mask & _dilate_outside(mask, px)
 
 
@@ -131,9 +174,16 @@ def highlight(
     m = contour_px
     y0, y1 = max(rows[0] - m, 0), min(rows[-1] + m + 1, mask.shape[0])
     x0, x1 = max(cols[0] - m, 0), min(cols[-1] + m + 1, mask.shape[1])
-    sub_mask = mask[y0:y1, x0:x1]
-    sub = out[y0:y1, x0:x1]
-    table = _table(color, alpha)
+    sub_mask = np.ascontiguousarray(mask[y0:y1, x0:x1])
+    sub = out[y0:y1, x0:x1]  # a view: written in place
+    table, fast = _table(color, alpha)
+    if fast:  # OpenCV SIMD blend (verified equal to the table) and masked copies
+        blended = _cv2.addWeighted(sub, 1.0 - alpha, _solid(sub.shape, color), alpha, 0.0)
+        _cv2.copyTo(blended, sub_mask.view(np.uint8), sub)
+        if contour_px:
+            ring = contour(sub_mask, contour_px).view(np.uint8)
+            _cv2.copyTo(_solid(sub.shape, contour_color), ring, sub)
+        return out
     pix = sub[sub_mask]  # (N, 3)
     for ch in range(3):
         pix[:, ch] = table[ch][pix[:, ch]]

@@ -20,6 +20,7 @@ along a policy's key sequence.
 
 from __future__ import annotations
 
+import functools
 from collections.abc import Mapping, Sequence
 
 import numpy as np
@@ -43,6 +44,7 @@ def _check_mask(mask) -> np.ndarray:
     return mask
 
 
+@functools.lru_cache(maxsize=64)
 def area_weights(n_src: int, n_cells: int, start: float = 0.0, extent: float | None = None):
     """(n_cells, n_src) float32: the share of each cell covered by each source pixel.
 
@@ -55,12 +57,21 @@ def area_weights(n_src: int, n_cells: int, start: float = 0.0, extent: float | N
     lo, hi = edges[:-1], edges[1:]
     cells = np.arange(n_cells, dtype=np.float64)[:, None]
     overlap = np.clip(np.minimum(hi, cells + 1) - np.maximum(lo, cells), 0.0, None)
-    return overlap.astype(np.float32)
+    out = overlap.astype(np.float32)
+    out.setflags(write=False)  # cached and shared
+    return out
 
 
 def _prior(mask: np.ndarray, wy: np.ndarray, wx: np.ndarray) -> np.ndarray:
-    m = mask.astype(np.float32, copy=False)
-    return np.clip(wy @ m @ wx.T, 0.0, 1.0).reshape(-1).astype(np.float32, copy=False)
+    # only the mask's bounding box contributes: multiply that block of the weights
+    rows = np.flatnonzero(mask.any(axis=1))
+    if rows.size == 0:
+        return np.zeros(wy.shape[0] * wx.shape[0], dtype=np.float32)
+    cols = np.flatnonzero(mask.any(axis=0))
+    y0, y1, x0, x1 = rows[0], rows[-1] + 1, cols[0], cols[-1] + 1
+    m = mask[y0:y1, x0:x1].astype(np.float32)
+    out = wy[:, y0:y1] @ m @ wx[:, x0:x1].T
+    return np.clip(out, 0.0, 1.0).reshape(-1).astype(np.float32, copy=False)
 
 
 def patch_prior(mask, grid=16) -> np.ndarray:

@@ -1,0 +1,198 @@
+"""Intent-injection cost on CPU.
+
+1. Highlight + patch prior for 3 views at 224x224 per frame (numpy path the
+   online loop and ``hint data render`` use), against a plain copy of the same
+   three images (memory speed). Goal: <= 1 ms a frame.
+2. Attention-bias overhead: ``predict_action_chunk`` of one PI05Policy with the
+   prior active (SigLIP + Gemma injection at the paper's layers) vs. the same
+   policy unbiased, calls interleaved in one run. Goal: <= 3 %. The policy is
+   LeRobot's real PI05Policy at reduced width (no weights can be downloaded and
+   the CPU has 2 cores), with the paper's depths (SigLIP 27, Gemma 18), 3 views x
+   256 tokens, chunk 50, 10 denoising steps; ACT (ResNet-18, 3 views) likewise.
+
+    PYTHONPATH=src .venv/bin/python benchmarks/injection.py [--no-write]
+"""
+
+from __future__ import annotations
+
+import argparse
+import os
+import re
+import sys
+import time
+from pathlib import Path
+
+import numpy as np
+import torch
+
+from hint.injection.highlight import highlight
+from hint.injection.prior import patch_prior
+
+ROOT = Path(__file__).resolve().parents[1]
+README = Path(__file__).with_name("README.md")
+sys.path.insert(0, str(ROOT / "tests" / "injection"))  # the tiny-policy builders of the tests
+
+
+def _disk(size, cy, cx, r):
+    yy, xx = np.mgrid[:size, :size]
+    return (yy - cy) ** 2 + (xx - cx) ** 2 <= r * r
+
+
+def bench_frame(calls: int) -> list[tuple[str, float, float]]:
+    rng = np.random.default_rng(0)
+    imgs = [rng.integers(0, 256, (224, 224, 3), dtype=np.uint8) for _ in range(3)]
+    rows = []
+    for label, r in (
+        ("object mask (r=30 px, 6% of the view)", 30),
+        ("large mask (r=90 px, 50%)", 90),
+    ):
+        masks = [_disk(224, 100 + 10 * i, 110 - 5 * i, r) for i in range(3)]
+
+        def frame(imgs=imgs, masks=masks):
+            for im, m in zip(imgs, masks, strict=True):
+                highlight(im, m)
+                patch_prior(m, 16)
+
+        rows.append((f"highlight + prior, 3 views, {label}", *_time(frame, calls)))
+    out = [np.empty_like(i) for i in imgs]
+
+    def copy():
+        for o, i in zip(out, imgs, strict=True):
+            np.copyto(o, i)
+
+    rows.append(("copy of the 3 images (memory speed)", *_time(copy, calls)))
+    return rows
+
+
+def _time(fn, calls, warmup=20):
+    for _ in range(warmup):
+        fn()
+    ms = []
+    for _ in range(calls):
+        t = time.perf_counter()
+        fn()
+        ms.append((time.perf_counter() - t) * 1e3)
+    return float(np.median(ms)), float(np.percentile(ms, 99))
+
+
+def bench_bias(calls: int) -> list[tuple[str, float, float, float]]:
+    from tiny_policies import act_batch, build_act, build_pi05, pi05_batch
+
+    from hint.injection.adapters.act import ACTInjector
+    from hint.injection.adapters.pi05 import PI05Injector
+
+    rows = []
+    pi05 = build_pi05(
+        depth=18,
+        vision_depth=27,
+        width=128,
+        vision_hidden=96,
+        chunk_size=50,
+        lang_len=48,
+        num_steps=10,
+    )
+    act = build_act(image_hw=(224, 224))
+    cases = [
+        (
+            "pi05 predict_action_chunk (SigLIP 27 x 96, Gemma 18 x 128)",
+            pi05,
+            PI05Injector(pi05),
+            pi05_batch(pi05, batch_size=1),
+            pi05.predict_action_chunk,
+        ),
+        (
+            "act predict_action_chunk (ResNet-18, 224 px)",
+            act,
+            ACTInjector(act),
+            act_batch(act, batch_size=1),
+            act.predict_action_chunk,
+        ),
+    ]
+    for name, _policy, inj, batch, fn in cases:
+        rng = np.random.default_rng(0)
+        priors = {}
+        for key in inj.camera_keys[:2]:  # two routed views, ~20 target patches each
+            p = np.zeros(inj.tokens_per_view, np.float32)
+            p[rng.choice(inj.tokens_per_view, min(20, inj.tokens_per_view), replace=False)] = 1
+            priors[key] = p
+        plain, biased = [], []
+        with inj:
+            for i in range(calls + 3):
+                for which in (0, 1) if i % 2 else (1, 0):  # alternate the order
+                    t = time.perf_counter()
+                    if which:
+                        with inj.step(priors):
+                            fn(batch)
+                    else:
+                        fn(batch)
+                    (biased if which else plain).append((time.perf_counter() - t) * 1e3)
+        plain, biased = np.array(plain[3:]), np.array(biased[3:])  # drop warm-up
+        rows.append(
+            (
+                name,
+                float(np.median(plain)),
+                float(np.median(biased)),
+                float(np.median(biased) / np.median(plain)),
+            )
+        )
+    return rows
+
+
+def main() -> None:
+    ap = argparse.ArgumentParser(
+        description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter
+    )
+    ap.add_argument("--frame-calls", type=int, default=500)
+    ap.add_argument("--policy-calls", type=int, default=15)
+    ap.add_argument("--no-write", action="store_true")
+    args = ap.parse_args()
+    from router_inference import cpu_name
+
+    frame = bench_frame(args.frame_calls)
+    bias = bench_bias(args.policy_calls)
+    lines = [
+        f"Machine: {cpu_name()}, `nproc` = {os.cpu_count()}, torch {torch.__version__}, "
+        f"{torch.get_num_threads()} threads, {time.strftime('%Y-%m-%d')}. The 2 cores were shared "
+        "with two other engineers' jobs while this ran, so absolute numbers are noisy; compare "
+        "the ratios, which come from the same run (the policy calls are interleaved).",
+        "",
+        f"Per frame ({args.frame_calls} calls after 20 warm-up):",
+        "",
+        "| what | median ms | p99 ms | median vs 1 ms goal |",
+        "|---|---|---|---|",
+    ]
+    lines += [f"| {n} | {m:.3f} | {p:.3f} | {m:.2f}x |" for n, m, p in frame]
+    lines += [
+        "",
+        f"Attention-bias overhead (batch 1, {args.policy_calls} interleaved pairs after 3 warm-up):",
+        "",
+        "| policy | unbiased median ms | biased median ms | ratio (goal <= 1.03) |",
+        "|---|---|---|---|",
+    ]
+    lines += [f"| {n} | {a:.1f} | {b:.1f} | {r:.3f} |" for n, a, b, r in bias]
+    table = "\n".join(lines)
+    print(table)
+    if not args.no_write:
+        text = README.read_text()
+        block = f"<!-- INJECTION -->\n{table}\n<!-- /INJECTION -->"
+        if "<!-- INJECTION -->" in text:
+            text = re.sub(
+                r"<!-- INJECTION -->.*?<!-- /INJECTION -->", lambda m: block, text, flags=re.S
+            )
+        else:
+            text = text.rstrip() + "\n\n" + INTRO + block + "\n"
+        README.write_text(text)
+        print(f"updated {README}")
+
+
+INTRO = """## Intent injection (CPU)
+
+`PYTHONPATH=src .venv/bin/python benchmarks/injection.py`: highlight + patch prior
+per frame (goal <= 1 ms for 3 views at 224 px), and the attention-bias overhead
+of a policy forward against the same policy unbiased (goal <= 3 %).
+
+"""
+
+
+if __name__ == "__main__":
+    main()
