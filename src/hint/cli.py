@@ -44,6 +44,26 @@ def cmd_data_render(args) -> int:
     return 0
 
 
+# --------------------------------------------------------------------- policy
+def cmd_train_policy(args) -> int:
+    from hint.injection.train import InjectionOptions, train_policy
+
+    rest = list(args.lerobot_args)
+    if rest[:1] == ["--"]:
+        rest = rest[1:]
+    if not rest:
+        raise ValueError("give lerobot-train's arguments after '--' (see --help)")
+    opts = InjectionOptions(
+        vision_layers=None if args.vision_layers is None else tuple(args.vision_layers),
+        decoder_layers=None if args.decoder_layers is None else tuple(args.decoder_layers),
+        alpha=args.alpha,
+    )
+    injectors = train_policy(rest, opts)
+    for inj in injectors:
+        print(f"trained with the HINT prior: {type(inj).__name__}, last step biased {inj.applied}")
+    return 0
+
+
 # --------------------------------------------------------------------- router
 def _load_segments_file(path: Path, vocab):
     from hint.patterns.labels import Segment, segments_to_labels
@@ -291,6 +311,36 @@ def build_parser() -> argparse.ArgumentParser:
         "--part-episodes", type=int, default=10, help="episodes per resumable part (default 10)"
     )
     render.set_defaults(func=cmd_data_render)
+
+    tp = sub.add_parser(
+        "train-policy",
+        help="lerobot-train with the HINT attention prior active (pi05, act)",
+        description="Runs LeRobot's lerobot-train with the same arguments, on a dataset "
+        "written by `hint data render`: each training batch's hint.prior.<view> columns "
+        "bias the policy's attention (no parameters are added). Example:\n"
+        "  hint train-policy -- --policy.type=pi05 --dataset.repo_id=local/ds "
+        "--dataset.root=rendered --output_dir=runs/pi05_hint",
+        formatter_class=argparse.RawDescriptionHelpFormatter,
+    )
+    tp.add_argument(
+        "--vision-layers",
+        type=int,
+        nargs="*",
+        default=None,
+        help="1-based vision-encoder layers (pi05 default: 6 12 14-18 20 24; none for act)",
+    )
+    tp.add_argument(
+        "--decoder-layers",
+        type=int,
+        nargs="*",
+        default=None,
+        help="1-based action-decoder layers (pi05 default: 15-18; act: all decoder layers)",
+    )
+    tp.add_argument("--alpha", type=float, default=1.0, help="bias scale (paper: 1.0)")
+    tp.add_argument(
+        "lerobot_args", nargs=argparse.REMAINDER, help="-- then lerobot-train's arguments"
+    )
+    tp.set_defaults(func=cmd_train_policy)
 
     router = sub.add_parser("router", help="Pattern Router: annotate, train, evaluate")
     rsub = router.add_subparsers(dest="router_command", required=True, metavar="SUBCOMMAND")

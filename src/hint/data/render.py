@@ -33,11 +33,11 @@ from hint.data.schema import (
     open_dataset,
     unpack_mask,
 )
+from hint.injection.adapters.base import PRIOR_PREFIX
 from hint.injection.highlight import HighlightStyle, highlight
 from hint.injection.prior import view_priors
 from hint.patterns.vocabulary import BIMANUAL, Vocabulary
 
-PRIOR_PREFIX = "hint.prior."
 MARKER = "hint_render.json"  # in meta/ of a finished output, and in each finished part
 _DEFAULT_COLUMNS = {"index", "episode_index", "frame_index", "timestamp", "task_index"}
 

@@ -12,6 +12,8 @@ import torch
 from hint.data.schema import IMAGE_PREFIX
 from hint.injection.bias import AttentionBiasEngine, Patch, Site
 
+PRIOR_PREFIX = "hint.prior."  # the per-view prior columns of a rendered dataset
+
 
 @dataclass(frozen=True)
 class StepPriors:
@@ -75,7 +77,10 @@ class PolicyInjector:
             key = camera_key(str(name))
             if key not in known:
                 raise KeyError(f"prior for '{name}': the policy's cameras are {list(known)}")
-            t = torch.as_tensor(np.asarray(value, dtype=np.float32), device=self._device())
+            if torch.is_tensor(value):
+                t = value.detach().to(self._device(), torch.float32)
+            else:
+                t = torch.as_tensor(np.asarray(value, dtype=np.float32), device=self._device())
             t = t[None] if t.ndim == 1 else t
             if t.ndim != 2 or t.shape[1] != self.tokens_per_view:
                 raise ValueError(
@@ -96,6 +101,47 @@ class PolicyInjector:
     def step(self, priors: Mapping[str, object]):
         with self.engine.step(self.make_step(priors)):
             yield self
+
+    def priors_from_batch(self, batch: Mapping[str, object]) -> dict[str, object]:
+        """The ``hint.prior.<view>`` columns of a batch (what ``hint data render`` writes)."""
+        out = {}
+        for key in self.camera_keys:
+            col = PRIOR_PREFIX + key.removeprefix(IMAGE_PREFIX)
+            if col in batch:
+                out[key] = batch[col]
+        return out
+
+    @contextlib.contextmanager
+    def reading_batches(self, methods=("forward", "predict_action_chunk", "select_action")):
+        """Make the policy take each call's priors from its batch (training with HINT).
+
+        Inside, ``policy.forward(batch)`` (and the inference methods) run with the
+        step priors found in ``batch['hint.prior.<view>']``; a batch without them runs
+        unbiased. Installs the hooks too, so use it instead of ``with injector:``.
+        """
+        policy = self.policy
+        patches = [Patch(policy, name, self._reading(name)) for name in methods]
+        with self:
+            for p in patches:
+                p.apply()
+            try:
+                yield self
+            finally:
+                for p in reversed(patches):
+                    p.undo()
+
+    def _reading(self, name):
+        def make(original):
+            def call(batch, *args, **kwargs):
+                if self.engine.active_step is not None:  # already inside a step
+                    return original(batch, *args, **kwargs)
+                with self.step(self.priors_from_batch(batch)):
+                    return original(batch, *args, **kwargs)
+
+            call.__name__ = name
+            return call
+
+        return make
 
     @staticmethod
     def view_bias(step: StepPriors, cameras: Sequence[str], batch: int, n: int, device):
