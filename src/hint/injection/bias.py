@@ -106,10 +106,12 @@ def biased_mask(
     k_len: int,
     causal: bool = False,
 ) -> torch.Tensor:
-    """The additive float32 mask (B, 1|H, Q, K) = mask + bias on allowed entries.
+    """The additive float32 mask = mask + bias on allowed entries, (B, 1|H, Q|1, K).
 
     ``key_bias`` (B, K) is shared by all heads; ``query_rows`` (Q,) bool selects the
-    rows that get it. A bool mask (True = attend) becomes 0 / -inf.
+    rows that get it. A bool mask (True = attend) becomes 0 / -inf. When every row
+    is selected and there is no mask, the result is (B, 1, 1, K) and broadcasts over
+    the queries (no Q x K tensor is built).
     """
     if key_bias.ndim != 2 or key_bias.shape[1] != k_len:
         raise InjectionLayoutError(
@@ -118,25 +120,22 @@ def biased_mask(
     if query_rows.shape != (q_len,):
         raise InjectionLayoutError(f"query rows have {query_rows.shape[0]} entries, need {q_len}")
     dev = key_bias.device
-    bias = key_bias.to(torch.float32)[:, None, None, :] * query_rows.to(dev, torch.float32)[:, None]
+    bias = key_bias.to(torch.float32)[:, None, None, :]  # (B, 1, 1, K)
+    if not bool(query_rows.all()):
+        bias = bias * query_rows.to(dev, torch.float32)[:, None]  # (B, 1, Q, K)
     if mask is None:
-        base = torch.zeros((1, 1, q_len, k_len), dtype=torch.float32, device=dev)
-        if causal:
-            keep = torch.ones(q_len, k_len, dtype=torch.bool, device=dev).tril(k_len - q_len)
-            base = base.masked_fill(~keep, float("-inf"))
-            bias = bias * keep
-        return base + bias
+        if not causal:
+            return bias
+        keep = torch.ones(q_len, k_len, dtype=torch.bool, device=dev).tril(k_len - q_len)
+        return torch.where(keep, bias, float("-inf"))
     if mask.ndim != 4 or mask.shape[-2:] != (q_len, k_len):
         raise InjectionLayoutError(
             f"attention mask has shape {tuple(mask.shape)}, expected (B, 1|H, {q_len}, {k_len})"
         )
-    allowed = allowed_from_mask(mask, q_len, k_len)
     if mask.dtype == torch.bool:
-        base = torch.zeros(mask.shape, dtype=torch.float32, device=mask.device)
-        base = base.masked_fill(~mask, float("-inf"))
-    else:
-        base = mask.to(torch.float32)
-    return base + bias * allowed
+        return torch.where(mask, bias, float("-inf"))
+    base = mask.to(torch.float32)
+    return torch.where(base > MASKED_BELOW, base + bias, base)
 
 
 # ---------------------------------------------------------------- hooks
