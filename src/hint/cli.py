@@ -244,11 +244,13 @@ def build_parser() -> argparse.ArgumentParser:
     p = argparse.ArgumentParser(
         prog="hint",
         description="HINT: make robot action policies follow human intent. "
-        "Pattern router (which & when) on LeRobot datasets.",
+        "Pattern router (which & when) and intent injection (how) on LeRobot datasets.",
         epilog="typical workflow:\n"
         "  hint router annotate --dataset DS --out ann --write-dataset   # labels\n"
         "  hint router train --dataset ann/dataset --out run             # router\n"
         "  hint router eval --checkpoint run/checkpoint --dataset ann/dataset --out run/eval\n"
+        "  hint data render --in BENCH --out BENCH_HINT --grid 16        # highlight + prior\n"
+        "  hint train-policy -- --policy.type=pi05 --dataset.root=BENCH_HINT ...  # fine-tune\n"
         "run 'hint COMMAND --help' for each command's options.",
         formatter_class=argparse.RawDescriptionHelpFormatter,
     )
