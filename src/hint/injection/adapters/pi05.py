@@ -80,6 +80,7 @@ class PI05Injector(PolicyInjector):
         self._images: dict[int, str] = {}  # data_ptr of a preprocessed image -> camera
         self._camera: str | None = None  # camera being encoded by SigLIP
         self._prefix_attn = {id(prefix[m - 1].self_attn): m for m in self.decoder_layers}
+        self._cache_step, self._cache = None, {}
 
         sites = [
             Site(vision[r - 1].self_attn, f"pi05.siglip.{r}", self._resolve_vision)
@@ -162,6 +163,15 @@ class PI05Injector(PolicyInjector):
         return bias, torch.ones(q_len, dtype=torch.bool, device=dev)
 
     def _key_bias(self, step, k_len, suffix, batch):
+        # the same for every injected layer and denoising step of this step: build once
+        if self._cache_step is not step:
+            self._cache_step, self._cache = step, {}
+        key = (self._order, k_len, suffix, batch)
+        if key not in self._cache:
+            self._cache[key] = self._build_key_bias(step, k_len, suffix, batch)
+        return self._cache[key]
+
+    def _build_key_bias(self, step, k_len, suffix, batch):
         n_img = len(self._order) * self.tokens_per_view
         if k_len < n_img + suffix:
             raise InjectionLayoutError(
