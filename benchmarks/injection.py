@@ -117,7 +117,7 @@ def bench_bias(calls: int) -> list[tuple[str, float, float, float]]:
             priors[key] = p
         plain, biased = [], []
         with inj:
-            for i in range(calls + 3):
+            for i in range(calls + 5):
                 for which in (0, 1) if i % 2 else (1, 0):  # alternate the order
                     t = time.perf_counter()
                     if which:
@@ -126,7 +126,7 @@ def bench_bias(calls: int) -> list[tuple[str, float, float, float]]:
                     else:
                         fn(batch)
                     (biased if which else plain).append((time.perf_counter() - t) * 1e3)
-        plain, biased = np.array(plain[3:]), np.array(biased[3:])  # drop warm-up
+        plain, biased = np.array(plain[5:]), np.array(biased[5:])  # drop warm-up
         rows.append(
             (
                 name,
@@ -145,7 +145,14 @@ def main() -> None:
     ap.add_argument("--frame-calls", type=int, default=500)
     ap.add_argument("--policy-calls", type=int, default=15)
     ap.add_argument("--no-write", action="store_true")
+    ap.add_argument(
+        "--threads",
+        type=int,
+        default=1,
+        help="torch threads (default 1: on a shared 2-core box OpenMP spin-waits dominate)",
+    )
     args = ap.parse_args()
+    torch.set_num_threads(args.threads)
     from router_inference import cpu_name
 
     frame = bench_frame(args.frame_calls)
@@ -164,7 +171,7 @@ def main() -> None:
     lines += [f"| {n} | {m:.3f} | {p:.3f} | {m:.2f}x |" for n, m, p in frame]
     lines += [
         "",
-        f"Attention-bias overhead (batch 1, {args.policy_calls} interleaved pairs after 3 warm-up):",
+        f"Attention-bias overhead (batch 1, {args.policy_calls} interleaved pairs after 5 warm-up):",
         "",
         "| policy | unbiased median ms | biased median ms | ratio (goal <= 1.03) |",
         "|---|---|---|---|",
