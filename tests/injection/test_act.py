@@ -139,3 +139,14 @@ def test_clear_errors(act_policy):
             act_policy.predict_action_chunk(batch)
     with pytest.raises(RuntimeError, match="enter the engine"), inj.step({}):
         pass
+
+
+def test_priors_from_masks_on_the_feature_grid(act_policy):
+    from hint.injection.prior import patch_prior
+
+    inj = ACTInjector(act_policy)
+    mask = np.zeros((96, 128), bool)
+    mask[:32, :32] = True  # the top-left feature cell exactly
+    out = inj.priors_from_masks({"right_wrist": mask}, routed=["right_wrist"])
+    assert np.array_equal(out["right_wrist"], patch_prior(mask, (3, 4)))
+    assert out["right_wrist"][0] == 1.0 and out["right_wrist"][1:].sum() == 0

@@ -225,3 +225,18 @@ def test_flash_and_flex_are_refused_clearly(pol):
     finally:
         vision.config._attn_implementation = "eager"
     assert no_hooks(pol)
+
+
+def test_priors_from_masks_use_the_policy_geometry(pol):
+    from hint.injection.prior import letterbox_prior
+
+    inj = PI05Injector(pol, vision_layers=[1], decoder_layers=())
+    wide = np.zeros((120, 200), bool)
+    wide[40:80, 50:120] = True
+    out = inj.priors_from_masks(
+        {"global": wide, "left_wrist": wide}, routed=["global"], confidences={"global": 0.9}
+    )
+    assert np.array_equal(out["global"], letterbox_prior(wide, 16, (224, 224)))
+    assert not out["left_wrist"].any()  # not routed
+    with pytest.raises(KeyError, match="cameras"):
+        inj.priors_from_masks({"front": wide}, routed=["front"])

@@ -102,6 +102,33 @@ class PolicyInjector:
         with self.engine.step(self.make_step(priors)):
             yield self
 
+    letterbox: tuple[int, int] | None = None  # the policy's padded input size, if it pads
+
+    def priors_from_masks(
+        self,
+        masks: Mapping[str, object],
+        routed: Sequence[str],
+        confidences: Mapping[str, float] | None = None,
+    ) -> dict[str, np.ndarray]:
+        """Step priors from tracker masks, in this policy's geometry (grid, letterbox).
+
+        ``masks``: view -> bool HxW mask or None; the routing rule of ``view_priors``
+        applies (zeros for non-routed views and confidence < 0.5).
+        """
+        from hint.injection.prior import view_priors
+
+        names = {key.removeprefix(IMAGE_PREFIX) for key in self.camera_keys}
+        unknown = [v for v in masks if str(v).removeprefix(IMAGE_PREFIX) not in names]
+        if unknown:
+            raise KeyError(f"masks for {unknown}: the policy's cameras are {sorted(names)}")
+        return view_priors(
+            {str(v).removeprefix(IMAGE_PREFIX): m for v, m in masks.items()},
+            [str(v).removeprefix(IMAGE_PREFIX) for v in routed],
+            confidences,
+            grid=self.grid,
+            letterbox=self.letterbox,
+        )
+
     def priors_from_batch(self, batch: Mapping[str, object]) -> dict[str, object]:
         """The ``hint.prior.<view>`` columns of a batch (what ``hint data render`` writes)."""
         out = {}

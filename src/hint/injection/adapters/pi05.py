@@ -69,6 +69,7 @@ class PI05Injector(PolicyInjector):
         vcfg = pwe.paligemma.config.vision_config
         side = cfg.image_resolution[0] // vcfg.patch_size
         self.grid = (side, side)
+        self.letterbox = tuple(cfg.image_resolution)  # LeRobot pads other sizes to this
         self.tokens_per_view = side * side
         self.chunk_size = cfg.chunk_size
         vision = pwe.paligemma.model.vision_tower.vision_model.encoder.layers
