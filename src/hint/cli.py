@@ -27,6 +27,42 @@ def cmd_data_synth(args) -> int:
     return 0
 
 
+def cmd_data_render(args) -> int:
+    from hint.data.render import RenderOptions, render_dataset
+
+    both = not (args.highlight or args.prior)  # neither flag: render both
+    opts = RenderOptions(
+        highlight=args.highlight or both,
+        prior=args.prior or both,
+        grid=args.grid,
+        letterbox=args.letterbox,
+    )
+    out = render_dataset(args.input, args.out, opts)
+    what = " + ".join(n for n, on in (("highlight", opts.highlight), ("prior", opts.prior)) if on)
+    print(f"rendered {what} (grid {opts.grid}x{opts.grid}) -> {out}")
+    return 0
+
+
+# --------------------------------------------------------------------- policy
+def cmd_train_policy(args) -> int:
+    from hint.injection.train import InjectionOptions, train_policy
+
+    rest = list(args.lerobot_args)
+    if rest[:1] == ["--"]:
+        rest = rest[1:]
+    if not rest:
+        raise ValueError("give lerobot-train's arguments after '--' (see --help)")
+    opts = InjectionOptions(
+        vision_layers=None if args.vision_layers is None else tuple(args.vision_layers),
+        decoder_layers=None if args.decoder_layers is None else tuple(args.decoder_layers),
+        alpha=args.alpha,
+    )
+    injectors = train_policy(rest, opts)
+    for inj in injectors:
+        print(f"trained with the HINT prior: {type(inj).__name__}, last step biased {inj.applied}")
+    return 0
+
+
 # --------------------------------------------------------------------- router
 def _load_segments_file(path: Path, vocab):
     from hint.patterns.labels import Segment, segments_to_labels
@@ -207,11 +243,15 @@ def build_parser() -> argparse.ArgumentParser:
     p = argparse.ArgumentParser(
         prog="hint",
         description="HINT: make robot action policies follow human intent. "
-        "Pattern router (which & when) on LeRobot datasets.",
+        "Pattern router (which & when), intent injection (how) and HINT-Bench, on LeRobot "
+        "datasets and policies.",
         epilog="typical workflow:\n"
+        "  hint bench collect --task sorting --split id --episodes 50 --out BENCH  # demos + GT\n"
         "  hint router annotate --dataset DS --out ann --write-dataset   # labels\n"
         "  hint router train --dataset ann/dataset --out run             # router\n"
         "  hint router eval --checkpoint run/checkpoint --dataset ann/dataset --out run/eval\n"
+        "  hint data render --in BENCH --out BENCH_HINT --grid 16        # highlight + prior\n"
+        "  hint train-policy -- --policy.type=pi05 --dataset.root=BENCH_HINT ...  # fine-tune\n"
         "run 'hint COMMAND --help' for each command's options.",
         formatter_class=argparse.RawDescriptionHelpFormatter,
     )
@@ -250,6 +290,62 @@ def build_parser() -> argparse.ArgumentParser:
     from hint.bench.cli import add_bench_parser
 
     add_bench_parser(sub)
+
+    render = data.add_parser(
+        "render",
+        help="write a training copy with highlighted routed views and patch-prior columns",
+        description="Reads a LeRobotDataset with HINT ground truth (hint.pattern, "
+        "hint.mask.<view>) and writes a new one: routed views highlighted, and "
+        "hint.prior.<view> (float32, grid*grid) per view, with the same functions the "
+        "online loop uses. The input is never modified; it is written episode by episode and an "
+        "interrupted run resumes after the last finished one. "
+        "With neither --highlight nor --prior, both are rendered.",
+    )
+    render.add_argument("--in", dest="input", required=True, help="input dataset folder")
+    render.add_argument("--out", required=True, help="output dataset folder (new)")
+    render.add_argument("--highlight", action="store_true", help="highlight routed views")
+    render.add_argument("--prior", action="store_true", help="write hint.prior.<view> columns")
+    render.add_argument(
+        "--grid", type=int, default=16, help="patch grid: 16 for pi0.5 (224/14), 32 for Wall-OSS"
+    )
+    render.add_argument(
+        "--letterbox",
+        type=int,
+        default=None,
+        metavar="SIZE",
+        help="priors in the letterboxed SIZExSIZE frame (pi0.5 pads non-square cameras to 224)",
+    )
+    render.set_defaults(func=cmd_data_render)
+
+    tp = sub.add_parser(
+        "train-policy",
+        help="lerobot-train with the HINT attention prior active (pi05, act)",
+        description="Runs LeRobot's lerobot-train with the same arguments, on a dataset "
+        "written by `hint data render`: each training batch's hint.prior.<view> columns "
+        "bias the policy's attention (no parameters are added). Example:\n"
+        "  hint train-policy -- --policy.type=pi05 --dataset.repo_id=local/ds "
+        "--dataset.root=rendered --output_dir=runs/pi05_hint",
+        formatter_class=argparse.RawDescriptionHelpFormatter,
+    )
+    tp.add_argument(
+        "--vision-layers",
+        type=int,
+        nargs="*",
+        default=None,
+        help="1-based vision-encoder layers (pi05 default: 6 12 14-18 20 24; none for act)",
+    )
+    tp.add_argument(
+        "--decoder-layers",
+        type=int,
+        nargs="*",
+        default=None,
+        help="1-based action-decoder layers (pi05 default: 15-18; act: all decoder layers)",
+    )
+    tp.add_argument("--alpha", type=float, default=1.0, help="bias scale (paper: 1.0)")
+    tp.add_argument(
+        "lerobot_args", nargs=argparse.REMAINDER, help="-- then lerobot-train's arguments"
+    )
+    tp.set_defaults(func=cmd_train_policy)
 
     router = sub.add_parser("router", help="Pattern Router: annotate, train, evaluate")
     rsub = router.add_subparsers(dest="router_command", required=True, metavar="SUBCOMMAND")

@@ -58,3 +58,21 @@ def test_refuses_a_foreign_folder(tmp_path):
     (tmp_path / "notes.txt").write_text("mine")
     with pytest.raises(FileExistsError, match="not a HINT-Bench dataset"):
         collect(tmp_path, CollectConfig(episodes=1), progress=False)
+
+
+def test_failed_first_runs_are_logged_once_the_dataset_exists(tmp_path, monkeypatch):
+    import hint.bench.collect as collect_mod
+
+    real, calls = collect_mod.record_episode, []
+
+    def fail_first(env, seed):
+        calls.append(seed)
+        frames, success, info = real(env, seed)
+        return frames, success and len(calls) > 1, info
+
+    monkeypatch.setattr(collect_mod, "record_episode", fail_first)
+    root = tmp_path / "ds"
+    s = collect(root, CollectConfig(task="spelling", episodes=1, seed=4, image_size=48), progress=False)
+    assert s == {"episodes": 1, "failed_this_run": 1, "root": str(root)}
+    log = [json.loads(x) for x in (root / "meta" / EPISODES_FILE).read_text().splitlines()]
+    assert [(r["seed"], r["written"]) for r in log] == [(4, False), (5, True)]

@@ -115,27 +115,27 @@ def collect(out: str | Path, cfg: CollectConfig, progress: bool = True) -> dict:
     )
     log = _read_log(root)
     done = sum(1 for r in log if r["written"])
-    exists = (root / "meta" / "info.json").is_file()
-    if exists:
-        ds_probe = LeRobotDataset(repo_id, root=root)
-        if ds_probe.meta.total_episodes != done:
+    info_file = root / "meta" / "info.json"
+    if info_file.is_file():
+        total = int(json.loads(info_file.read_text()).get("total_episodes", 0))
+        if total == 0 and done == 0:  # crashed inside the very first episode
+            shutil.rmtree(root)
+        elif total != done:
             raise RuntimeError(
-                f"{root}: the dataset has {ds_probe.meta.total_episodes} episodes but "
-                f"{EPISODES_FILE} lists {done} written; it was not made by `hint bench collect`"
-                " or was edited; use a new --out folder"
+                f"{root}: the dataset has {total} episodes but {EPISODES_FILE} lists {done} "
+                "written; it was not made by `hint bench collect`, was edited, or a crash hit "
+                "between writing an episode and logging it; use a new --out folder"
             )
     elif root.exists() and any(root.iterdir()):
-        if log:  # crashed before the first episode was finalized
-            shutil.rmtree(root)
-        else:
-            raise FileExistsError(
-                f"{root} exists and is not a HINT-Bench dataset; choose a new --out"
-            )
+        raise FileExistsError(f"{root} exists and is not a HINT-Bench dataset; choose a new --out")
     features = hint_features((cfg.image_size, cfg.image_size)) | ground_truth_features(
         (cfg.image_size, cfg.image_size)
     )
     next_seed = cfg.seed + len(log)
     written, failed = done, 0
+    # LeRobotDataset.create needs a folder that does not exist yet, so the records of
+    # failed runs before the first written episode wait here (rerunning repeats them).
+    pending: list[dict] = []
     bar = tqdm(
         total=cfg.episodes,
         initial=done,
@@ -158,6 +158,8 @@ def collect(out: str | Path, cfg: CollectConfig, progress: bool = True) -> dict:
             if (root / "meta" / "info.json").is_file():
                 ds = LeRobotDataset.resume(repo_id, root=root)
             else:
+                if root.exists():  # an empty folder, or one left by a crash before finalize
+                    shutil.rmtree(root)
                 ds = LeRobotDataset.create(
                     repo_id, fps=round(1 / env.dt), features=features, root=root, use_videos=True
                 )
@@ -174,8 +176,11 @@ def collect(out: str | Path, cfg: CollectConfig, progress: bool = True) -> dict:
             bar.update(1)
         else:
             failed += 1
-            (root / "meta").mkdir(parents=True, exist_ok=True)
-        _append_log(root, record)
+        pending.append(record)
+        if (root / "meta" / "info.json").is_file():
+            for r in pending:
+                _append_log(root, r)
+            pending.clear()
         bar.set_postfix(failed=failed)
     bar.close()
     env.close()

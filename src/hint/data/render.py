@@ -1,0 +1,216 @@
+"""Offline renderer: a LeRobotDataset with HINT ground truth -> a policy-training copy.
+
+For every frame, the views routed by the ground-truth pattern (``hint.pattern``
+through the vocabulary) get the target highlight from ``hint.mask.<view>``, and
+every view gets a prior column ``hint.prior.<view>`` (float32, grid*grid; zeros
+on non-routed views). These are the functions the online loop calls
+(``hint.injection.highlight.highlight`` and ``hint.injection.prior.view_priors``),
+so what a policy is trained on is what it is shown at deployment (the paper's
+train-test symmetry). Every other column is copied as is.
+
+The input is only read. The output is written episode by episode, and LeRobot
+finalises it after each one, so an interrupted run loses at most the episode in
+flight and the next run resumes after the last finished episode (the job's
+options are kept in ``meta/hint_render_job.json``). At the end the frame and
+episode counts are checked against the input. (Parts merged with LeRobot's
+``aggregate_datasets`` were tried first: its pandas round trip turns the NaN of
+``hint.box.<view>`` into nulls that the dataset then cannot load.)
+"""
+
+from __future__ import annotations
+
+import json
+from dataclasses import asdict, dataclass, field
+from pathlib import Path
+
+import numpy as np
+from tqdm.auto import tqdm
+
+from hint.data.schema import (
+    PATTERN_KEY,
+    DatasetSchemaError,
+    image_key,
+    mask_key,
+    open_dataset,
+    unpack_mask,
+)
+from hint.injection.adapters.base import PRIOR_PREFIX
+from hint.injection.highlight import HighlightStyle, highlight
+from hint.injection.prior import view_priors
+from hint.patterns.vocabulary import BIMANUAL, Vocabulary
+
+MARKER = "hint_render.json"  # in meta/ of a finished output
+_DEFAULT_COLUMNS = {"index", "episode_index", "frame_index", "timestamp", "task_index"}
+
+
+def prior_key(view) -> str:
+    return PRIOR_PREFIX + str(view)
+
+
+@dataclass(frozen=True)
+class RenderOptions:
+    highlight: bool = True
+    prior: bool = True
+    grid: int = 16
+    letterbox: int | None = None  # policy input size for letterboxed priors (pi0.5 pads)
+    style: HighlightStyle = field(default_factory=HighlightStyle)
+
+    def __post_init__(self) -> None:
+        if not (self.highlight or self.prior):
+            raise ValueError("nothing to render: enable highlight and/or prior")
+        if self.grid < 1:
+            raise ValueError("grid must be >= 1")
+
+    def key(self) -> dict:
+        d = asdict(self)
+        d["style"] = asdict(self.style)
+        return json.loads(json.dumps(d))  # tuples -> lists, as read back from JSON
+
+
+def _views(features: dict, vocab: Vocabulary) -> list[str]:
+    views = [str(v) for v in vocab.views if image_key(v) in features]
+    missing = [mask_key(v) for v in views if mask_key(v) not in features]
+    if PATTERN_KEY not in features:
+        missing.insert(0, PATTERN_KEY)
+    if missing or not views:
+        raise DatasetSchemaError(
+            f"render needs HINT ground truth: missing {missing or ['observation.images.<view>']}. "
+            "HINT-Bench (`hint bench collect`) writes these columns."
+        )
+    return views
+
+
+def output_features(features: dict, views: list[str], opts: RenderOptions) -> dict:
+    out = {}
+    for key, ft in features.items():
+        if key in _DEFAULT_COLUMNS:
+            continue
+        out[key] = {"dtype": ft["dtype"], "shape": tuple(ft["shape"]), "names": ft.get("names")}
+    if opts.prior:
+        for v in views:
+            if prior_key(v) in out:
+                raise DatasetSchemaError(
+                    f"input already has '{prior_key(v)}'; render from the source"
+                )
+            out[prior_key(v)] = {"dtype": "float32", "shape": (opts.grid**2,), "names": None}
+    return out
+
+
+def _to_hwc_uint8(img) -> np.ndarray:
+    arr = np.asarray(img)
+    if arr.ndim == 3 and arr.shape[0] == 3:  # LeRobot decodes CHW float in [0, 1]
+        arr = arr.transpose(1, 2, 0)
+    if arr.dtype != np.uint8:
+        arr = np.rint(np.clip(arr, 0.0, 1.0) * 255.0).astype(np.uint8)
+    return np.ascontiguousarray(arr)
+
+
+def render_frame(item: dict, features: dict, views: list[str], opts: RenderOptions, vocab):
+    """One LeRobot item (as ``dataset[i]`` returns it) -> a frame dict for ``add_frame``."""
+    label = int(np.asarray(item[PATTERN_KEY]).reshape(-1)[0])
+    routed = [str(v) for v in vocab.routed_views(label)]
+    frame, masks = {}, {}
+    for key, ft in features.items():
+        if key in _DEFAULT_COLUMNS or key.startswith(PRIOR_PREFIX):
+            continue
+        value = item[key]
+        if ft["dtype"] in ("video", "image"):
+            frame[key] = _to_hwc_uint8(value)
+        else:
+            frame[key] = np.asarray(value).astype(ft["dtype"]).reshape(ft["shape"])
+    for v in views:
+        h, w = features[image_key(v)]["shape"][:2]
+        masks[v] = unpack_mask(item[mask_key(v)], h, w)
+        if opts.highlight and v in routed:
+            s = opts.style
+            frame[image_key(v)] = highlight(
+                frame[image_key(v)], masks[v], s.color, s.alpha, s.contour_px, s.contour_color
+            )
+    if opts.prior:
+        size = None if opts.letterbox is None else (opts.letterbox, opts.letterbox)
+        for v, p in view_priors(masks, routed, grid=opts.grid, letterbox=size).items():
+            frame[prior_key(v)] = p
+    frame["task"] = item["task"]
+    return frame
+
+
+JOB_FILE = "hint_render_job.json"  # in meta/ while a render is in progress
+
+
+def _render_episode(src, out_root: Path, rows, feats, views, opts, vocab, job, bar) -> None:
+    """Append one episode to the output (created on the first call) and finalise it."""
+    from lerobot.datasets.lerobot_dataset import LeRobotDataset
+
+    repo_id = f"local/{out_root.name}"
+    if (out_root / "meta" / "info.json").is_file():
+        out = LeRobotDataset.resume(repo_id, root=out_root)
+    else:
+        out = LeRobotDataset.create(
+            repo_id,
+            fps=src.fps,
+            features=feats,
+            root=out_root,
+            robot_type=src.meta.robot_type,
+            use_videos=any(ft["dtype"] == "video" for ft in feats.values()),
+        )
+        (out_root / "meta" / JOB_FILE).write_text(json.dumps(job))
+    for i in rows:
+        out.add_frame(render_frame(src[int(i)], src.features, views, opts, vocab))
+        bar.update(1)
+    out.save_episode()
+    out.finalize()
+
+
+def render_dataset(
+    in_root: str | Path,
+    out_root: str | Path,
+    opts: RenderOptions | None = None,
+    vocab: Vocabulary = BIMANUAL,
+    progress: bool = True,
+) -> Path:
+    """Render ``in_root`` into a new dataset at ``out_root`` (resumable; see module doc)."""
+    opts = opts or RenderOptions()
+    in_root, out_root = Path(in_root).resolve(), Path(out_root).resolve()
+    if out_root == in_root or in_root in out_root.parents:
+        raise ValueError(f"--out must be outside the input dataset ({in_root})")
+    src = open_dataset(in_root)
+    views = _views(src.features, vocab)
+    feats = output_features(src.features, views, opts)
+    job = {"source": str(in_root), "options": opts.key()}
+
+    done_marker = out_root / "meta" / MARKER
+    if done_marker.is_file():
+        if json.loads(done_marker.read_text()).get("job") == job:
+            return out_root  # already rendered with these options
+        raise FileExistsError(f"'{out_root}' holds a different render; choose another --out")
+    episodes = sorted(
+        int(e) for e in np.unique(src.hf_dataset.with_format("numpy")["episode_index"])
+    )
+    done = 0
+    if out_root.exists():
+        job_file = out_root / "meta" / JOB_FILE
+        if not job_file.is_file():
+            raise FileExistsError(f"'{out_root}' already exists; choose another --out")
+        if json.loads(job_file.read_text()) != job:
+            raise FileExistsError(
+                f"'{out_root}' is an unfinished render with other options; delete it or use them"
+            )
+        if (out_root / "meta" / "info.json").is_file():
+            done = int(json.loads((out_root / "meta" / "info.json").read_text())["total_episodes"])
+    ep_index = np.asarray(src.hf_dataset.with_format("numpy")["episode_index"])
+    todo = episodes[done:]
+    remaining = int(np.isin(ep_index, todo).sum())
+    with tqdm(total=remaining, desc="render frames", unit="frame", disable=not progress) as bar:
+        for ep in todo:
+            rows = np.flatnonzero(ep_index == ep)
+            _render_episode(src, out_root, rows, feats, views, opts, vocab, job, bar)
+
+    result = open_dataset(out_root)
+    if (result.num_frames, result.num_episodes) != (src.num_frames, src.num_episodes):
+        raise RuntimeError(
+            f"rendered {result.num_frames} frames / {result.num_episodes} episodes, the input has "
+            f"{src.num_frames} / {src.num_episodes}"
+        )
+    done_marker.write_text(json.dumps({"job": job, "frames": int(result.num_frames)}))
+    (out_root / "meta" / JOB_FILE).unlink(missing_ok=True)
+    return out_root
