@@ -81,8 +81,9 @@ def test_peg_credits():
     sc.close()
 
 
-def test_expert_seats_and_inserts():
+@pytest.mark.parametrize(("split", "seed"), [("id", 2), ("ood", 3)])
+def test_expert_seats_and_inserts(split, seed):
     from hint.bench.experts_check import run_expert
 
-    r = run_expert("peg", "id", None, 2)
+    r = run_expert("peg", split, None, seed)
     assert r["success"] and r["credits"] == [1.0, 1.0], r

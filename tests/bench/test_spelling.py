@@ -79,8 +79,9 @@ def test_spelling_credits(spelled):
     assert s.decisions[:2] == [0, 0]
 
 
-def test_expert_spells_a_word():
+@pytest.mark.parametrize(("split", "seed"), [("id", 0), ("ood", 1)])
+def test_expert_spells_a_word(split, seed):
     from hint.bench.experts_check import run_expert
 
-    r = run_expert("spelling", "id", None, 0)
+    r = run_expert("spelling", split, None, seed)
     assert r["success"] and r["credits"] == [1.0, 1.0, 1.0], r
