@@ -72,7 +72,9 @@ def test_failed_first_runs_are_logged_once_the_dataset_exists(tmp_path, monkeypa
 
     monkeypatch.setattr(collect_mod, "record_episode", fail_first)
     root = tmp_path / "ds"
-    s = collect(root, CollectConfig(task="spelling", episodes=1, seed=4, image_size=48), progress=False)
+    s = collect(
+        root, CollectConfig(task="spelling", episodes=1, seed=4, image_size=48), progress=False
+    )
     assert s == {"episodes": 1, "failed_this_run": 1, "root": str(root)}
     log = [json.loads(x) for x in (root / "meta" / EPISODES_FILE).read_text().splitlines()]
     assert [(r["seed"], r["written"]) for r in log] == [(4, False), (5, True)]

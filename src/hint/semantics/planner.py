@@ -190,7 +190,7 @@ class GrammarPlanner:
         col, rec, cat = _alt(v.colors), _alt(v.receptacles), _alt(v.category_words)
         shape = _alt(v.shapes)
         self._spell = re.compile(
-            r"\b(?:spell(?: out)?|form|write|make|build)(?: the word)? '?(?P<word>[a-z]+)'?"
+            r"\b(?:spell(?: out)?|form|write|make|build|read)(?: the word)? '?(?P<word>[a-z]+)'?"
         )
         self._respectively = re.compile(
             rf"(?P<c1>{cat}) and (?:the )?(?P<c2>{cat}) (?:in|into|to) (?:the )?"
@@ -200,7 +200,7 @@ class GrammarPlanner:
             rf"^(?:please )?(?:(?:put|place|move|drop|sort|send|take|bring|toss|throw) )?"
             rf"(?:all )?(?:of )?(?:the )?(?P<what>[a-z][a-z' ]*?) "
             rf"(?:(?:should|must|will) )?(?:goes |go |belongs |belong )?"
-            rf"(?:in|into|to|inside|onto|in to) (?:the )?(?P<col>{col}) (?P<rec>{rec}|one)$"
+            rf"(?:in|into|to|inside|onto|on|in to) (?:the )?(?P<col>{col}) (?P<rec>{rec}|one)$"
         )
         self._relation = re.compile(
             rf"block (?:(?:to the |on the |just )?(?P<lr>left|right) of|(?P<ud>above|below|"
@@ -239,7 +239,7 @@ class GrammarPlanner:
             rules[v.category_words[m.group("c2")]] = f"{m.group('g2')} {rec}"
             text = text.replace(m.group(0), " ")
         last_rec = "basket"
-        for clause in re.split(r"\s*(?:[,;.]|\band then\b|\bthen\b|\band\b)\s*", text):
+        for clause in re.split(r"\s*(?:[,;:.]|\band then\b|\bthen\b|\band\b)\s*", text):
             clause = clause.strip()
             if not clause or clause == "respectively":
                 continue
@@ -284,12 +284,6 @@ class GrammarPlanner:
 
     def _peg_plan(self, instruction: str, text: str, scene: SceneFacts) -> Plan:
         v = self.vocabulary
-        p = self._peg.search(text)
-        if p is None:
-            raise PlanError(
-                f"no peg shape in {instruction!r}; say 'the l-shaped | circular | rectangular peg'"
-            )
-        shape = v.shapes[p.group("shape")]
         rel = self._relation.search(text)
         if rel:
             direction = rel.group("lr") or rel.group("ud")
@@ -302,7 +296,20 @@ class GrammarPlanner:
                     "'the block left of the red block'"
                 )
             color = b.group("col")
-        peg_color = p.group("pc") or scene.pegs.get(shape)
+        p = self._peg.search(text)
+        if p is not None:
+            shape = v.shapes[p.group("shape")]
+        elif scene.blocks.get(color) is not None and len(scene.blocks[color].holes) == 1:
+            # "the matching peg": the one that fits the selected block's only hole
+            shape = scene.blocks[color].holes[0]
+        else:
+            raise PlanError(
+                f"no peg shape in {instruction!r}: say 'the l-shaped | circular | rectangular "
+                f"peg', or give the {color} block's hole in SceneFacts(blocks=...) for "
+                "'the matching peg'"
+            )
+        p_color = p.group("pc") if p is not None else None
+        peg_color = p_color or scene.pegs.get(shape)
         if peg_color is None:
             raise PlanError(
                 f"colour of the {shape} peg unknown: name it ('the yellow {shape} peg') or "
