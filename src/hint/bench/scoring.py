@@ -16,6 +16,7 @@ from hint.bench.scene import Scene
 from hint.bench.tasks.base import Variant
 
 LIFT_MIN = 0.01  # m above its resting height before a touch counts as a grasp
+RELEASE_STEPS = 3  # control steps without both fingers on it before an object counts as let go
 
 
 @dataclass
@@ -99,6 +100,7 @@ class EpisodeJudge:
         }
         self.cycles: list[Cycle] = []
         self._held: dict[str, Cycle] = {}
+        self._lost: dict[str, int] = {}  # held entity -> control steps without a grip
         self.t = 0
 
     @property
@@ -136,9 +138,17 @@ class EpisodeJudge:
                 self.cycles.append(cyc)
                 events.append({"type": "grasp", "object": name, "arm": cyc.arm, "t": self.t})
             elif name in self._held and not arms:
-                cyc = self._held.pop(name)
-                cyc.t_release = self.t
-                events.append({"type": "release", "object": name, "arm": cyc.arm, "t": self.t})
+                # a finger slipping off for a step mid-carry is not a release
+                self._lost[name] = self._lost.get(name, 0) + 1
+                if self._lost[name] >= RELEASE_STEPS:
+                    cyc = self._held.pop(name)
+                    cyc.t_release = self.t - RELEASE_STEPS + 1
+                    self._lost.pop(name)
+                    events.append(
+                        {"type": "release", "object": name, "arm": cyc.arm, "t": cyc.t_release}
+                    )
+            elif name in self._held:
+                self._lost.pop(name, None)
         # a released object's place is where it rests (re-evaluated until grasped again)
         for cyc in self.cycles:
             if cyc.t_release is not None and cyc.object not in self._held:
