@@ -54,6 +54,12 @@ def test_rerun_resumes_without_rewriting(collected):
     assert len((root / "meta" / EPISODES_FILE).read_text().splitlines()) == 1
 
 
+def test_refuses_to_mix_tasks_when_resuming(collected):
+    root, _, _ = collected
+    with pytest.raises(ValueError, match="would mix them"):
+        collect(root, CollectConfig(task="sorting", episodes=2, image_size=64), progress=False)
+
+
 def test_refuses_a_foreign_folder(tmp_path):
     (tmp_path / "notes.txt").write_text("mine")
     with pytest.raises(FileExistsError, match="not a HINT-Bench dataset"):

@@ -115,6 +115,14 @@ def collect(out: str | Path, cfg: CollectConfig, progress: bool = True) -> dict:
     )
     log = _read_log(root)
     done = sum(1 for r in log if r["written"])
+    if log:  # resuming: the same task, split and setting, or the dataset would be a mix
+        v = log[0]["variant"]
+        want = (cfg.task, cfg.split, env.setting)
+        if (v["task"], v["split"], v["setting"]) != want:
+            raise ValueError(
+                f"{root} holds {v['task']}/{v['split']}/{v['setting']} demonstrations; "
+                f"collecting {'/'.join(want)} into it would mix them; choose a new --out"
+            )
     info_file = root / "meta" / "info.json"
     if info_file.is_file():
         total = int(json.loads(info_file.read_text()).get("total_episodes", 0))
