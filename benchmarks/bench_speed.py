@@ -16,7 +16,6 @@ from __future__ import annotations
 
 import argparse
 import os
-import re
 import shutil
 import tempfile
 import time
@@ -24,19 +23,9 @@ from pathlib import Path
 
 import numpy as np
 
+from readme_table import cpu_name, write_section
+
 os.environ.setdefault("MUJOCO_GL", "egl")
-
-README = Path(__file__).with_name("README.md")
-
-
-def cpu_name() -> str:
-    try:
-        for line in Path("/proc/cpuinfo").read_text().splitlines():
-            if line.startswith("model name"):
-                return line.split(":", 1)[1].strip()
-    except OSError:
-        pass
-    return "unknown CPU"
 
 
 def main() -> None:
@@ -129,21 +118,13 @@ def main() -> None:
     table = "\n".join(lines)
     print(table)
     if not args.no_write:
-        text = README.read_text()
-        if "<!-- BENCH -->" not in text:
-            text += (
-                "\n## HINT-Bench speed (CPU)\n\n`.venv/bin/python benchmarks/bench_speed.py`. Goals on the "
-                "2-core CPU: a 3-view observation (render + segmentation) <= 60 ms, one 4-item sorting "
-                "episode collected in <= 60 s.\n\n<!-- BENCH -->\n<!-- /BENCH -->\n"
-            )
-        text = re.sub(
-            r"(<!-- BENCH -->\n).*?(<!-- /BENCH -->)",
-            lambda m: m[1] + table + "\n" + m[2],
-            text,
-            flags=re.S,
+        write_section(
+            "BENCH",
+            table,
+            intro="## HINT-Bench speed (CPU)\n\n`.venv/bin/python benchmarks/bench_speed.py`. Goals on "
+            "the 2-core CPU: a 3-view observation (render + segmentation) <= 60 ms, one 4-item "
+            "sorting episode collected in <= 60 s.\n\n",
         )
-        README.write_text(text)
-        print(f"updated {README}")
 
 
 if __name__ == "__main__":

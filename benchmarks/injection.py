@@ -17,7 +17,6 @@ from __future__ import annotations
 
 import argparse
 import os
-import re
 import sys
 import time
 from pathlib import Path
@@ -27,9 +26,9 @@ import torch
 
 from hint.injection.highlight import highlight
 from hint.injection.prior import patch_prior
+from readme_table import cpu_name, write_section
 
 ROOT = Path(__file__).resolve().parents[1]
-README = Path(__file__).with_name("README.md")
 sys.path.insert(0, str(ROOT / "tests" / "injection"))  # the tiny-policy builders of the tests
 
 
@@ -153,7 +152,6 @@ def main() -> None:
     )
     args = ap.parse_args()
     torch.set_num_threads(args.threads)
-    from router_inference import cpu_name
 
     frame = bench_frame(args.frame_calls)
     bias = bench_bias(args.policy_calls)
@@ -180,16 +178,7 @@ def main() -> None:
     table = "\n".join(lines)
     print(table)
     if not args.no_write:
-        text = README.read_text()
-        block = f"<!-- INJECTION -->\n{table}\n<!-- /INJECTION -->"
-        if "<!-- INJECTION -->" in text:
-            text = re.sub(
-                r"<!-- INJECTION -->.*?<!-- /INJECTION -->", lambda m: block, text, flags=re.S
-            )
-        else:
-            text = text.rstrip() + "\n\n" + INTRO + block + "\n"
-        README.write_text(text)
-        print(f"updated {README}")
+        write_section("INJECTION", table, intro=INTRO)
 
 
 INTRO = """## Intent injection (CPU)

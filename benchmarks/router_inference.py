@@ -11,27 +11,13 @@ from __future__ import annotations
 
 import argparse
 import os
-import platform
-import re
 import time
-from pathlib import Path
 
 import numpy as np
 import torch
 
 from hint.patterns.router import PatternRouter, RouterConfig, preprocess_images
-
-README = Path(__file__).with_name("README.md")
-
-
-def cpu_name() -> str:
-    try:
-        for line in Path("/proc/cpuinfo").read_text().splitlines():
-            if line.startswith("model name"):
-                return line.split(":", 1)[1].strip()
-    except OSError:
-        pass
-    return platform.processor() or "unknown CPU"
+from readme_table import cpu_name, write_section
 
 
 def main() -> None:
@@ -84,15 +70,7 @@ def main() -> None:
     table = "\n".join(lines)
     print(table)
     if not args.no_write:
-        text = README.read_text()
-        new = re.sub(
-            r"(<!-- ROUTER -->\n).*?(\n<!-- /ROUTER -->)",
-            lambda m: m[1] + table + m[2],
-            text,
-            flags=re.S,
-        )
-        README.write_text(new)
-        print(f"updated {README}")
+        write_section("ROUTER", table)
 
 
 if __name__ == "__main__":

@@ -18,7 +18,6 @@ into benchmarks/README.md between the SEMANTICS markers.
 from __future__ import annotations
 
 import argparse
-import re
 import statistics
 import tempfile
 import time
@@ -31,18 +30,11 @@ import torch
 from hint.semantics.grounder import GroundingDinoConfig, GroundingDinoGrounder
 from hint.semantics.tracker import Sam2Tracker
 from hint.types import Box, Commitment, Role, View
+from readme_table import cpu_name, write_section
 
-README = Path(__file__).with_name("README.md")
 FRAME = (480, 640)
 # paper, RTX 3090 (main text latency table)
 PAPER_MS = {"policy": 185, "router": 14, "sam2": 43, "dino": 227, "qwen": 431}
-
-
-def cpu_name() -> str:
-    for line in Path("/proc/cpuinfo").read_text().splitlines():
-        if line.startswith("model name"):
-            return line.split(":", 1)[1].strip()
-    return "unknown CPU"
 
 
 def build_dino() -> GroundingDinoGrounder:
@@ -144,15 +136,7 @@ def main() -> None:
     text = "\n".join(table)
     print(text)
     if not args.no_write:
-        readme = README.read_text()
-        block = f"<!-- SEMANTICS -->\n{text}\n<!-- /SEMANTICS -->"
-        if "<!-- SEMANTICS -->" in readme:
-            readme = re.sub(
-                r"<!-- SEMANTICS -->.*?<!-- /SEMANTICS -->", lambda _: block, readme, flags=re.S
-            )
-        else:
-            readme = readme.rstrip() + "\n\n" + block + "\n"
-        README.write_text(readme)
+        write_section("SEMANTICS", text)
 
 
 if __name__ == "__main__":
