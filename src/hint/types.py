@@ -125,6 +125,14 @@ class Box:
     def as_xyxy(self) -> tuple[float, float, float, float]:
         return (self.x1, self.y1, self.x2, self.y2)
 
+    @classmethod
+    def from_mask(cls, mask) -> Box | None:
+        """Tight pixel box around a boolean HxW mask (x2/y2 exclusive), None when empty."""
+        ys, xs = np.nonzero(mask)
+        if xs.size == 0:
+            return None
+        return cls(float(xs.min()), float(ys.min()), float(xs.max() + 1), float(ys.max() + 1))
+
     def iou(self, other: Box) -> float:
         ix = max(0.0, min(self.x2, other.x2) - max(self.x1, other.x1))
         iy = max(0.0, min(self.y2, other.y2) - max(self.y1, other.y1))

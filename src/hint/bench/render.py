@@ -10,22 +10,13 @@ from PIL import Image, ImageDraw
 from hint.bench.env import HintBenchEnv
 from hint.bench.expert import ScriptedExpert
 from hint.bench.scene import VIEWS
+from hint.injection.highlight import contour
 
 
 def outline(image: np.ndarray, mask: np.ndarray, color=(255, 255, 0), width: int = 2) -> np.ndarray:
     """Draw the boundary of ``mask`` onto a copy of ``image`` (uint8 HxWx3)."""
-    m = mask.astype(bool)
-    edge = np.zeros_like(m)
-    for _ in range(width):
-        inner = m.copy()
-        inner[1:, :] &= m[:-1, :]
-        inner[:-1, :] &= m[1:, :]
-        inner[:, 1:] &= m[:, :-1]
-        inner[:, :-1] &= m[:, 1:]
-        edge |= m & ~inner
-        m = inner
     out = image.copy()
-    out[edge] = color
+    out[contour(mask.astype(bool), width)] = color
     return out
 
 

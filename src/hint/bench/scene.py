@@ -15,7 +15,7 @@ import numpy as np
 
 from hint.bench.entities import BODY_PREFIX, Entity, add_entity
 from hint.bench.robot import ArmIndex, RobotSpec, fingers_to_gripper, gripper_to_fingers, index_arm
-from hint.types import View
+from hint.types import Box, View
 
 VIEWS: tuple[View, ...] = (View.GLOBAL, View.LEFT_WRIST, View.RIGHT_WRIST)
 PHYSICS_DT = 0.002  # 500 Hz
@@ -221,8 +221,6 @@ class Scene:
 
 
 def mask_box(mask: np.ndarray) -> np.ndarray:
-    """Tight xyxy pixel box of a bool mask (x2/y2 exclusive); NaN when empty."""
-    ys, xs = np.nonzero(mask)
-    if len(xs) == 0:
-        return np.full(4, np.nan, dtype=np.float32)
-    return np.array([xs.min(), ys.min(), xs.max() + 1, ys.max() + 1], dtype=np.float32)
+    """``Box.from_mask`` as the dataset's float32 xyxy column value; NaN when empty."""
+    box = Box.from_mask(mask)
+    return np.full(4, np.nan, np.float32) if box is None else np.array(box.as_xyxy(), np.float32)

@@ -43,10 +43,7 @@ class Grounder(Protocol):
 
 def mask_to_box(mask: np.ndarray) -> Box | None:
     """Tight pixel box around a boolean mask (x2/y2 exclusive), None when empty."""
-    ys, xs = np.nonzero(mask)
-    if xs.size == 0:
-        return None
-    return Box(float(xs.min()), float(ys.min()), float(xs.max() + 1), float(ys.max() + 1))
+    return Box.from_mask(mask)
 
 
 def _load_error(backend: str, source: str, hint: str, err: Exception) -> GrounderUnavailable:
