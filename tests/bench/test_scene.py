@@ -70,3 +70,20 @@ def test_robot_spec_errors_name_the_problem():
         index_arm(Scene(ALOHA_VIPERX, []).model, bad.arms[0])
     with pytest.raises(KeyError, match="no arm 'middle'"):
         ALOHA_VIPERX.arm("middle")
+
+
+def test_every_graspable_entity_fits_between_the_open_fingers():
+    from hint.bench.entities import (
+        ITEM_SHAPES,
+        holed_block_entity,
+        item_entity,
+        letter_block_entity,
+    )
+
+    arm = ALOHA_VIPERX.arm("left")
+    pad_face = 0.0224  # finger-frame y of the pad's inner face (robot._add_finger_pads)
+    open_gap = 2 * (arm.finger_open[0] - pad_face)
+    ents = [item_entity(c, c, True) for c in ITEM_SHAPES]
+    ents += [letter_block_entity("b", "A", "yellow"), holed_block_entity("h", "red", "circular")]
+    for e in ents:
+        assert 0.015 < e.grasp_width < open_gap - 0.015, (e.name, e.grasp_width, open_gap)

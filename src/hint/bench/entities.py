@@ -538,7 +538,6 @@ def holed_block_entity(name: str, colour: str, shape: str, half: float = 0.0225)
         mass=0.05,
         grasp_width=2 * half,
         height=top,
-        collider=None,
     )
 
 

@@ -23,7 +23,7 @@ import gymnasium as gym
 import numpy as np
 from gymnasium import spaces
 
-from hint.bench.ik import EE_DIM_PER_ARM, EndEffectorIK, ee_action_to_targets
+from hint.bench.ik import EndEffectorIK, ee_action_to_targets
 from hint.bench.robot import ROBOTS
 from hint.bench.scene import PHYSICS_DT, VIEWS, CameraConfig, Scene
 from hint.bench.scoring import EpisodeJudge
@@ -217,4 +217,3 @@ class HintBenchEnv(gym.Env):
 _CHARSET = frozenset(
     "abcdefghijklmnopqrstuvwxyzABCDEFGHIJKLMNOPQRSTUVWXYZ0123456789 .,;:!?'\"-_()/&"
 )
-EE_DIM = EE_DIM_PER_ARM * 2

@@ -171,19 +171,6 @@ class Scene:
         s = self.model.site(f"ee/{side}").id
         return self.data.site_xpos[s].copy(), self.data.site_xmat[s].reshape(3, 3).copy()
 
-    def contacts_between(self, entity: str, other_prefix: str) -> bool:
-        """True when a geom of ``entity`` touches a geom whose body name starts with prefix."""
-        b = self.model.body(self.entities[entity].body).id
-        for c in self.data.contact[: self.data.ncon]:
-            for g1, g2 in ((c.geom1, c.geom2), (c.geom2, c.geom1)):
-                if self.model.geom_bodyid[g1] == b:
-                    other = mujoco.mj_id2name(
-                        self.model, mujoco.mjtObj.mjOBJ_BODY, self.model.geom_bodyid[g2]
-                    )
-                    if other and other.startswith(other_prefix):
-                        return True
-        return False
-
     # -------------------------------------------------------------- rendering
     @property
     def renderer(self) -> mujoco.Renderer:
