@@ -17,6 +17,7 @@ step) and, when the episode ends, ``hint_score`` (decisions, credits, success).
 
 from __future__ import annotations
 
+import functools
 from typing import ClassVar
 
 import gymnasium as gym
@@ -24,13 +25,26 @@ import numpy as np
 from gymnasium import spaces
 
 from hint.bench.ik import EndEffectorIK, ee_action_to_targets
-from hint.bench.robot import ROBOTS
+from hint.bench.robot import ROBOTS, index_arm
 from hint.bench.scene import PHYSICS_DT, VIEWS, CameraConfig, Scene
 from hint.bench.scoring import EpisodeJudge
 from hint.bench.tasks import TASKS
 
 ACTION_SPACES = ("joint", "ee")
 TASK_STRING_MAX = 512
+
+
+@functools.cache
+def _joint_action_bounds(robot: str) -> tuple[np.ndarray, np.ndarray]:
+    """Actuator control ranges per arm joint, gripper in [0, 1] (one model compile per robot)."""
+    spec = ROBOTS[robot]
+    model = spec.load().compile()
+    lo, hi = [], []
+    for arm in spec.arms:
+        r = model.actuator_ctrlrange[index_arm(model, arm).actuators]
+        lo += [*r[:, 0], 0.0]
+        hi += [*r[:, 1], 1.0]
+    return np.array(lo, np.float32), np.array(hi, np.float32)
 
 
 class HintBenchEnv(gym.Env):
@@ -106,15 +120,8 @@ class HintBenchEnv(gym.Env):
     def _make_action_space(self) -> spaces.Box:
         sides = [a.side for a in self.robot.arms]
         if self.action_kind == "joint":
-            probe = Scene(self.robot, [], self.cameras)
-            lo, hi = [], []
-            for side in sides:
-                idx = probe.arms[side]
-                r = probe.model.actuator_ctrlrange[idx.actuators]
-                lo += [*r[:, 0], 0.0]
-                hi += [*r[:, 1], 1.0]
-            probe.close()
-            return spaces.Box(np.array(lo, np.float32), np.array(hi, np.float32), dtype=np.float32)
+            lo, hi = _joint_action_bounds(self.robot.name)
+            return spaces.Box(lo.copy(), hi.copy(), dtype=np.float32)
         lo = np.tile(np.array([-0.45, 0.15, 0.0, -np.pi, 0.0], np.float32), len(sides))
         hi = np.tile(np.array([0.45, 0.95, 0.45, np.pi, 1.0], np.float32), len(sides))
         return spaces.Box(lo, hi, dtype=np.float32)
