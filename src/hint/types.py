@@ -82,6 +82,7 @@ class TransitionReason(StrEnum):
     GATED = "gated"  # progress gate passed (old pattern nearly done, new one starting)
     PERSISTENCE = "persistence"  # candidate held for `persistence` frames
     UNGATED = "ungated"  # contact-side to contact-side: accepted at once
+    ORACLE = "oracle"  # a ground-truth pattern source changed label (no gate)
 
 
 @dataclass(frozen=True)

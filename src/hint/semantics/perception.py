@@ -68,15 +68,33 @@ class Perception:
     def on_transition(
         self, pattern_label: int, images: Mapping[View, np.ndarray]
     ) -> dict[View, TargetState]:
-        commitment = self.manager.on_transition(pattern_label)
-        self.commitment = commitment
+        commitment = self.commit(pattern_label)
         if commitment is None:  # plan complete: nothing to highlight
-            self.machine.clear()
-            self.states = {}
             return {}
         self.states = self.machine.on_transition(
             commitment, self.vocab.routed_views(pattern_label), images
         )
+        return self.states
+
+    def commit(self, pattern_label: int) -> Commitment | None:
+        """The Task Manager's half of a transition (no grounding): the new commitment."""
+        commitment = self.manager.on_transition(pattern_label)
+        self.commitment = commitment
+        if commitment is None:
+            self.machine.clear()
+            self.states = {}
+        return commitment
+
+    def adopt(
+        self,
+        commitment: Commitment,
+        routed: tuple[View, ...],
+        found: Mapping[View, object],
+        images_then: Mapping[View, np.ndarray],
+        images_now: Mapping[View, np.ndarray],
+    ) -> dict[View, TargetState]:
+        """Groundings computed off the control loop (asynchronous reasoning)."""
+        self.states = self.machine.adopt(commitment, routed, found, images_then, images_now)
         return self.states
 
     def on_frame(self, images: Mapping[View, np.ndarray]) -> dict[View, TargetState]:

@@ -95,6 +95,40 @@ class OracleTracker:
         self._entity.pop(view, None)
 
 
+class HoldTracker:
+    """No tracking (the paper's "w/o tracking" ablation): hold the grounded box, and
+    report confidence 0 every ``every``-th frame so the state machine re-grounds.
+
+    With ``every=2`` the target is grounded on every second frame and held
+    (unpropagated) in between.
+    """
+
+    privileged = False
+
+    def __init__(self, every: int = 2) -> None:
+        if every < 1:
+            raise ValueError(f"every must be >= 1 frame, got {every}")
+        self.every = every
+        self._held: dict[View, tuple[Box, int]] = {}
+
+    def start(self, view: View, image: np.ndarray, box: Box, target: str) -> Track:
+        self._held[view] = (box, 0)
+        return Track(None, box, 1.0)
+
+    def update(self, view: View, image: np.ndarray) -> Track:
+        if view not in self._held:
+            raise TrackerError(f"no held box for {view}; start() it from a box first")
+        box, age = self._held[view]
+        age += 1
+        self._held[view] = (box, age)
+        if age >= self.every:  # grounded `every` frames ago: time to re-ground
+            return Track(None, None, 0.0)
+        return Track(None, box, 1.0)
+
+    def forget(self, view: View) -> None:
+        self._held.pop(view, None)
+
+
 # ---------------------------------------------------------------- the state machine
 
 
@@ -105,6 +139,13 @@ class ViewMemory:
     phrase: str
     tracking: bool = False  # the tracker holds a live state for this phrase
     last: TargetState | None = None  # last good (non-held) estimate
+
+
+def failure_kind(err: GroundingError) -> str:
+    """'vlm_timeout' when a VLM-backed grounder timed out, else 'grounder_error'."""
+    from hint.semantics.vlm import VLMTimeout
+
+    return "vlm_timeout" if isinstance(err.__cause__, VLMTimeout) else "grounder_error"
 
 
 @dataclass(frozen=True)
@@ -168,6 +209,46 @@ class TargetTracking:
                 out[view] = self._step(view, images)
         return out
 
+    def adopt(
+        self,
+        commitment: Commitment,
+        routed: tuple[View, ...],
+        found: Mapping[View, Grounding | None],
+        images_then: Mapping[View, np.ndarray],
+        images_now: Mapping[View, np.ndarray],
+    ) -> dict[View, TargetState]:
+        """Take groundings computed elsewhere (a background worker) on ``images_then``.
+
+        Each routed view starts a fresh track from its box on the frame the box was
+        found in, then follows it to the current frame, so a slow grounder's box is
+        not applied to a frame it was not computed on.
+        """
+        self.commitment = commitment
+        self.routed = tuple(routed)
+        out = {}
+        for view in self.routed:
+            self.tracker.forget(view)
+            mem = self.memory[view] = ViewMemory(commitment.target)
+            self.counts["grounded"] += 1
+            g = found.get(view)
+            if g is None:
+                self.failures["no_detection"] += 1
+                out[view] = self._held(view)
+                continue
+            try:
+                self.tracker.start(view, self._image(images_then, view), g.box, mem.phrase)
+                track = self.tracker.update(view, self._image(images_now, view))
+                mem.tracking = True
+            except TrackerError:
+                self.failures["tracker_error"] += 1
+                track = Track(g.mask, g.box, g.confidence)
+            box = track.box if track.box is not None else g.box
+            mask = track.mask if track.mask is not None else g.mask
+            state = TargetState(view, box, g.confidence, mask, TargetSource.GROUNDED)
+            mem.last = state
+            out[view] = state
+        return out
+
     def on_frame(self, images: Mapping[View, np.ndarray]) -> dict[View, TargetState]:
         """Between transitions: update routed views only."""
         if self.commitment is None:
@@ -210,8 +291,8 @@ class TargetTracking:
         self.counts["grounded"] += 1
         try:
             found: Grounding | None = self.grounder.ground(image, view, commitment)
-        except GroundingError:
-            self.failures["grounder_error"] += 1
+        except GroundingError as e:
+            self.failures[failure_kind(e)] += 1
             found = None
         else:
             if found is None:

@@ -1,0 +1,472 @@
+"""``hint eval``: HINT-Bench episodes through the closed loop, one ``TrialRecord`` each.
+
+Each episode runs in its own worker process when ``workers > 1`` (spawned, so
+MuJoCo's GL context and torch threads start clean) and writes
+``trials/<method>/<seed>.json`` as soon as it ends: a rerun skips finished
+episodes, and an episode whose worker crashes (an exception, or the process
+dying) is recorded as failed with its error while the others complete.
+"""
+
+from __future__ import annotations
+
+import json
+import os
+import time
+import traceback
+from collections.abc import Callable
+from dataclasses import asdict, dataclass
+from pathlib import Path
+
+import numpy as np
+
+from hint.eval.records import StepTiming, TrialRecord
+
+POLICY_EXPERT = "expert"
+
+
+@dataclass(frozen=True)
+class EvalConfig:
+    task: str = "sorting"
+    split: str = "id"
+    setting: str | None = None
+    episodes: int = 5
+    seed: int = 0  # episodes use seeds seed, seed+1, ...
+    policy: str = POLICY_EXPERT  # "expert" | LeRobot checkpoint folder | "module:factory"
+    hint: bool = True
+    ablations: tuple[str, ...] = ()
+    router: str = "oracle"  # "oracle" | a pattern-router checkpoint folder
+    planner: str = "grammar"  # "grammar" (offline planner) | "oracle" (ground-truth plan)
+    perception: str = "oracle"  # "oracle" | "models" (Grounding DINO + SAM2; needs weights)
+    grounder_path: str | None = None
+    tracker_path: str | None = None
+    async_reasoning: bool = False
+    action_space: str = "joint"
+    image_size: int = 224
+    max_steps: int | None = None
+    device: str = "cpu"
+    video: bool = True
+    rerun: bool = False
+    bad_observation: str = "raise"
+
+    @property
+    def method(self) -> str:
+        if not self.hint:
+            return "base"
+        name = "hint"
+        if self.ablations:
+            name += "/" + "+".join(self.ablations)
+        if self.async_reasoning:
+            name += "@async"
+        return name
+
+    def seeds(self) -> list[int]:
+        return list(range(self.seed, self.seed + self.episodes))
+
+
+# ------------------------------------------------------------------ building blocks
+
+
+def make_env(cfg: EvalConfig):
+    from hint.bench.env import HintBenchEnv
+
+    return HintBenchEnv(
+        task=cfg.task,
+        split=cfg.split,
+        setting=cfg.setting,
+        action_space=cfg.action_space,
+        image_size=cfg.image_size,
+        max_steps=cfg.max_steps,
+        ground_truth=True,  # the judge needs none, but oracle perception and the GT timeline do
+    )
+
+
+def _import(spec: str) -> Callable:
+    import importlib
+
+    module, _, attr = spec.partition(":")
+    try:
+        return getattr(importlib.import_module(module), attr)
+    except (ImportError, AttributeError) as e:
+        raise ValueError(f"cannot import policy factory {spec!r}: {e}") from e
+
+
+def make_policy(cfg: EvalConfig, env):
+    from hint.runtime.policy import ExpertPolicy, LeRobotPolicy
+
+    if cfg.policy == POLICY_EXPERT:
+        return ExpertPolicy(env, cfg.action_space)
+    if ":" in cfg.policy and not Path(cfg.policy).exists():
+        return _import(cfg.policy)(cfg, env)  # user factory: (EvalConfig, env) -> ActionPolicy
+    path = Path(cfg.policy)
+    if not path.exists():
+        raise FileNotFoundError(
+            f"--policy {cfg.policy!r}: no such folder. Give 'expert', a LeRobot checkpoint "
+            "folder (…/checkpoints/last/pretrained_model) or 'module:factory'."
+        )
+    attention = cfg.hint and "no_attention" not in cfg.ablations
+    return LeRobotPolicy.from_pretrained(str(path), device=cfg.device, attention=attention)
+
+
+class _Resolver:
+    """Grounder phrase -> entity of the env's current variant (privileged)."""
+
+    def __init__(self, env):
+        self.env = env
+        self._variant, self._table = None, None
+
+    def __call__(self, phrase: str) -> str | None:
+        from hint.bench.oracle import PhraseResolver
+
+        if self._variant is not self.env.variant:
+            self._variant, self._table = self.env.variant, PhraseResolver(self.env.variant)
+        return self._table(phrase)
+
+
+class GroundTruthPlanner:
+    """The variant's reference plan, phrased with entity names (privileged)."""
+
+    def __init__(self, env):
+        self.env = env
+
+    def plan(self, instruction, images=None, scene=None):
+        from hint.semantics.plan import Plan, Subtask, TaskFamily
+
+        v = self.env.variant
+        subs = tuple(Subtask(s.object, s.goal) for s in v.plan)
+        return Plan(TaskFamily(v.task), instruction, subs, {"source": "ground truth"})
+
+
+def make_perception(cfg: EvalConfig, env, agent_cfg):
+    from hint.bench.oracle import LiveSegmentation
+    from hint.semantics.grounder import OracleGrounder
+    from hint.semantics.perception import Perception
+    from hint.semantics.tracker import HoldTracker, OracleTracker
+
+    if cfg.planner == "grammar":
+        from hint.semantics.planner import GrammarPlanner
+
+        planner = GrammarPlanner()
+    elif cfg.planner == "oracle":
+        planner = GroundTruthPlanner(env)
+    else:
+        raise ValueError(f"planner must be 'grammar' or 'oracle', got {cfg.planner!r}")
+    if cfg.perception == "oracle" or agent_cfg.oracle_perception:
+        source, names = LiveSegmentation(env), _Resolver(env)
+        grounder = OracleGrounder(source, entity_of=names)
+        tracker = OracleTracker(source, entity_of=names)
+    elif cfg.perception == "models":
+        from hint.semantics.grounder import GroundingDinoGrounder
+        from hint.semantics.tracker import Sam2Tracker
+
+        grounder = GroundingDinoGrounder.from_pretrained(
+            *([cfg.grounder_path] if cfg.grounder_path else [])
+        )
+        tracker = Sam2Tracker.from_pretrained(*([cfg.tracker_path] if cfg.tracker_path else []))
+    else:
+        raise ValueError(f"perception must be 'oracle' or 'models', got {cfg.perception!r}")
+    if not agent_cfg.tracking:
+        tracker = HoldTracker(agent_cfg.reground_every)
+    return Perception(planner, grounder, tracker)
+
+
+def make_router(cfg: EvalConfig, env):
+    if cfg.router == "oracle":
+        from hint.runtime.router import OraclePatternRouter
+
+        return OraclePatternRouter(env)
+    from hint.patterns.online import OnlinePatternRouter
+    from hint.patterns.router import PatternRouter
+
+    return OnlinePatternRouter(PatternRouter.from_pretrained(cfg.router), device=cfg.device)
+
+
+def make_agent(cfg: EvalConfig, env, policy):
+    from hint.runtime.agent import AgentConfig, HintAgent
+
+    agent_cfg = AgentConfig.ablation(
+        cfg.ablations, async_reasoning=cfg.async_reasoning, bad_observation=cfg.bad_observation
+    )
+    return HintAgent(policy, make_router(cfg, env), make_perception(cfg, env, agent_cfg), agent_cfg)
+
+
+# ------------------------------------------------------------------ one episode
+
+
+def _commitment_dict(frame: int, c) -> dict:
+    if c is None:
+        return {
+            "frame": frame,
+            "subtask_index": None,
+            "target": None,
+            "role": None,
+            "instruction": None,
+        }
+    return {
+        "frame": frame,
+        "subtask_index": c.subtask_index,
+        "target": c.target,
+        "role": str(c.role),
+        "instruction": c.instruction,
+    }
+
+
+def run_trial(
+    cfg: EvalConfig, seed: int, out_dir: str | Path | None = None, progress: bool = False
+) -> TrialRecord:
+    """One HINT-Bench episode with ``cfg``'s policy (and HINT unless ``cfg.hint`` is False)."""
+    from hint.bench.facts import scene_facts
+    from hint.bench.oracle import ScenePatternOracle
+    from hint.runtime.policy import PolicyInput
+    from hint.runtime.timing import StepClock
+
+    t_start = time.perf_counter()
+    env = make_env(cfg)
+    obs, _ = env.reset(seed=seed)
+    v = env.variant
+    policy = make_policy(cfg, env)
+    agent = make_agent(cfg, env, policy) if cfg.hint else None
+    gt = ScenePatternOracle()
+    rec = TrialRecord(
+        task=cfg.task,
+        split=cfg.split,
+        setting=v.setting if cfg.task == "sorting" else None,
+        seed=seed,
+        method=cfg.method,
+        policy=cfg.policy,
+        instruction=v.instruction,
+        plan=[{"object": s.object, "goal": s.goal} for s in v.plan],
+        decisions=[],
+        credits=[],
+        full_success=False,
+        cycles=[],
+        steps=0,
+        pattern_source="scene",
+    )
+    video = None
+    if cfg.video and out_dir is not None:
+        video = _open_video(cfg, seed, out_dir)
+        rec.video = str(Path("videos") / Path(video.path).name) if video else None
+    clock = StepClock.for_device(cfg.device)
+    info: dict = {}
+    last_commit = ("unset",)
+    try:
+        if agent is not None:
+            agent.reset(v.instruction, obs, scene=scene_facts(v))
+        else:
+            policy.reset()
+        bar = _bar(env.max_steps, f"seed {seed}", progress)
+        for t in range(env.max_steps):
+            rec.pattern_true.append(int(gt.label(env)))
+            if agent is not None:
+                action, step = agent.step(obs)
+                rec.pattern_raw.append(int(step.raw_label) if step.raw_label is not None else 0)
+                rec.pattern_gated.append(int(step.label) if step.label is not None else 0)
+                if step.transition is not None:
+                    tr = step.transition
+                    rec.transitions.append(
+                        {
+                            "frame": t,
+                            "from": tr.from_label,
+                            "to": tr.to_label,
+                            "reason": str(tr.reason),
+                        }
+                    )
+                c = step.commitment
+                key = None if c is None else (c.subtask_index, c.target, str(c.role))
+                if key != last_commit:
+                    rec.commitments.append(_commitment_dict(t, c))
+                    last_commit = key
+                rec.timings.append(StepTiming(step.kind, dict(step.timings)))
+                if video is not None:
+                    video.add_frame(step, obs, env, t)
+            else:
+                clock.start()
+                with clock.time("policy"):
+                    action = policy.act(
+                        PolicyInput(
+                            {k: obs["pixels"][k] for k in obs["pixels"]},
+                            obs["agent_pos"],
+                            v.instruction,
+                        )
+                    )
+                rec.timings.append(StepTiming("base", clock.stop()))
+                if video is not None:
+                    video.add_frame(None, obs, env, t)
+            obs, _, terminated, truncated, info = env.step(action)
+            bar.update(1)
+            expert_done = getattr(getattr(policy, "_expert", None), "finished", False)
+            if terminated or truncated or expert_done:
+                break
+        bar.close()
+        score = info.get("hint_score") or env.judge.score().as_dict()
+        rec.decisions, rec.credits = list(score["decisions"]), list(score["credits"])
+        rec.full_success, rec.cycles = bool(score["full_success"]), list(score["cycles"])
+        rec.steps = t + 1
+        if agent is not None:
+            rec.perception = agent.perception.report()
+            rec.perception["reset_planner_ms"] = agent.reset_ms  # planning at reset, off the loop
+            if agent.worker is not None:
+                rec.perception["async"] = {
+                    "superseded": agent.worker.superseded,
+                    "latency_ms": agent.worker.latencies_ms,
+                    "lag_steps": agent.worker.lag_steps,
+                    "failures": dict(agent.worker.failures),
+                }
+            if agent.skipped:
+                rec.perception["skipped_observations"] = agent.skipped
+    finally:
+        if video is not None:
+            video.close()
+        if agent is not None:
+            agent.close()
+        env.close()
+    rec.wall_s = time.perf_counter() - t_start
+    return rec
+
+
+def _bar(total: int, desc: str, enabled: bool):
+    from tqdm.auto import tqdm
+
+    return tqdm(total=total, desc=desc, leave=False, disable=not enabled, unit="step")
+
+
+def _open_video(cfg: EvalConfig, seed: int, out_dir):
+    from hint.eval.video import TrialVideo
+
+    path = Path(out_dir) / "videos" / f"{cfg.task}_{cfg.split}_{_slug(cfg.method)}_{seed}.mp4"
+    return TrialVideo(path)
+
+
+def _slug(method: str) -> str:
+    return method.replace("/", "-").replace("+", "-").replace("@", "-")
+
+
+# ------------------------------------------------------------------ many episodes
+
+
+def _trial_path(out: Path, cfg: EvalConfig, seed: int) -> Path:
+    return (
+        out
+        / "trials"
+        / f"{cfg.task}_{cfg.split}_{cfg.setting or 'default'}"
+        / _slug(cfg.method)
+        / f"{seed}.json"
+    )
+
+
+def _failed(cfg: EvalConfig, seed: int, error: str) -> TrialRecord:
+    return TrialRecord(
+        task=cfg.task,
+        split=cfg.split,
+        setting=cfg.setting,
+        seed=seed,
+        method=cfg.method,
+        policy=cfg.policy,
+        instruction="",
+        plan=[],
+        decisions=[],
+        credits=[],
+        full_success=False,
+        cycles=[],
+        steps=0,
+        error=error,
+    )
+
+
+def _worker(cfg_dict: dict, seed: int, out: str, path: str) -> None:
+    """Child process: run one episode and write its record (or its error)."""
+    cfg = EvalConfig(**{**cfg_dict, "ablations": tuple(cfg_dict["ablations"])})
+    try:
+        rec = run_trial(cfg, seed, out)
+    except Exception as e:  # reported as a failed trial, not lost
+        rec = _failed(cfg, seed, f"{type(e).__name__}: {e}\n{traceback.format_exc(limit=8)}")
+    _write(Path(path), rec)
+
+
+def _write(path: Path, rec: TrialRecord) -> None:
+    path.parent.mkdir(parents=True, exist_ok=True)
+    tmp = path.with_suffix(".tmp")
+    tmp.write_text(json.dumps(rec.as_dict(), default=_json_default))
+    os.replace(tmp, path)  # atomic: a half-written record never looks finished
+
+
+def _json_default(x):
+    if isinstance(x, np.generic):
+        return x.item()
+    if isinstance(x, np.ndarray):
+        return x.tolist()
+    raise TypeError(f"not JSON serialisable: {type(x).__name__}")
+
+
+def run_eval(
+    cfg: EvalConfig,
+    out: str | Path,
+    workers: int = 1,
+    progress: bool = True,
+    on_trial: Callable[[TrialRecord], None] | None = None,
+) -> list[TrialRecord]:
+    """Every seed of ``cfg``; finished episodes (``trials/...json``) are reused."""
+    import multiprocessing as mp
+
+    from tqdm.auto import tqdm
+
+    out = Path(out)
+    todo, records = [], {}
+    for seed in cfg.seeds():
+        p = _trial_path(out, cfg, seed)
+        if p.exists():
+            records[seed] = TrialRecord.from_dict(json.loads(p.read_text()))
+        else:
+            todo.append(seed)
+    bar = tqdm(
+        total=len(todo),
+        desc=f"{cfg.task}/{cfg.split} {cfg.method}",
+        unit="episode",
+        disable=not progress,
+    )
+    if workers <= 1:
+        for seed in todo:
+            try:
+                rec = run_trial(cfg, seed, out, progress=progress)
+            except Exception as e:
+                rec = _failed(
+                    cfg, seed, f"{type(e).__name__}: {e}\n{traceback.format_exc(limit=8)}"
+                )
+            _write(_trial_path(out, cfg, seed), rec)
+            records[seed] = rec
+            if on_trial:
+                on_trial(rec)
+            bar.update(1)
+    else:
+        ctx = mp.get_context("spawn")
+        cfg_dict = asdict(cfg)
+        running: dict[int, mp.Process] = {}
+        queue = list(todo)
+        while queue or running:
+            while queue and len(running) < workers:
+                seed = queue.pop(0)
+                proc = ctx.Process(
+                    target=_worker,
+                    daemon=True,
+                    args=(cfg_dict, seed, str(out), str(_trial_path(out, cfg, seed))),
+                )
+                proc.start()
+                running[seed] = proc
+            time.sleep(0.2)
+            for seed, proc in list(running.items()):
+                if proc.is_alive():
+                    continue
+                proc.join()
+                del running[seed]
+                p = _trial_path(out, cfg, seed)
+                if p.exists():
+                    rec = TrialRecord.from_dict(json.loads(p.read_text()))
+                else:  # the process died without a word (segfault, OOM kill, os._exit)
+                    rec = _failed(cfg, seed, f"worker process exited with code {proc.exitcode}")
+                    _write(p, rec)
+                records[seed] = rec
+                if on_trial:
+                    on_trial(rec)
+                bar.update(1)
+    bar.close()
+    return [records[s] for s in cfg.seeds()]

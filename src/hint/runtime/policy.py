@@ -1,0 +1,149 @@
+"""What acts: the action policy behind the agent, as one small Protocol.
+
+``ActionPolicy.act(PolicyInput) -> action`` is called at every control step
+with the images the policy should see (highlighted on routed views when the
+highlight is on) and, when it has an ``injector``, the step's attention priors
+in its own patch geometry. Backends:
+
+- ``LeRobotPolicy``: any LeRobot ``PreTrainedPolicy`` with its pre/post
+  processors (``from_pretrained(path)`` loads a checkpoint folder written by
+  ``lerobot-train``); the attention prior goes through
+  ``hint.injection.train.attach`` (pi05, act, and whatever adapters exist).
+- ``ExpertPolicy``: HINT-Bench's privileged scripted expert. It ignores the
+  images, so it measures the loop and the judge, not intent-following.
+"""
+
+from __future__ import annotations
+
+import contextlib
+from collections.abc import Mapping
+from dataclasses import dataclass, field
+from typing import Any, Protocol
+
+import numpy as np
+
+from hint.types import View
+
+
+@dataclass(frozen=True, eq=False)
+class PolicyInput:
+    images: Mapping[View, np.ndarray]  # view -> uint8 HxWx3, as the policy should see them
+    state: np.ndarray  # proprioception (S,)
+    task: str  # the instruction
+    priors: Mapping[str, np.ndarray] | None = None  # view -> prior in the policy's grid
+    extras: Mapping[str, Any] = field(default_factory=dict)
+
+
+class ActionPolicy(Protocol):
+    name: str
+    injector: Any  # a hint.injection PolicyInjector, or None: no attention prior possible
+    device: str
+
+    def reset(self) -> None: ...
+
+    def act(self, inp: PolicyInput) -> np.ndarray: ...
+
+
+class ExpertPolicy:
+    """The scripted expert of a live ``HintBenchEnv`` (privileged: reads the simulator)."""
+
+    name = "expert"
+    injector = None
+    device = "cpu"
+
+    def __init__(self, env, action_space: str | None = None):
+        self.env = env
+        self.kind = action_space or env.action_kind
+        self._expert = None
+
+    def reset(self) -> None:
+        from hint.bench.expert import ScriptedExpert
+
+        self._expert = ScriptedExpert(self.env.scene, self.env.variant, dt=self.env.dt)
+
+    def act(self, inp: PolicyInput) -> np.ndarray:
+        if self._expert is None:
+            raise RuntimeError("ExpertPolicy.reset() must be called after env.reset()")
+        step = self._expert.step()
+        return step.action if self.kind == "joint" else step.ee
+
+
+class LeRobotPolicy:
+    """A LeRobot policy: env-style inputs -> preprocessor -> select_action -> postprocessor."""
+
+    def __init__(self, policy, preprocessor, postprocessor, injector=None, name: str | None = None):
+        self.policy = policy.eval()
+        self.preprocessor, self.postprocessor = preprocessor, postprocessor
+        self.injector = injector
+        self.name = name or getattr(policy, "name", type(policy).__name__)
+        self.device = str(next(policy.parameters()).device)
+        self._stack = contextlib.ExitStack()
+        if injector is not None:
+            self._stack.enter_context(injector)  # hooks installed once, for the whole run
+        self.image_keys = tuple(policy.config.image_features)
+
+    @classmethod
+    def from_pretrained(cls, path: str, device: str = "cpu", attention: bool = True, **kw):
+        """Load a ``lerobot-train`` checkpoint folder (``.../pretrained_model``)."""
+        from lerobot.configs.policies import PreTrainedConfig
+        from lerobot.policies.factory import get_policy_class, make_pre_post_processors
+
+        try:
+            cfg = PreTrainedConfig.from_pretrained(path)
+        except (OSError, FileNotFoundError) as e:
+            raise FileNotFoundError(
+                f"no LeRobot policy at {path!r} ({e}); pass the checkpoint's pretrained_model "
+                "folder (config.json + model.safetensors)"
+            ) from e
+        cfg.device = device
+        policy = get_policy_class(cfg.type).from_pretrained(path, config=cfg)
+        pre, post = make_pre_post_processors(
+            cfg,
+            pretrained_path=path,
+            preprocessor_overrides={"device_processor": {"device": device}},
+        )
+        injector = None
+        if attention:
+            from hint.injection.train import attach
+
+            try:
+                injector = attach(policy)
+            except ValueError:  # no adapter for this policy type: highlight only
+                injector = None
+        return cls(policy, pre, post, injector=injector, name=f"{cfg.type}:{path}", **kw)
+
+    def close(self) -> None:
+        self._stack.close()
+
+    def reset(self) -> None:
+        self.policy.reset()
+
+    def batch(self, inp: PolicyInput) -> dict:
+        import torch
+
+        batch: dict[str, Any] = {}
+        for key in self.image_keys:
+            view = key.removeprefix("observation.images.")
+            if view not in inp.images:
+                raise KeyError(
+                    f"the policy needs camera '{key}' but the observation has views "
+                    f"{sorted(map(str, inp.images))}"
+                )
+            img = torch.from_numpy(np.ascontiguousarray(inp.images[view]))
+            batch[key] = img.permute(2, 0, 1)[None].float().div_(255.0)
+        batch["observation.state"] = torch.from_numpy(np.asarray(inp.state, np.float32))[None]
+        batch["task"] = [inp.task]
+        return batch
+
+    def act(self, inp: PolicyInput) -> np.ndarray:
+        import torch
+
+        batch = self.preprocessor(self.batch(inp))
+        with torch.inference_mode():
+            if self.injector is not None and inp.priors is not None:
+                with self.injector.step(inp.priors):
+                    action = self.policy.select_action(batch)
+            else:
+                action = self.policy.select_action(batch)
+        action = self.postprocessor(action)
+        return action.detach().cpu().numpy().reshape(-1).astype(np.float32)
