@@ -6,17 +6,10 @@ from __future__ import annotations
 import re
 from pathlib import Path
 
+from hint.machine import cpu_name
+
 README = Path(__file__).with_name("README.md")
-
-
-def cpu_name() -> str:
-    try:
-        for line in Path("/proc/cpuinfo").read_text().splitlines():
-            if line.startswith("model name"):
-                return line.split(":", 1)[1].strip()
-    except OSError:
-        pass
-    return "unknown CPU"
+__all__ = ["README", "cpu_name", "write_section"]
 
 
 def write_section(marker: str, table: str, intro: str = "") -> None:

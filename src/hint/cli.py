@@ -288,8 +288,10 @@ def build_parser() -> argparse.ArgumentParser:
     synth.set_defaults(func=cmd_data_synth)
 
     from hint.bench.cli import add_bench_parser
+    from hint.eval.cli import add_eval_parser
 
     add_bench_parser(sub)
+    add_eval_parser(sub)
 
     render = data.add_parser(
         "render",

@@ -308,6 +308,7 @@ def run_trial(
             if agent.worker is not None:
                 rec.perception["async"] = {
                     "superseded": agent.worker.superseded,
+                    "compute_ms": agent.worker.compute_ms,
                     "latency_ms": agent.worker.latencies_ms,
                     "lag_steps": agent.worker.lag_steps,
                     "failures": dict(agent.worker.failures),

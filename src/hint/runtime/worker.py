@@ -38,14 +38,16 @@ class ReasoningWorker:
         self._future: Future | None = None
         self.superseded = 0
         self.failures: Counter[str] = Counter()  # grounder errors / VLM timeouts off-loop
-        self.latencies_ms: list[float] = []  # submission -> result ready, per adopted job
+        self.compute_ms: list[float] = []  # grounding time per adopted job (off the loop)
+        self.latencies_ms: list[float] = []  # submission -> adopted by the loop, per job
         self.lag_steps: list[int] = []  # control steps from transition to adoption
 
     @property
     def busy(self) -> bool:
         return self._future is not None
 
-    def _run(self, job: ReasoningJob) -> dict:
+    def _run(self, job: ReasoningJob) -> tuple[dict, float]:
+        t0 = time.perf_counter()
         found = {}
         for view in job.routed:
             try:
@@ -55,7 +57,7 @@ class ReasoningWorker:
 
                 self.failures[failure_kind(e)] += 1
                 found[view] = None
-        return found
+        return found, (time.perf_counter() - t0) * 1e3
 
     def submit(self, commitment: Commitment, routed, images, t: int) -> None:
         if self._future is not None:
@@ -74,10 +76,12 @@ class ReasoningWorker:
             return None
         job = self._job
         self._future, self._job = None, None
+        found, compute_ms = fut.result()
+        self.compute_ms.append(compute_ms)
         self.latencies_ms.append((time.perf_counter() - job.submitted) * 1e3)
         if t is not None:
             self.lag_steps.append(t - job.t)
-        return job, fut.result()
+        return job, found
 
     def wait(self, timeout: float | None = None) -> None:
         """Block until the current job finishes (tests, and the end of an episode)."""

@@ -1,0 +1,144 @@
+"""``hint eval``: run HINT-Bench episodes through the closed loop and write the report."""
+
+from __future__ import annotations
+
+import argparse
+import json
+import sys
+import time
+from pathlib import Path
+
+EPILOG = """\
+examples:
+  hint eval --task sorting --setting mixed --split id --episodes 5 --out runs/eval
+  hint eval --task sorting --setting mixed --episodes 5 --no-hint --out runs/eval   # same seeds
+  hint eval --task spelling --split ood --episodes 10 --ablation no_highlight --out runs/eval
+  hint eval --task peg --policy outputs/train/act/checkpoints/last/pretrained_model --workers 2 \\
+      --out runs/eval
+  hint eval --rereport runs/eval/results.json --out runs/eval2
+
+Every episode is written to OUT/trials/... as soon as it ends; a rerun skips
+finished episodes. The report (OUT/report.md, results.json, plots, videos)
+covers every trial in OUT, so base and HINT runs into the same folder are
+compared side by side.
+"""
+
+
+def add_eval_parser(sub) -> None:
+    from hint.runtime.agent import ABLATIONS
+
+    p = sub.add_parser(
+        "eval",
+        help="run HINT-Bench episodes with a policy (with or without HINT) and write the report",
+        description=__doc__,
+        epilog=EPILOG,
+        formatter_class=argparse.RawDescriptionHelpFormatter,
+    )
+    p.add_argument("--task", choices=("sorting", "spelling", "peg"), default="sorting")
+    p.add_argument("--split", choices=("id", "ood"), default="id")
+    p.add_argument("--setting", default=None, help="sorting: easy | mixed (default: easy)")
+    p.add_argument("--episodes", type=int, default=5)
+    p.add_argument("--seed", type=int, default=0, help="first episode seed (then +1 each)")
+    p.add_argument(
+        "--policy",
+        default="expert",
+        help="'expert' (privileged scripted expert: checks the loop, not intent-following), "
+        "a LeRobot checkpoint folder (…/pretrained_model), or 'module:factory'",
+    )
+    p.add_argument("--no-hint", action="store_true", help="the policy alone (the base row)")
+    p.add_argument(
+        "--ablation",
+        action="append",
+        default=[],
+        choices=ABLATIONS,
+        help="HINT ablation (repeatable): " + ", ".join(ABLATIONS),
+    )
+    p.add_argument(
+        "--router", default="oracle", help="'oracle' (simulator ground truth) or a router folder"
+    )
+    p.add_argument("--planner", choices=("grammar", "oracle"), default="grammar")
+    p.add_argument(
+        "--perception",
+        choices=("oracle", "models"),
+        default="oracle",
+        help="oracle: simulator segmentation (privileged); models: Grounding DINO + SAM2 "
+        "(needs their weights: --grounder / --tracker)",
+    )
+    p.add_argument("--grounder", default=None, help="Grounding DINO folder or hub id")
+    p.add_argument("--tracker", default=None, help="SAM2 folder or hub id")
+    p.add_argument("--async-reasoning", action="store_true", help="ground off the control loop")
+    p.add_argument("--action-space", choices=("joint", "ee"), default="joint")
+    p.add_argument("--image-size", type=int, default=224)
+    p.add_argument("--max-steps", type=int, default=None)
+    p.add_argument("--workers", type=int, default=1, help="episodes in parallel processes")
+    p.add_argument("--no-video", action="store_true", help="skip the per-episode mp4s")
+    p.add_argument("--rerun", action="store_true", help="also log a rerun recording (rerun-sdk)")
+    p.add_argument("--device", default="cpu")
+    p.add_argument("--out", required=True, help="report folder")
+    p.add_argument("--rereport", default=None, help="re-write the report of a results.json")
+    p.set_defaults(func=cmd_eval)
+
+
+def _meta(args, wall_s: float) -> dict:
+    from hint.machine import machine_info
+
+    return {
+        "command": "hint " + " ".join(sys.argv[1:]),
+        "machine": machine_info(args.device),
+        "date": time.strftime("%Y-%m-%d %H:%M UTC", time.gmtime()),
+        "wall_s": round(wall_s, 1),
+    }
+
+
+def load_trials(out: Path):
+    from hint.eval.records import TrialRecord
+
+    files = sorted((out / "trials").rglob("*.json"))
+    return [TrialRecord.from_dict(json.loads(f.read_text())) for f in files]
+
+
+def cmd_eval(args) -> int:
+    from hint.eval.report import rereport, write_report
+    from hint.eval.runner import EvalConfig, run_eval
+
+    out = Path(args.out)
+    if args.rereport:
+        path = rereport(args.rereport, out)
+        print(f"report: {path}")
+        return 0
+    if args.episodes < 1:
+        raise ValueError(f"--episodes must be >= 1, got {args.episodes}")
+    if args.no_hint and args.ablation:
+        raise ValueError("--ablation needs HINT; drop --no-hint")
+    cfg = EvalConfig(
+        task=args.task,
+        split=args.split,
+        setting=args.setting,
+        episodes=args.episodes,
+        seed=args.seed,
+        policy=args.policy,
+        hint=not args.no_hint,
+        ablations=tuple(args.ablation),
+        router=args.router,
+        planner=args.planner,
+        perception=args.perception,
+        grounder_path=args.grounder,
+        tracker_path=args.tracker,
+        async_reasoning=args.async_reasoning,
+        action_space=args.action_space,
+        image_size=args.image_size,
+        max_steps=args.max_steps,
+        device=args.device,
+        video=not args.no_video,
+        rerun=args.rerun,
+    )
+    t0 = time.perf_counter()
+    records = run_eval(cfg, out, workers=args.workers)
+    failed = [r for r in records if r.error]
+    done = sum(r.full_success for r in records)
+    print(f"{cfg.method}: {done}/{len(records)} full successes ({len(failed)} crashed)")
+    report = write_report(load_trials(out), out, _meta(args, time.perf_counter() - t0))
+    print(f"report: {report}")
+    if cfg.video:
+        print(f"videos: {out / 'videos'}")
+    return 0

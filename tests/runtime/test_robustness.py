@@ -1,0 +1,128 @@
+"""Long runs and crashing episodes."""
+
+import gc
+import json
+import os
+
+import numpy as np
+import pytest
+import torch
+
+from hint.eval.runner import EvalConfig, make_env, make_perception, run_eval
+from hint.patterns.online import OnlinePatternRouter
+from hint.patterns.router import PatternRouter, RouterConfig
+from hint.runtime.agent import AgentConfig, HintAgent
+from hint.runtime.policy import LeRobotPolicy
+
+
+def _rss_mib() -> float:
+    with open("/proc/self/statm") as f:
+        return int(f.read().split()[1]) * os.sysconf("SC_PAGE_SIZE") / 2**20
+
+
+def _soak(tmp_path, steps: int):
+    """The learned router (tiny, random), oracle perception and a real ACT policy with the
+    attention prior on one scene; observations jitter so the router keeps switching."""
+    from conftest import build_act_checkpoint
+
+    cfg = EvalConfig(task="sorting", planner="oracle", image_size=32)
+    env = make_env(cfg)
+    obs, _ = env.reset(seed=0)
+    torch.manual_seed(0)
+    router = OnlinePatternRouter(PatternRouter(RouterConfig(image_size=(24, 32))))
+    policy = LeRobotPolicy.from_pretrained(str(build_act_checkpoint(tmp_path / "act", 32)))
+    agent = HintAgent(policy, router, make_perception(cfg, env, AgentConfig()), AgentConfig())
+    agent.reset(env.variant.instruction, obs)
+    rng = np.random.default_rng(0)
+    threads = torch.get_num_threads()
+    torch.set_num_threads(1)  # small models: one thread is faster than two fighting
+    marks = {}
+    reasoning = 0
+    try:
+        for t in range(steps):
+            pix = {
+                k: np.clip(v.astype(np.int16) + rng.integers(-40, 40, v.shape), 0, 255).astype(
+                    np.uint8
+                )
+                for k, v in obs["pixels"].items()
+            }
+            state = obs["agent_pos"] + rng.normal(0, 0.5, 14).astype(np.float32)
+            _, rec = agent.step({**obs, "pixels": pix, "agent_pos": state})
+            reasoning += rec.kind == "reasoning"
+            if t in (steps // 4, steps - 1):
+                gc.collect()
+                marks[t] = (len(gc.get_objects()), _rss_mib())
+    finally:
+        torch.set_num_threads(threads)
+        agent.close()
+        env.close()
+    (o0, r0), (o1, r1) = marks.values()
+    return reasoning, o1 - o0, r1 - r0
+
+
+def test_soak_keeps_memory_flat(tmp_path):
+    reasoning, objects, rss = _soak(tmp_path, 240)
+    assert reasoning >= 1
+    assert objects < 500, f"{objects} more live Python objects after 180 more steps"
+    assert rss < 32, f"RSS grew {rss:.0f} MiB over 180 steps"
+
+
+@pytest.mark.slow
+def test_two_thousand_step_soak_keeps_memory_flat(tmp_path):
+    reasoning, objects, rss = _soak(tmp_path, 2000)
+    assert reasoning >= 1
+    assert objects < 500, f"{objects} more live Python objects after 1,500 more steps"
+    assert rss < 32, f"RSS grew {rss:.0f} MiB over 1,500 steps"
+
+
+def crashing_policy(cfg, env):
+    """A policy factory for ``--policy tests...:crashing_policy``: seed 1 raises, seed 2
+    kills its process, the others act with the expert."""
+    from hint.runtime.policy import ExpertPolicy
+
+    seed = env.variant.seed
+    if seed == 1:
+        raise RuntimeError("policy failed to load on seed 1")
+    if seed == 2:
+        os._exit(3)
+    return ExpertPolicy(env)
+
+
+def test_a_crashing_episode_is_reported_and_the_others_complete(tmp_path, monkeypatch):
+    here = os.path.dirname(__file__)
+    monkeypatch.setenv("PYTHONPATH", here + os.pathsep + os.environ.get("PYTHONPATH", ""))
+    monkeypatch.syspath_prepend(here)
+    cfg = EvalConfig(
+        task="sorting",
+        planner="oracle",
+        image_size=48,
+        episodes=3,
+        seed=0,
+        video=False,
+        policy="test_robustness:crashing_policy",
+        max_steps=40,
+    )
+    records = run_eval(cfg, tmp_path, workers=2, progress=False)
+    assert [r.seed for r in records] == [0, 1, 2]
+    ok, raised, died = records
+    assert ok.error is None and ok.steps == 40 and len(ok.pattern_true) == 40
+    assert "policy failed to load on seed 1" in raised.error and not raised.full_success
+    assert "exited with code 3" in died.error
+    files = sorted((tmp_path / "trials").rglob("*.json"))
+    assert len(files) == 3
+    # a rerun reuses the finished records instead of running again
+    assert json.loads(files[0].read_text())["seed"] == 0
+    again = run_eval(cfg, tmp_path, workers=1, progress=False)
+    assert [r.as_dict() for r in again] == [r.as_dict() for r in records]
+
+
+@pytest.mark.parametrize("policy", ["no/such/folder"])
+def test_a_bad_policy_path_says_what_to_pass(policy):
+    from hint.eval.runner import make_policy
+
+    cfg = EvalConfig(policy=policy, image_size=48)
+    env = make_env(cfg)
+    env.reset(seed=0)
+    with pytest.raises(FileNotFoundError, match="LeRobot checkpoint"):
+        make_policy(cfg, env)
+    env.close()
