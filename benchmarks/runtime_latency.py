@@ -103,11 +103,27 @@ def episode(act_path: str, async_reasoning: bool, seed: int, max_steps: int | No
     return recs
 
 
-def bias_cost(act_path: str, pairs: int) -> tuple[float, float]:
-    """Median ms of ACT's forward without and with a non-zero prior, interleaved."""
+def bias_cost(act_path: str, pairs: int) -> tuple[float, float, float]:
+    """ACT forward without / with a non-zero prior (medians, interleaved), and the median
+    time spent building the bias in the biased calls (``make_step`` + every ``bias_for``)."""
     from hint.runtime.policy import LeRobotPolicy, PolicyInput
 
     pol = LeRobotPolicy.from_pretrained(act_path)
+    inj = pol.injector
+    spent = [0.0]
+
+    def timed(fn):
+        def call(*a, **k):
+            t0 = time.perf_counter()
+            try:
+                return fn(*a, **k)
+            finally:
+                spent[0] += (time.perf_counter() - t0) * 1e3
+
+        return call
+
+    inj.engine.bias_for = timed(inj.engine.bias_for)  # instance attribute: the hooks call it
+    inj.make_step = timed(inj.make_step)
     rng = np.random.default_rng(0)
     imgs = {
         v: rng.integers(0, 256, (224, 224, 3), dtype=np.uint8)
@@ -115,20 +131,23 @@ def bias_cost(act_path: str, pairs: int) -> tuple[float, float]:
     }
     mask = np.zeros((224, 224), bool)
     mask[60:120, 80:150] = True
-    priors = pol.injector.priors_from_masks(
+    priors = inj.priors_from_masks(
         {"global": mask, "left_wrist": None, "right_wrist": None}, ["global"], {"global": 1.0}
     )
-    plain, biased = [], []
+    plain, biased, build = [], [], []
     for i in range(pairs + 3):
         for with_prior, out in ((False, plain), (True, biased)):
             pol.policy.reset()
             inp = PolicyInput(imgs, np.zeros(14, np.float32), "x", priors if with_prior else None)
+            spent[0] = 0.0
             t0 = time.perf_counter()
             pol.act(inp)
             if i >= 3:
                 out.append((time.perf_counter() - t0) * 1e3)
+                if with_prior:
+                    build.append(spent[0])
     pol.close()
-    return float(np.median(plain)), float(np.median(biased))
+    return float(np.median(plain)), float(np.median(biased)), float(np.median(build))
 
 
 def router_ms(calls: int) -> float:
@@ -188,14 +207,13 @@ def main() -> None:
     act_path = str(build_act_default(tmp / "act", build_act_checkpoint))
     t0 = time.perf_counter()
     runs = {mode: episode(act_path, mode, args.seed, args.max_steps) for mode in (False, True)}
-    plain, biased = bias_cost(act_path, args.pairs)
+    plain, biased, build = bias_cost(act_path, args.pairs)
     rt_ms = router_ms(args.pairs)
     wall = time.perf_counter() - t0
 
     tracking = [r for r in runs[False] if r.kind == "tracking"]
     overhead = [r.timings["overhead"] for r in tracking]
     policy = [r.timings["policy"] for r in tracking]
-    bias = biased - plain
     load = ", ".join(f"{x:.1f}" for x in os.getloadavg())
     lines = [
         f"Machine: {cpu_name()}, `nproc` = {os.cpu_count()}, torch {torch.__version__}, "
@@ -208,9 +226,12 @@ def main() -> None:
         "|---|---|---|",
         f"| agent: scheduling, gate bookkeeping, highlight, prior ({len(overhead)} tracking frames) "
         f"| {pct(overhead, 50):.2f} | {pct(overhead, 99):.2f} |",
-        f"| attention-bias construction + biased attention (ACT forward with prior - without, "
-        f"{args.pairs} interleaved pairs: {biased:.1f} - {plain:.1f} ms) | {bias:.2f} | - |",
-        f"| **total** (goal <= 2 ms) | **{pct(overhead, 50) + bias:.2f}** | - |",
+        f"| attention-bias construction (make_step + bias_for at every ACT decoder layer, "
+        f"timed inside {args.pairs} biased forwards) | {build:.2f} | - |",
+        f"| **total** (goal <= 2 ms) | **{pct(overhead, 50) + build:.2f}** | - |",
+        "",
+        f"For scale, the ACT forward itself: {plain:.1f} ms unbiased, {biased:.1f} ms biased "
+        f"(medians of {args.pairs} interleaved pairs, ratio {biased / plain:.3f}).",
         "",
         f"Control-step latency (ms), grounder = oracle + {GROUNDER_DELAY_S * 1e3:.0f} ms per call "
         "(the paper's Grounding DINO on an RTX 3090), ACT forward every step:",
