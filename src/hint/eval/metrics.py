@@ -1,0 +1,433 @@
+"""Trial metrics, Wilson intervals and first-cause failure attribution (pure functions).
+
+Metrics (paper, supplement "Metrics, Results, and Statistical Reporting")::
+
+    IS      = (1/N_IS)    sum_i y_i     y_i in {0, 1}       semantic decisions
+    Sub.SR  = (1/N_sub)   sum_j s_j     s_j in {0, 0.5, 1}  subtask credits
+    Full SR = (1/N_trial) sum_r z_r     z_r in {0, 1}       whole trials
+
+Confidence intervals: two-sided Wilson score intervals. The paper gives them
+for Full SR only (binomial trials). For IS and Sub.SR we also give them, on
+the pooled counts (successes = sum of y_i or of s_j, n = number of
+opportunities). A half credit enters the sum as 0.5: the Wilson formula only
+needs p_hat = successes / n, and a credit in {0, 0.5, 1} has a variance no
+larger than a Bernoulli variable of the same mean, so treating the credit sum
+as binomial is conservative in that respect. It is optimistic in another: the
+decisions of one trial are not independent (one early error spoils the rest),
+so these intervals are narrower than a trial-clustered interval would be.
+
+First-cause failure attribution (supplement "Failure Analysis"): every trial
+gets exactly one of ``success | reason | pick | place | contact``, the
+earliest irreversible error. Rules, in the order they are checked (the first
+rule that fires decides):
+
+The judged cycles are the first ``len(plan)`` grasp -> release cycles, as in
+``hint.bench.scoring``. They are walked in time order; for each one the
+*needed* objects are: sorting, every plan object not yet released into its
+goal (any order is fine); spelling, the next plan letter not yet placed; peg,
+``plan[i]["object"]`` for the i-th cycle. The commitments used are the last
+object-role commitment at or before ``t_grasp`` and the last goal-role
+commitment at or before ``t_release`` (the commitment frame and the judge's
+step share the control-step clock). A run "with HINT" is one that has
+commitments; without HINT the commitment checks are skipped.
+
+1. ``reason`` (HINT): the object commitment's target is not a needed object.
+2. wrong object grasped (not a needed object): ``pick`` with HINT (the
+   committed target was right, the policy took another object); ``reason``
+   without HINT (the policy's own target selection was wrong; the paper's
+   baseline discussion reads wrong-target grasps as semantic failures).
+3. ``reason`` (HINT): the goal commitment's target is not the goal of the
+   grasped object.
+4. never released (held at the end): ``contact`` on the dexterous subtask
+   unless the pattern stream shows it never reached dexterous contact (see
+   5), else ``place``.
+5. released outside its goal: without HINT, a release into another plan
+   goal (a wrong choice of receptacle/slot/block) is ``reason``. Otherwise, on
+   the dexterous subtask (peg's second stage, insertion) ``contact`` when the
+   cycle reached a dexterous-contact pattern (``pattern_true`` when recorded,
+   else ``pattern_gated``) or when no pattern stream was recorded at all; a
+   dexterous subtask whose cycle never reached dexterous contact failed in
+   transport: ``place``. Every other subtask: ``place`` (transport, ordering,
+   release).
+6. released in its goal but credit < 1 (spelling face-down, peg block seated
+   the wrong way round): ``place`` (orientation); on the dexterous subtask
+   ``contact``.
+7. fewer judged cycles than subtasks (a subtask never started): ``reason``
+   (HINT) when an object commitment after the last judged release targets
+   no unfinished subtask's object, or declares the plan done (target None)
+   while fewer distinct subtasks than the plan has were ever committed (the
+   Task Manager's plan was too short); else ``pick``.
+8. every judged cycle was right, yet a credit is below 1 (an object knocked
+   out later): ``contact`` for the dexterous subtask, else ``place``.
+
+Contact applies to peg only; sorting and spelling never get it (the report
+prints "--"). A crashed episode (``error`` set) has no first cause:
+``first_cause`` raises and the report lists it separately.
+
+Commitment targets and plan entries: a target matches plan entry ``e`` for
+``key`` ("object" or "goal") when it equals ``e[key]``, ``e[key + "_phrase"]``
+or one of ``e[key + "_aliases"]``, so the runner may record entity names or
+grounding phrases.
+"""
+
+from __future__ import annotations
+
+import math
+from collections.abc import Iterable, Mapping, Sequence
+from dataclasses import dataclass
+from statistics import NormalDist
+
+import numpy as np
+
+from hint.patterns.metrics import confusion_matrix, pattern_sr, switch_events
+from hint.patterns.vocabulary import BIMANUAL, Vocabulary
+from hint.types import Family, Transition, TransitionReason
+
+CAUSES = ("success", "reason", "pick", "place", "contact")
+FAILURE_CAUSES = CAUSES[1:]
+CONTACT_TASKS = ("peg",)  # tasks with a force-sensitive insertion stage
+
+
+# ---------------------------------------------------------------- proportions
+
+
+def _values(values: Iterable, allowed: tuple[float, ...], what: str) -> list[float]:
+    out = [float(v) for v in values]
+    if not out:
+        raise ValueError(f"{what}: no values (need at least one)")
+    bad = [v for v in out if v not in allowed]
+    if bad:
+        raise ValueError(f"{what}: values must be in {set(allowed)}, got {bad[:5]}")
+    return out
+
+
+def intention_score(decisions: Iterable[int]) -> float:
+    """IS: the fraction of correct semantic decisions y_i in {0, 1}."""
+    v = _values(decisions, (0.0, 1.0), "intention_score(decisions)")
+    return sum(v) / len(v)
+
+
+def subtask_sr(credits: Iterable[float]) -> float:
+    """Sub.SR: the mean subtask credit s_j in {0, 0.5, 1}."""
+    v = _values(credits, (0.0, 0.5, 1.0), "subtask_sr(credits)")
+    return sum(v) / len(v)
+
+
+def full_sr(outcomes: Iterable[bool | int]) -> float:
+    """Full SR: the fraction of trials z_r in {0, 1} (bools accepted) that succeeded."""
+    v = _values(outcomes, (0.0, 1.0), "full_sr(outcomes)")
+    return sum(v) / len(v)
+
+
+def wilson_interval(successes: float, n: int, confidence: float = 0.95) -> tuple[float, float]:
+    """Two-sided Wilson score interval (lo, hi), as proportions in [0, 1].
+
+    ``successes`` may be a credit sum with halves (Sub.SR); see the module notes.
+    """
+    if not isinstance(n, int | np.integer) or n <= 0:
+        raise ValueError(f"wilson_interval: n must be a positive integer, got {n!r}")
+    if not math.isfinite(successes) or not 0 <= successes <= n:
+        raise ValueError(f"wilson_interval: successes must be in [0, n={n}], got {successes!r}")
+    if not 0 < confidence < 1:
+        raise ValueError(f"wilson_interval: confidence must be in (0, 1), got {confidence!r}")
+    z = NormalDist().inv_cdf(0.5 + confidence / 2)
+    p = successes / n
+    z2n = z * z / n
+    centre = (p + z2n / 2) / (1 + z2n)
+    half = z * math.sqrt(p * (1 - p) / n + z2n / (4 * n)) / (1 + z2n)
+    lo, hi = max(0.0, centre - half), min(1.0, centre + half)
+    # p = 0 gives lo = 0 and p = 1 gives hi = 1 exactly; float rounding would miss by 1 ulp
+    return (0.0 if successes == 0 else lo), (1.0 if successes == n else hi)
+
+
+def format_ci(successes: float, n: int, confidence: float = 0.95) -> str:
+    """The paper's "60.0 [38.7, 78.1]": percentage with its Wilson interval, one decimal."""
+    lo, hi = wilson_interval(successes, n, confidence)
+    return f"{100 * successes / n:.1f} [{100 * lo:.1f}, {100 * hi:.1f}]"
+
+
+@dataclass(frozen=True)
+class EventCount:
+    """Credited successes over opportunities, e.g. ``38.5/44 (87.5%)``."""
+
+    credited: float
+    opportunities: int
+
+    def __post_init__(self) -> None:
+        if self.opportunities < 0:
+            raise ValueError(f"opportunities must be >= 0, got {self.opportunities}")
+        if not 0 <= self.credited <= max(self.opportunities, 0):
+            raise ValueError(
+                f"credited must be in [0, opportunities={self.opportunities}], got {self.credited}"
+            )
+        if (2 * self.credited) != int(2 * self.credited):
+            raise ValueError(f"credited must be a multiple of 0.5, got {self.credited}")
+
+    @property
+    def rate(self) -> float:
+        return self.credited / self.opportunities if self.opportunities else float("nan")
+
+    def ci(self, confidence: float = 0.95) -> tuple[float, float]:
+        return wilson_interval(self.credited, self.opportunities, confidence)
+
+    def __add__(self, other: EventCount) -> EventCount:
+        return EventCount(self.credited + other.credited, self.opportunities + other.opportunities)
+
+    def __str__(self) -> str:
+        if not self.opportunities:
+            return "0/0 (--)"
+        return f"{self.credited:g}/{self.opportunities} ({100 * self.rate:.1f}%)"
+
+    @classmethod
+    def of(cls, values: Iterable[float]) -> EventCount:
+        v = [float(x) for x in values]
+        return cls(sum(v), len(v))
+
+
+# ---------------------------------------------------------------- first cause
+
+
+def _names(entry: Mapping, key: str) -> set[str]:
+    names = {entry[key]}
+    if entry.get(f"{key}_phrase"):
+        names.add(entry[f"{key}_phrase"])
+    names.update(entry.get(f"{key}_aliases", ()))
+    return names
+
+
+def _matches(target: str | None, entries: Iterable[Mapping], key: str) -> bool:
+    return target is not None and any(target in _names(e, key) for e in entries)
+
+
+def _last_commitment(commitments: Sequence[Mapping], t: int, role: str) -> Mapping | None:
+    best = None
+    for c in commitments:
+        if (
+            c["frame"] <= t
+            and c.get("role") == role
+            and (best is None or c["frame"] >= best["frame"])
+        ):
+            best = c
+    return best
+
+
+def _reached_dexterous(
+    cycle: Mapping, pattern_true: Sequence[int], pattern_gated: Sequence[int], vocab: Vocabulary
+) -> bool | None:
+    """Did a dexterous-contact pattern occur during the cycle? None: no pattern stream."""
+    labels = pattern_true if len(pattern_true) else pattern_gated
+    if not len(labels):
+        return None
+    t0 = cycle["t_grasp"]
+    t1 = cycle["t_release"] if cycle.get("t_release") is not None else len(labels) - 1
+    window = [int(x) for x in labels[t0 : t1 + 1]]
+    return any(vocab.family(x) is Family.DEXTEROUS_CONTACT for x in window)
+
+
+def _needed(task: str, plan: Sequence[Mapping], i: int, done: set[str]) -> list[Mapping]:
+    """Plan entries a correct i-th judged cycle may serve."""
+    if task == "sorting":
+        return [e for e in plan if e["object"] not in done]
+    if task == "spelling":
+        nxt = next((e for e in plan if e["object"] not in done), None)
+        return [nxt] if nxt else []
+    if task == "peg":
+        return [plan[i]] if i < len(plan) else []
+    raise ValueError(f"first_cause: unknown task {task!r}; known: sorting, spelling, peg")
+
+
+def _contact_or(task: str, entry: Mapping, fallback: str) -> str:
+    return "contact" if task in CONTACT_TASKS and entry.get("dexterous", False) else fallback
+
+
+def first_cause(
+    record=None,
+    *,
+    task: str | None = None,
+    plan: Sequence[Mapping] | None = None,
+    cycles: Sequence[Mapping] | None = None,
+    credits: Sequence[float] | None = None,
+    full_success: bool | None = None,
+    commitments: Sequence[Mapping] | None = None,
+    pattern_true: Sequence[int] = (),
+    pattern_gated: Sequence[int] = (),
+    vocab: Vocabulary = BIMANUAL,
+) -> str:
+    """One of ``CAUSES`` for a trial (a ``TrialRecord`` or its fields); rules in the module doc.
+
+    Peg plans mark their second stage dexterous: entries without a ``dexterous``
+    key are taken as dexterous when they are the last subtask of a peg plan.
+    """
+    if record is not None:
+        if record.error is not None:
+            raise ValueError(
+                f"first_cause: episode seed={record.seed} crashed ({record.error}); "
+                "crashed episodes have no first cause and are listed separately"
+            )
+        task, plan, cycles = record.task, record.plan, record.cycles
+        credits, full_success = record.credits, record.full_success
+        commitments = record.commitments
+        pattern_true, pattern_gated = record.pattern_true, record.pattern_gated
+    missing = [
+        k
+        for k, v in (("task", task), ("plan", plan), ("cycles", cycles), ("credits", credits))
+        if v is None
+    ]
+    if missing or full_success is None:
+        raise ValueError(
+            f"first_cause needs a record or task/plan/cycles/credits/full_success; missing {missing or ['full_success']}"
+        )
+    if not plan:
+        raise ValueError("first_cause: the plan is empty")
+    if len(credits) != len(plan):
+        raise ValueError(f"first_cause: {len(credits)} credits for a {len(plan)}-subtask plan")
+    if full_success:
+        if any(c != 1.0 for c in credits):
+            raise ValueError(f"first_cause: full_success with credits {list(credits)}")
+        return "success"
+    plan = [dict(e) for e in plan]
+    if task == "peg" and not any("dexterous" in e for e in plan):
+        plan[-1]["dexterous"] = True
+    goal_of = {e["object"]: e for e in plan}
+    all_goals = {e["goal"] for e in plan}
+    hint = bool(commitments)
+    commitments = list(commitments or [])
+    done: set[str] = set()
+    judged = list(cycles)[: len(plan)]
+    for i, cyc in enumerate(judged):
+        needed = _needed(task, plan, i, done)
+        if hint:  # rule 1
+            c = _last_commitment(commitments, cyc["t_grasp"], "object")
+            if c is not None and not _matches(c.get("target"), needed, "object"):
+                return "reason"
+        entry = next((e for e in needed if e["object"] == cyc["object"]), None)
+        if entry is None:  # rule 2
+            return "pick" if hint else "reason"
+        t_release = cyc.get("t_release")
+        if hint and t_release is not None:  # rule 3
+            c = _last_commitment(commitments, t_release, "goal")
+            if c is not None and not _matches(c.get("target"), [entry], "goal"):
+                return "reason"
+        # the insertion stage failed in contact unless the pattern stream shows it never got there
+        dexterous = task in CONTACT_TASKS and entry.get("dexterous", False)
+        in_contact = (
+            dexterous and _reached_dexterous(cyc, pattern_true, pattern_gated, vocab) is not False
+        )
+        if t_release is None:  # rule 4
+            return "contact" if in_contact else "place"
+        if cyc.get("place") != entry["goal"]:  # rule 5
+            if not hint and cyc.get("place") in all_goals:
+                return "reason"
+            return "contact" if in_contact else "place"
+        j = plan.index(entry)
+        if credits[j] < 1.0:  # rule 6
+            return _contact_or(task, entry, "place")
+        done.add(entry["object"])
+    if len(judged) < len(plan):  # rule 7
+        last = judged[-1]["t_release"] if judged and judged[-1].get("t_release") is not None else -1
+        unfinished = [e for e in plan if e["object"] not in done]
+        committed = {c.get("subtask_index") for c in commitments if c.get("target") is not None}
+        for c in commitments:
+            if c["frame"] <= last or c.get("role") != "object":
+                continue
+            if c.get("target") is None:
+                if len(committed) < len(plan):  # the Task Manager's plan ran out early
+                    return "reason"
+            elif not _matches(c["target"], unfinished, "object"):
+                return "reason"
+        return "pick"
+    for e, s in zip(plan, credits, strict=True):  # rule 8
+        if s < 1.0:
+            return _contact_or(task, goal_of[e["object"]], "place")
+    raise ValueError("first_cause: not a success, but no failed subtask found")  # pragma: no cover
+
+
+# ---------------------------------------------------------------- routing
+
+
+def transitions_from_dicts(items: Iterable[Mapping]) -> list[Transition]:
+    """``{"frame", "from", "to", "reason"}`` dicts (TrialRecord.transitions) -> Transitions."""
+    out = []
+    for k, d in enumerate(items):
+        try:
+            out.append(
+                Transition(
+                    int(d["from"]), int(d["to"]), int(d["frame"]), TransitionReason(d["reason"])
+                )
+            )
+        except KeyError as e:
+            raise ValueError(f"transition {k} lacks key {e}; has {sorted(d)}") from None
+    return out
+
+
+def trial_pattern_sr(
+    pattern_true: Sequence[Sequence[int]],
+    pattern_pred: Sequence[Sequence[int]],
+    vocab: Vocabulary = BIMANUAL,
+) -> dict:
+    """Pattern SR pooled over trials: per-label recall, their mean, frame accuracy.
+
+    Each trial's prediction (router argmax or gate output) must be as long as
+    its ``pattern_true``; trials without ground truth are skipped.
+    """
+    true, pred = [], []
+    for k, (t, p) in enumerate(zip(pattern_true, pattern_pred, strict=True)):
+        if not len(t):
+            continue
+        if len(t) != len(p):
+            raise ValueError(f"trial {k}: {len(t)} true pattern labels but {len(p)} predicted")
+        true.append(np.asarray(t, dtype=np.int64))
+        pred.append(np.asarray(p, dtype=np.int64))
+    if not true:
+        return {
+            "frames": 0,
+            "pattern_sr": {},
+            "mean_pattern_sr": float("nan"),
+            "frame_accuracy": float("nan"),
+        }
+    t, p = np.concatenate(true), np.concatenate(pred)
+    vocab.validate_labels(t, "pattern_true")
+    vocab.validate_labels(p, "pattern prediction")
+    per = pattern_sr(confusion_matrix(t, p, vocab.num_labels))
+    valid = [v for v in per.values() if v is not None]
+    return {
+        "frames": len(t),
+        "pattern_sr": {vocab.pattern(i).name: v for i, v in per.items()},
+        "mean_pattern_sr": float(np.mean(valid)),
+        "frame_accuracy": float((t == p).mean()),
+    }
+
+
+def trial_switch_sr(
+    pattern_true: Sequence[Sequence[int]],
+    transitions: Sequence[Sequence[Mapping]],
+    k: int = 5,
+) -> dict:
+    """Switch SR pooled over trials (``switch_events`` per trial; k = gate persistence).
+
+    ``spurious`` counts accepted transitions matched to no true boundary.
+    """
+    n_bound = n_ok = spurious = 0
+    accepted_by: dict[str, int] = {}
+    delays: list[int] = []
+    for t, tr in zip(pattern_true, transitions, strict=True):
+        events = transitions_from_dicts(tr)
+        for e in events:
+            accepted_by[str(e.reason)] = accepted_by.get(str(e.reason), 0) + 1
+        if not len(t):
+            continue
+        sw = switch_events(np.asarray(t), events, k)
+        n_bound += len(sw)
+        ok = [s for s in sw if s["switched"]]
+        n_ok += len(ok)
+        delays += [s["delay"] for s in ok]
+        spurious += len(events) - len(ok)
+    return {
+        "k": k,
+        "boundaries": n_bound,
+        "switched": n_ok,
+        "switch_sr": n_ok / n_bound if n_bound else float("nan"),
+        "mean_abs_delay": float(np.mean(np.abs(delays))) if delays else float("nan"),
+        "spurious_transitions": spurious,
+        "accepted_by": accepted_by,
+    }
