@@ -194,6 +194,29 @@ def plot_timelines(
     max_episodes: int = 6,
 ) -> None:
     """Per episode: ground-truth, raw router and gated pattern as colour bands."""
+    rows = []
+    for ep in [int(e) for e in np.unique(episodes)][:max_episodes]:
+        idx = np.flatnonzero(episodes == ep)
+        gated, events = run_gate(pred[idx], pred_progress[idx], gate)
+        rows.append(
+            {
+                "title": f"episode {ep}",
+                "bands": {"true": true[idx], "raw": pred[idx], "gated": gated},
+                "transitions": [e.frame for e in events],
+            }
+        )
+    plot_pattern_rows(rows, vocab, path)
+
+
+def plot_pattern_rows(rows: Sequence[dict], vocab: Vocabulary, path: str | Path) -> None:
+    """One panel per row: named label bands (e.g. true / raw / gated) over frames.
+
+    Each row is ``{"title", "bands": {name: labels}, "transitions": [frame],
+    "marks": [(frame, text)]}``; ``transitions`` (accepted gate events) are
+    black ticks on the last band, ``marks`` (e.g. commitment changes) dashed
+    red lines across the panel with their text above it. Missing bands (empty
+    arrays) are drawn grey.
+    """
     import matplotlib
 
     matplotlib.use("Agg")
@@ -201,30 +224,43 @@ def plot_timelines(
     from matplotlib.colors import ListedColormap
     from matplotlib.patches import Patch
 
-    ids = [int(e) for e in np.unique(episodes)][:max_episodes]
+    if not rows:
+        raise ValueError("plot_pattern_rows: no rows to plot")
     colors = plt.get_cmap("tab10").colors[: vocab.num_labels]
-    cmap = ListedColormap(colors)
-    fig, axes = plt.subplots(len(ids), 1, figsize=(10, 1.3 * len(ids) + 0.8), squeeze=False)
-    for ax, ep in zip(axes[:, 0], ids, strict=True):
-        rows = np.flatnonzero(episodes == ep)
-        gated, events = run_gate(pred[rows], pred_progress[rows], gate)
-        bands = np.stack([true[rows], pred[rows], gated]) - 1
+    cmap = ListedColormap([*colors, (0.85, 0.85, 0.85)])  # last: no data
+    height = sum(0.45 * len(r["bands"]) + 1.0 for r in rows) + 0.5
+    fig, axes = plt.subplots(len(rows), 1, figsize=(10, height), squeeze=False)
+    for ax, row in zip(axes[:, 0], rows, strict=True):
+        names = list(row["bands"])
+        n = max(len(v) for v in row["bands"].values())
+        bands = np.full((len(names), max(n, 1)), vocab.num_labels, dtype=np.int64)  # grey
+        for i, name in enumerate(names):
+            v = np.asarray(row["bands"][name], dtype=np.int64)
+            bands[i, : len(v)] = v - 1
         ax.imshow(
             bands,
             aspect="auto",
             cmap=cmap,
             vmin=-0.5,
-            vmax=vocab.num_labels - 0.5,
+            vmax=vocab.num_labels + 0.5,
             interpolation="nearest",
         )
-        for e in events:
-            ax.axvline(e.frame - 0.5, ymin=0, ymax=1 / 3, color="black", lw=1)  # accepted
-        ax.set_yticks([0, 1, 2], ["true", "raw", "gated"], fontsize=8)
-        ax.set_title(f"episode {ep}", fontsize=8, loc="left")
+        last = 1 / len(names)
+        for f in row.get("transitions", ()):
+            ax.axvline(f - 0.5, ymin=0, ymax=last, color="black", lw=1)  # accepted
+        for f, text in row.get("marks", ()):
+            ax.axvline(f - 0.5, color="crimson", lw=0.9, ls="--")
+            ax.text(
+                f, -0.6, text, fontsize=6, color="crimson", rotation=0, va="bottom", clip_on=False
+            )
+        ax.set_yticks(range(len(names)), names, fontsize=8)
+        ax.set_title(
+            row.get("title", ""), fontsize=8, loc="left", pad=16 if row.get("marks") else 4
+        )
     axes[-1, 0].set_xlabel("frame")
     handles = [Patch(color=c, label=p.name) for c, p in zip(colors, vocab.patterns, strict=True)]
     fig.legend(handles=handles, loc="lower center", ncol=min(6, len(handles)), fontsize=7)
-    fig.tight_layout(rect=(0, 0.06, 1, 1))
+    fig.tight_layout(rect=(0, 0.45 / height, 1, 1))  # bottom 0.45 in: the legend
     fig.savefig(path, dpi=110)
     plt.close(fig)
 
