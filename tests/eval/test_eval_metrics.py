@@ -307,3 +307,24 @@ def test_trial_pattern_and_switch_sr():
         transitions_from_dicts([{"frame": 1, "from": 1, "to": 2}])
     with pytest.raises(ValueError, match="4 true pattern labels but 3"):
         trial_pattern_sr([[1, 1, 2, 2]], [[1, 1, 2]])
+
+
+def test_switch_counts_only_with_the_right_target():
+    from eval_records import routed_record
+
+    from hint.eval.metrics import record_switch_events, records_switch_sr
+
+    r = routed_record("spelling", 0)
+    ok = records_switch_sr([r])
+    assert ok["switched"] == ok["detected"] == ok["boundaries"] > 0
+    # the Task Manager names the wrong letter at the second subtask's object transition
+    second = next(c for c in r.commitments if c["subtask_index"] == 1 and c["role"] == "object")
+    second["target"] = "T"
+    events = record_switch_events(r)
+    assert [s["target_ok"] for s in events].count(False) >= 1
+    bad = records_switch_sr([r])
+    assert bad["detected"] == ok["detected"] and bad["switched"] < ok["switched"]
+    # without commitments the pattern-level detection is all there is
+    r.commitments = []
+    assert all(s["target_ok"] is None for s in record_switch_events(r))
+    assert records_switch_sr([r])["switched"] == ok["detected"]

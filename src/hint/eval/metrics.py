@@ -431,3 +431,95 @@ def trial_switch_sr(
         "spurious_transitions": spurious,
         "accepted_by": accepted_by,
     }
+
+
+def expected_targets(record, frame: int, role: str) -> list[Mapping]:
+    """Plan entries whose ``role`` target ("object" | "goal") is right to commit at ``frame``.
+
+    Done = plan objects released into their goal before ``frame`` (judge cycles).
+    Object role: sorting, any unfinished object; spelling/peg, the next one.
+    Goal role: the goal of the plan object held at ``frame``; else as for objects.
+    """
+    plan = record.plan
+    goal_of = {e["object"]: e for e in plan}
+    done = {
+        c["object"]
+        for c in record.cycles
+        if c.get("t_release") is not None
+        and c["t_release"] < frame
+        and c["object"] in goal_of
+        and c.get("place") == goal_of[c["object"]]["goal"]
+    }
+    unfinished = [e for e in plan if e["object"] not in done]
+    nxt = unfinished if record.task == "sorting" else unfinished[:1]
+    if role == "goal":
+        for c in record.cycles:
+            held = c["t_grasp"] <= frame and (c.get("t_release") is None or c["t_release"] >= frame)
+            if held and c["object"] in goal_of:
+                return [goal_of[c["object"]]]
+    return nxt
+
+
+def commitment_ok(record, commitment: Mapping) -> bool:
+    """Is this commitment's target the right one at its frame (ground-truth plan and judge)?"""
+    frame, role = int(commitment["frame"]), commitment.get("role", "object")
+    entries = expected_targets(record, frame, role)
+    target = commitment.get("target")
+    if target is None:  # "plan done" is right only when nothing is left
+        return not entries
+    return _matches(target, entries, "goal" if role == "goal" else "object")
+
+
+def record_switch_events(record, k: int = 5) -> list[dict]:
+    """``switch_events`` for one trial, plus ``target_ok``: the commitment made at the
+    matched transition (else the last one before it) names the right target.
+
+    The paper counts a switch only when the transition is detected *and* the
+    correct next semantic target is activated; ``target_ok`` is None when the
+    trial has no commitments (routing without a Task Manager).
+    """
+    events = transitions_from_dicts(record.transitions)
+    out = switch_events(np.asarray(record.pattern_true), events, k)
+    commits = sorted(record.commitments, key=lambda c: c["frame"])
+    for s in out:
+        s["target_ok"] = None
+        if s["event"] is None or not commits:
+            continue
+        f = events[s["event"]].frame
+        at = [c for c in commits if c["frame"] == f] or [c for c in commits if c["frame"] <= f][-1:]
+        s["target_ok"] = bool(at) and commitment_ok(record, at[-1])
+    return out
+
+
+def records_switch_sr(records: Sequence, k: int = 5) -> dict:
+    """Switch SR over trials with ground-truth patterns, the paper's way.
+
+    ``switched``: detected boundaries whose transition also activated the right
+    target (``target_ok`` not False); ``detected``: the pattern-level count
+    alone. Spurious and accepted-by counts as in ``trial_switch_sr``.
+    """
+    n_bound = detected = switched = spurious = 0
+    accepted_by: dict[str, int] = {}
+    delays: list[int] = []
+    for r in records:
+        for t in r.transitions:
+            accepted_by[str(t["reason"])] = accepted_by.get(str(t["reason"]), 0) + 1
+        if not len(r.pattern_true):
+            continue
+        ev = record_switch_events(r, k)
+        n_bound += len(ev)
+        hit = [s for s in ev if s["switched"]]
+        detected += len(hit)
+        switched += sum(s["target_ok"] is not False for s in hit)
+        delays += [s["delay"] for s in hit]
+        spurious += len(r.transitions) - len(hit)
+    return {
+        "k": k,
+        "boundaries": n_bound,
+        "detected": detected,
+        "switched": switched,
+        "switch_sr": switched / n_bound if n_bound else float("nan"),
+        "mean_abs_delay": float(np.mean(np.abs(delays))) if delays else float("nan"),
+        "spurious_transitions": spurious,
+        "accepted_by": accepted_by,
+    }

@@ -38,8 +38,8 @@ from hint.eval.metrics import (
     EventCount,
     first_cause,
     format_ci,
+    records_switch_sr,
     trial_pattern_sr,
-    trial_switch_sr,
     wilson_interval,
 )
 from hint.eval.records import TrialRecord
@@ -141,7 +141,7 @@ def routing_counts(trials: Sequence[TrialRecord], vocab: Vocabulary, k: int) -> 
     gated = trial_pattern_sr(
         [r.pattern_true for r in with_truth], [r.pattern_gated for r in with_truth], vocab
     )
-    switch = trial_switch_sr([r.pattern_true for r in ok], [r.transitions for r in ok], k)
+    switch = records_switch_sr(ok, k)
     return {
         "trials": len(ok),
         "with_ground_truth": len(with_truth),
@@ -402,8 +402,9 @@ def render_markdown(
             "",
             "Pattern SR: mean per-label recall of the router's argmax (raw) against the "
             "ground-truth pattern, and frame accuracy of the gate output. Switch SR: true "
-            "boundaries with an accepted transition to the new label within ±k frames. Spurious: "
-            "accepted transitions matched to no boundary.",
+            "boundaries with an accepted transition to the new label within ±k frames that also "
+            "activated the right target (the paper's definition); detected: the transition alone. "
+            "Spurious: accepted transitions matched to no boundary.",
             "",
         ]
         header = [
@@ -413,6 +414,7 @@ def render_markdown(
             "Pattern SR (raw)",
             "frame acc. raw / gated",
             "Switch SR",
+            "detected",
             "mean abs. delay",
             "spurious",
             "accepted by",
@@ -431,12 +433,13 @@ def render_markdown(
                     _rate(r["raw"]["mean_pattern_sr"]),
                     f"{_rate(r['raw']['frame_accuracy'])} / {_rate(r['gated']['frame_accuracy'])}",
                     f"{sw['switched']}/{sw['boundaries']} ({_rate(sw['switch_sr'])}), k={sw['k']}",
+                    f"{sw['detected']}/{sw['boundaries']}",
                     "--" if delay is None or math.isnan(delay) else f"{delay:.1f}",
                     sw["spurious_transitions"],
                     ", ".join(f"{k} {v}" for k, v in acc) or "--",
                 ]
             )
-        out += [_table(header, rows, "llrrrrrrl"), ""]
+        out += [_table(header, rows, "llrrrrrrrl"), ""]
         no_truth = [g for g in routed if not g["routing"]["with_ground_truth"]]
         if no_truth:
             out += [
