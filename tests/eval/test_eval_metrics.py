@@ -328,3 +328,27 @@ def test_switch_counts_only_with_the_right_target():
     r.commitments = []
     assert all(s["target_ok"] is None for s in record_switch_events(r))
     assert records_switch_sr([r])["switched"] == ok["detected"]
+
+
+def test_commitments_follow_the_plan_progression():
+    from hint.eval.metrics import commitments_ok
+
+    # sorting in either order is fine; committing the same item at two positions is not
+    swapped = [
+        commit(0, 0, "carrot", "object"),
+        commit(10, 0, "red_basket", "goal"),
+        commit(20, 1, "apple", "object"),
+        commit(30, 1, "blue_basket", "goal"),
+        commit(40, 2, None, "object"),
+    ]
+    assert commitments_ok(record("sorting", commitments=swapped)) == [True] * 5
+    twice = [*swapped[:2], commit(20, 1, "carrot", "object"), commit(30, 1, "red_basket", "goal")]
+    assert commitments_ok(record("sorting", commitments=twice)) == [True, True, False, False]
+    # spelling: position i must be plan[i]; "done" after two of three letters is wrong
+    seq = [
+        commit(0, 0, "C", "object"),
+        commit(10, 0, "slot_0", "goal"),
+        commit(20, 1, "T", "object"),
+    ]
+    seq.append(commit(30, 2, None, "object"))
+    assert commitments_ok(record("spelling", commitments=seq)) == [True, True, False, False]

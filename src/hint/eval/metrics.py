@@ -433,41 +433,47 @@ def trial_switch_sr(
     }
 
 
-def expected_targets(record, frame: int, role: str) -> list[Mapping]:
-    """Plan entries whose ``role`` target ("object" | "goal") is right to commit at ``frame``.
+def commitments_ok(record) -> list[bool]:
+    """Per commitment (in frame order): does it follow the ground-truth plan's progression?
 
-    Done = plan objects released into their goal before ``frame`` (judge cycles).
-    Object role: sorting, any unfinished object; spelling/peg, the next one.
-    Goal role: the goal of the plan object held at ``frame``; else as for objects.
+    Plan progression, not physical success: a switch is judged on whether the
+    Task Manager activated the intended next target, and a subtask the policy
+    failed is still over for the manager once its goal phase has ended. The
+    i-th distinct ``subtask_index`` committed is plan position i. Spelling and
+    peg: its object / goal must be ``plan[i]``'s. Sorting (any order): its
+    object must be a plan object not committed at an earlier position, its goal
+    the goal of the object committed at this position. ``target`` None ("plan
+    done") is right once every plan position has been committed.
     """
     plan = record.plan
     goal_of = {e["object"]: e for e in plan}
-    done = {
-        c["object"]
-        for c in record.cycles
-        if c.get("t_release") is not None
-        and c["t_release"] < frame
-        and c["object"] in goal_of
-        and c.get("place") == goal_of[c["object"]]["goal"]
-    }
-    unfinished = [e for e in plan if e["object"] not in done]
-    nxt = unfinished if record.task == "sorting" else unfinished[:1]
-    if role == "goal":
-        for c in record.cycles:
-            held = c["t_grasp"] <= frame and (c.get("t_release") is None or c["t_release"] >= frame)
-            if held and c["object"] in goal_of:
-                return [goal_of[c["object"]]]
-    return nxt
-
-
-def commitment_ok(record, commitment: Mapping) -> bool:
-    """Is this commitment's target the right one at its frame (ground-truth plan and judge)?"""
-    frame, role = int(commitment["frame"]), commitment.get("role", "object")
-    entries = expected_targets(record, frame, role)
-    target = commitment.get("target")
-    if target is None:  # "plan done" is right only when nothing is left
-        return not entries
-    return _matches(target, entries, "goal" if role == "goal" else "object")
+    position: dict[object, int] = {}
+    used: set[str] = set()  # sorting: plan objects already committed at earlier positions
+    obj_at: dict[int, Mapping] = {}
+    out = []
+    for c in sorted(record.commitments, key=lambda c: c["frame"]):
+        target, role = c.get("target"), c.get("role", "object")
+        if target is None:
+            out.append(len(position) >= len(plan))
+            continue
+        pos = position.setdefault(c.get("subtask_index"), len(position))
+        if pos >= len(plan):
+            out.append(False)
+            continue
+        if record.task == "sorting":
+            if role == "goal":
+                entry = obj_at.get(pos)
+                out.append(entry is not None and _matches(target, [entry], "goal"))
+                continue
+            free = [e for e in plan if e["object"] not in used or obj_at.get(pos) is e]
+            entry = next((e for e in free if target in _names(e, "object")), None)
+            out.append(entry is not None)
+            if entry is not None:
+                obj_at[pos] = goal_of[entry["object"]]
+                used.add(entry["object"])
+            continue
+        out.append(_matches(target, [plan[pos]], "goal" if role == "goal" else "object"))
+    return out
 
 
 def record_switch_events(record, k: int = 5) -> list[dict]:
@@ -481,13 +487,16 @@ def record_switch_events(record, k: int = 5) -> list[dict]:
     events = transitions_from_dicts(record.transitions)
     out = switch_events(np.asarray(record.pattern_true), events, k)
     commits = sorted(record.commitments, key=lambda c: c["frame"])
+    ok = commitments_ok(record)
     for s in out:
         s["target_ok"] = None
         if s["event"] is None or not commits:
             continue
         f = events[s["event"]].frame
-        at = [c for c in commits if c["frame"] == f] or [c for c in commits if c["frame"] <= f][-1:]
-        s["target_ok"] = bool(at) and commitment_ok(record, at[-1])
+        # the commitment made at the transition, else the one still active then
+        at = [i for i, c in enumerate(commits) if c["frame"] == f]
+        at = at or [i for i, c in enumerate(commits) if c["frame"] <= f][-1:]
+        s["target_ok"] = bool(at) and ok[at[-1]]
     return out
 
 
