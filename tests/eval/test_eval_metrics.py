@@ -352,3 +352,21 @@ def test_commitments_follow_the_plan_progression():
     ]
     seq.append(commit(30, 2, None, "object"))
     assert commitments_ok(record("spelling", commitments=seq)) == [True, True, False, False]
+
+
+def test_sorting_policy_takes_another_needed_item_than_committed():
+    commits = [
+        commit(0, 0, "apple", "object"),
+        commit(10, 0, "blue_basket", "goal"),
+        commit(20, 1, "apple", "object"),
+        commit(30, 1, "blue_basket", "goal"),
+    ]
+    # HINT said apple, the policy took the carrot and put it in the blue basket: pick
+    cyc = [cycle("carrot", 8, 18, "blue_basket"), cycle("apple", 28, 38, "blue_basket")]
+    r = record("sorting", cycles=cyc, commitments=commits, credits=[1.0, 0.0])
+    assert first_cause(r) == "pick"
+    # the same deviation ending right (carrot in the red basket) is no error; the dropped
+    # apple of the next cycle is the first cause
+    cyc = [cycle("carrot", 8, 18, "red_basket"), cycle("apple", 28, 38, None)]
+    r = record("sorting", cycles=cyc, commitments=commits, credits=[0.0, 1.0])
+    assert first_cause(r) == "place"

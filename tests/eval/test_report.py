@@ -108,3 +108,21 @@ def test_bad_input(tmp_path):
     with pytest.raises(ValueError, match=r"record 0: .*unknown fields \['colour'\]"):
         load_results(tmp_path / "bad.json")
     assert cell_of(record("spelling")) == "spelling/id"
+
+
+def test_rereport_command_line(tmp_path, capsys):
+    from hint.eval.report import main
+
+    write_report([record("peg", credits=[1.0, 0.0])], tmp_path, {"device": "x"}, plots=False)
+    assert main([str(tmp_path / "results.json"), "--out", str(tmp_path / "b"), "--no-plots"]) == 0
+    assert capsys.readouterr().out.strip().endswith("report.md")
+    assert "| hint | peg/id | 0/1 | 0 | 0 | 0 | 1 |" in (tmp_path / "b" / "report.md").read_text()
+
+
+def test_mismatched_pattern_stream_is_named(tmp_path):
+    r = routed_record("sorting", 2)
+    r.pattern_raw = r.pattern_raw[:-1]
+    with pytest.raises(
+        ValueError, match=r"hint sorting/id/mixed seed 2: pattern_raw has \d+ steps"
+    ):
+        write_report([r], tmp_path, plots=False)

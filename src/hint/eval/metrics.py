@@ -36,8 +36,12 @@ commitments; without HINT the commitment checks are skipped.
    committed target was right, the policy took another object); ``reason``
    without HINT (the policy's own target selection was wrong; the paper's
    baseline discussion reads wrong-target grasps as semantic failures).
-3. ``reason`` (HINT): the goal commitment's target is not the goal of the
-   grasped object.
+   With HINT, grasping another *needed* object than the committed one
+   (sorting) is ``pick`` only if that cycle then ends wrong (not released
+   into its goal with full credit); otherwise the trial goes on.
+3. ``reason`` (HINT): the goal commitment of this subtask (the last one
+   after the object commitment and before ``t_release``) is not the goal of
+   the grasped object.
 4. never released (held at the end): ``contact`` on the dexterous subtask
    unless the pattern stream shows it never reached dexterous contact (see
    5), else ``place``.
@@ -199,11 +203,14 @@ def _matches(target: str | None, entries: Iterable[Mapping], key: str) -> bool:
     return target is not None and any(target in _names(e, key) for e in entries)
 
 
-def _last_commitment(commitments: Sequence[Mapping], t: int, role: str) -> Mapping | None:
+def _last_commitment(
+    commitments: Sequence[Mapping], t: int, role: str, after: int = -1
+) -> Mapping | None:
+    """The last ``role`` commitment in frames (after, t]."""
     best = None
     for c in commitments:
         if (
-            c["frame"] <= t
+            after < c["frame"] <= t
             and c.get("role") == role
             and (best is None or c["frame"] >= best["frame"])
         ):
@@ -296,17 +303,24 @@ def first_cause(
     judged = list(cycles)[: len(plan)]
     for i, cyc in enumerate(judged):
         needed = _needed(task, plan, i, done)
-        if hint:  # rule 1
-            c = _last_commitment(commitments, cyc["t_grasp"], "object")
-            if c is not None and not _matches(c.get("target"), needed, "object"):
-                return "reason"
+        obj_c = _last_commitment(commitments, cyc["t_grasp"], "object") if hint else None
+        if obj_c is not None and not _matches(obj_c.get("target"), needed, "object"):
+            return "reason"  # rule 1
         entry = next((e for e in needed if e["object"] == cyc["object"]), None)
         if entry is None:  # rule 2
             return "pick" if hint else "reason"
         t_release = cyc.get("t_release")
-        if hint and t_release is not None:  # rule 3
-            c = _last_commitment(commitments, t_release, "goal")
-            if c is not None and not _matches(c.get("target"), [entry], "goal"):
+        # the policy took another needed object than the committed one (sorting): harmless
+        # if that cycle still ends right, else the policy's acquisition error
+        deviated = obj_c is not None and not _matches(obj_c.get("target"), [entry], "object")
+        if deviated:
+            j = plan.index(entry)
+            if t_release is None or cyc.get("place") != entry["goal"] or credits[j] < 1.0:
+                return "pick"
+        elif hint and t_release is not None:  # rule 3: this subtask's goal commitment
+            after = obj_c["frame"] if obj_c is not None else -1
+            goal_c = _last_commitment(commitments, t_release, "goal", after)
+            if goal_c is not None and not _matches(goal_c.get("target"), [entry], "goal"):
                 return "reason"
         # the insertion stage failed in contact unless the pattern stream shows it never got there
         dexterous = task in CONTACT_TASKS and entry.get("dexterous", False)
@@ -368,11 +382,12 @@ def trial_pattern_sr(
     """Pattern SR pooled over trials: per-label recall, their mean, frame accuracy.
 
     Each trial's prediction (router argmax or gate output) must be as long as
-    its ``pattern_true``; trials without ground truth are skipped.
+    its ``pattern_true``; trials without ground truth or without a prediction
+    are skipped (``trials`` says how many were used).
     """
     true, pred = [], []
     for k, (t, p) in enumerate(zip(pattern_true, pattern_pred, strict=True)):
-        if not len(t):
+        if not len(t) or not len(p):
             continue
         if len(t) != len(p):
             raise ValueError(f"trial {k}: {len(t)} true pattern labels but {len(p)} predicted")
@@ -380,6 +395,7 @@ def trial_pattern_sr(
         pred.append(np.asarray(p, dtype=np.int64))
     if not true:
         return {
+            "trials": 0,
             "frames": 0,
             "pattern_sr": {},
             "mean_pattern_sr": float("nan"),
@@ -391,6 +407,7 @@ def trial_pattern_sr(
     per = pattern_sr(confusion_matrix(t, p, vocab.num_labels))
     valid = [v for v in per.values() if v is not None]
     return {
+        "trials": len(true),
         "frames": len(t),
         "pattern_sr": {vocab.pattern(i).name: v for i, v in per.items()},
         "mean_pattern_sr": float(np.mean(valid)),

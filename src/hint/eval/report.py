@@ -135,6 +135,14 @@ def routing_counts(trials: Sequence[TrialRecord], vocab: Vocabulary, k: int) -> 
     if not ok:
         return None
     with_truth = [r for r in ok if r.pattern_true]
+    for r in with_truth:
+        for name in ("pattern_raw", "pattern_gated"):
+            n = len(getattr(r, name))
+            if n and n != len(r.pattern_true):
+                raise ValueError(
+                    f"{r.method} {cell_of(r)} seed {r.seed}: {name} has {n} steps but "
+                    f"pattern_true has {len(r.pattern_true)}"
+                )
     raw = trial_pattern_sr(
         [r.pattern_true for r in with_truth], [r.pattern_raw for r in with_truth], vocab
     )
@@ -274,7 +282,9 @@ def write_report(
         "records": [r.as_dict() for r in records],
         "tables": tables,
     }
-    (out_dir / "results.json").write_text(json.dumps(_json_safe(results), indent=1))
+    # default=str: meta may hold paths or enums; the records are plain already
+    text = json.dumps(_json_safe(results), indent=1, allow_nan=False, default=str)
+    (out_dir / "results.json").write_text(text)
     figures: dict[str, list[str]] = {}
     if plots:
         from hint.eval import plots as P
@@ -538,10 +548,29 @@ def render_markdown(
     return "\n".join(out)
 
 
+def main(argv: Sequence[str] | None = None) -> int:
+    """``python -m hint.eval.report RESULTS_JSON [--out DIR] [--no-plots]``: re-report."""
+    import argparse
+
+    ap = argparse.ArgumentParser(prog="python -m hint.eval.report", description=main.__doc__)
+    ap.add_argument("results", help="a results.json written by write_report / hint eval")
+    ap.add_argument("--out", default=None, help="folder for the new report (default: beside it)")
+    ap.add_argument("--no-plots", action="store_true", help="tables only")
+    args = ap.parse_args(argv)
+    path = rereport(args.results, args.out, plots=not args.no_plots)
+    print(path)
+    return 0
+
+
+if __name__ == "__main__":  # pragma: no cover
+    raise SystemExit(main())
+
+
 __all__ = [
     "aggregate",
     "cell_of",
     "load_results",
+    "main",
     "render_markdown",
     "rereport",
     "write_report",
