@@ -57,6 +57,7 @@ EVENT_TABLE = [
     (11, 40, "11/40 (27.5%)"),
     (25.5, 44, "25.5/44 (58.0%)"),  # attention-only ablation Sub.SR (58.0% in the main table)
     (32.5, 44, "32.5/44 (73.9%)"),  # highlighting-only ablation Sub.SR
+    (1234567.5, 2000000, "1234567.5/2000000 (61.7%)"),  # no exponent notation on big counts
 ]
 
 

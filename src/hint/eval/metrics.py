@@ -89,6 +89,7 @@ from hint.types import Family, Transition, TransitionReason
 
 CAUSES = ("success", "reason", "pick", "place", "contact")
 FAILURE_CAUSES = CAUSES[1:]
+TASKS = ("sorting", "spelling", "peg")
 CONTACT_TASKS = ("peg",)  # tasks with a force-sensitive insertion stage
 
 
@@ -180,7 +181,9 @@ class EventCount:
     def __str__(self) -> str:
         if not self.opportunities:
             return "0/0 (--)"
-        return f"{self.credited:g}/{self.opportunities} ({100 * self.rate:.1f}%)"
+        c = self.credited
+        credited = f"{c:.0f}" if c == int(c) else f"{c:.1f}"  # halves only: 38.5, never 1e+06
+        return f"{credited}/{self.opportunities} ({100 * self.rate:.1f}%)"
 
     @classmethod
     def of(cls, values: Iterable[float]) -> EventCount:
@@ -238,9 +241,7 @@ def _needed(task: str, plan: Sequence[Mapping], i: int, done: set[str]) -> list[
     if task == "spelling":
         nxt = next((e for e in plan if e["object"] not in done), None)
         return [nxt] if nxt else []
-    if task == "peg":
-        return [plan[i]] if i < len(plan) else []
-    raise ValueError(f"first_cause: unknown task {task!r}; known: sorting, spelling, peg")
+    return [plan[i]] if i < len(plan) else []  # peg: the stages in order
 
 
 def _contact_or(task: str, entry: Mapping, fallback: str) -> str:
@@ -284,6 +285,8 @@ def first_cause(
         raise ValueError(
             f"first_cause needs a record or task/plan/cycles/credits/full_success; missing {missing or ['full_success']}"
         )
+    if task not in TASKS:
+        raise ValueError(f"first_cause: unknown task {task!r}; known: {', '.join(TASKS)}")
     if not plan:
         raise ValueError("first_cause: the plan is empty")
     if len(credits) != len(plan):

@@ -118,9 +118,10 @@ def outcome_counts(trials: Sequence[TrialRecord]) -> dict:
     return out
 
 
-def failure_counts(trials: Sequence[TrialRecord]) -> dict:
+def failure_counts(trials: Sequence[TrialRecord], vocab: Vocabulary | None = None) -> dict:
     """First cause per trial, counted; ``contact`` is None where the task has no contact stage."""
-    counts = Counter(first_cause(r) for r in trials if r.error is None)
+    kw = {"vocab": vocab} if vocab is not None else {}
+    counts = Counter(first_cause(r, **kw) for r in trials if r.error is None)
     task = trials[0].task
     out = {"trials": len(trials), "success": counts["success"]}
     for c in FAILURE_CAUSES:
@@ -196,7 +197,7 @@ def aggregate(records: Sequence[TrialRecord], meta: Mapping | None = None) -> di
                     "method": m,
                     "cell": c,
                     "outcomes": outcome_counts(trials),
-                    "failures": failure_counts(trials),
+                    "failures": failure_counts(trials, vocab),
                     "routing": routing_counts(trials, vocab, k),
                     "perception": perception_counts(trials),
                 }
