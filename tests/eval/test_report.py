@@ -126,3 +126,16 @@ def test_mismatched_pattern_stream_is_named(tmp_path):
         ValueError, match=r"hint sorting/id/mixed seed 2: pattern_raw has \d+ steps"
     ):
         write_report([r], tmp_path, plots=False)
+
+
+def test_a_cell_of_crashes_only():
+    r = record("spelling", error="KeyError: 'left_wrist'", credits=[], cycles=[], decisions=[])
+    r.full_success = False
+    tables = aggregate([r])
+    g = tables["cells_table"][0]
+    assert (
+        g["outcomes"]["FullSR"]["credited"] == 0 and g["outcomes"]["FullSR"]["opportunities"] == 1
+    )
+    assert g["outcomes"]["SubSR"]["opportunities"] == 3  # the plan's subtasks, all zero
+    assert g["failures"]["crashed"] == 1 and g["failures"]["success"] == 0
+    assert g["routing"] is None
