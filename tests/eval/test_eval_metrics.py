@@ -371,3 +371,37 @@ def test_sorting_policy_takes_another_needed_item_than_committed():
     cyc = [cycle("carrot", 8, 18, "red_basket"), cycle("apple", 28, 38, None)]
     r = record("sorting", cycles=cyc, commitments=commits, credits=[0.0, 1.0])
     assert first_cause(r) == "place"
+
+
+def test_steps_without_a_prediction_are_misses():
+    true = [[1, 1, 2, 2]]
+    rep = trial_pattern_sr(true, [[0, 1, 2, 0]])  # the runner writes 0 when the router had none
+    assert rep["no_prediction"] == 2
+    assert rep["pattern_sr"]["free_move"] == 0.5 and rep["pattern_sr"]["pre_contact_left"] == 0.5
+    assert rep["frame_accuracy"] == 0.5
+
+
+def test_runner_commitment_format():
+    """The runner's dicts: a None commitment (role None) before the first target, and
+    ``entity`` holding the scene entity the grounding phrase resolves to."""
+    from hint.eval.metrics import commitments_ok
+
+    commits = [
+        {"frame": 0, "subtask_index": None, "target": None, "role": None, "instruction": None},
+        {**commit(1, 0, "white square peg", "object"), "entity": "block_red"},
+    ]
+    assert commitments_ok(record("peg", commitments=commits)) == [True, True]
+    commits[1]["entity"] = "block_blue"
+    assert commitments_ok(record("peg", commitments=commits)) == [True, False]
+    # the peg block (stage 1) never grasped, and the commitment was right: pick
+    commits[1]["entity"] = "block_red"
+    r = record("peg", cycles=[], credits=[0.0, 0.0], commitments=commits)
+    assert first_cause(r) == "pick"
+    # plan declared done (role None, target None) after one stage of two: reason
+    commits += [
+        {**commit(5, 0, "fixture", "goal")},
+        {"frame": 9, "subtask_index": None, "target": None, "role": None, "instruction": None},
+    ]
+    r = record("peg", cycles=good_cycles(PEG_PLAN)[:1], credits=[1.0, 0.0], commitments=commits)
+    r.cycles[0].update(t_grasp=2, t_release=6)
+    assert first_cause(r) == "reason"

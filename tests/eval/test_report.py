@@ -84,6 +84,7 @@ def test_privileged_perception_and_plots(tmp_path):
         routed_record("peg", 1, method="hint/oracle", success=False),
         record("peg", method="base", credits=[1.0, 0.0], video="videos/base_peg_0.mp4"),
     ]
+    records[0].pattern_raw[:3] = [0, 0, 0]  # no router answer yet: drawn grey, counted as misses
     text = write_report(records, tmp_path, {"device": "test"}).read_text()
     assert "**Privileged (oracle) perception**" in text and "privileged (oracle)" in text
     for png in (

@@ -90,6 +90,7 @@ from hint.types import Family, Transition, TransitionReason
 CAUSES = ("success", "reason", "pick", "place", "contact")
 FAILURE_CAUSES = CAUSES[1:]
 TASKS = ("sorting", "spelling", "peg")
+NO_LABEL = 0  # pattern_raw / pattern_gated value of a step without a prediction
 CONTACT_TASKS = ("peg",)  # tasks with a force-sensitive insertion stage
 
 
@@ -202,7 +203,11 @@ def _names(entry: Mapping, key: str) -> set[str]:
     return names
 
 
-def _matches(target: str | None, entries: Iterable[Mapping], key: str) -> bool:
+def _matches(target, entries: Iterable[Mapping], key: str) -> bool:
+    """``target``: a phrase / entity name, or a commitment dict (its ``entity``, when the
+    runner resolved the phrase to a scene entity, else its ``target``)."""
+    if isinstance(target, Mapping):
+        target = target.get("entity") or target.get("target")
     return target is not None and any(target in _names(e, key) for e in entries)
 
 
@@ -230,7 +235,7 @@ def _reached_dexterous(
         return None
     t0 = cycle["t_grasp"]
     t1 = cycle["t_release"] if cycle.get("t_release") is not None else len(labels) - 1
-    window = [int(x) for x in labels[t0 : t1 + 1]]
+    window = [int(x) for x in labels[t0 : t1 + 1] if int(x) != NO_LABEL]
     return any(vocab.family(x) is Family.DEXTEROUS_CONTACT for x in window)
 
 
@@ -307,7 +312,7 @@ def first_cause(
     for i, cyc in enumerate(judged):
         needed = _needed(task, plan, i, done)
         obj_c = _last_commitment(commitments, cyc["t_grasp"], "object") if hint else None
-        if obj_c is not None and not _matches(obj_c.get("target"), needed, "object"):
+        if obj_c is not None and not _matches(obj_c, needed, "object"):
             return "reason"  # rule 1
         entry = next((e for e in needed if e["object"] == cyc["object"]), None)
         if entry is None:  # rule 2
@@ -315,7 +320,7 @@ def first_cause(
         t_release = cyc.get("t_release")
         # the policy took another needed object than the committed one (sorting): harmless
         # if that cycle still ends right, else the policy's acquisition error
-        deviated = obj_c is not None and not _matches(obj_c.get("target"), [entry], "object")
+        deviated = obj_c is not None and not _matches(obj_c, [entry], "object")
         if deviated:
             j = plan.index(entry)
             if t_release is None or cyc.get("place") != entry["goal"] or credits[j] < 1.0:
@@ -323,7 +328,7 @@ def first_cause(
         elif hint and t_release is not None:  # rule 3: this subtask's goal commitment
             after = obj_c["frame"] if obj_c is not None else -1
             goal_c = _last_commitment(commitments, t_release, "goal", after)
-            if goal_c is not None and not _matches(goal_c.get("target"), [entry], "goal"):
+            if goal_c is not None and not _matches(goal_c, [entry], "goal"):
                 return "reason"
         # the insertion stage failed in contact unless the pattern stream shows it never got there
         dexterous = task in CONTACT_TASKS and entry.get("dexterous", False)
@@ -344,13 +349,15 @@ def first_cause(
         last = judged[-1]["t_release"] if judged and judged[-1].get("t_release") is not None else -1
         unfinished = [e for e in plan if e["object"] not in done]
         committed = {c.get("subtask_index") for c in commitments if c.get("target") is not None}
-        for c in commitments:
-            if c["frame"] <= last or c.get("role") != "object":
+        started = False  # a None commitment before the first target is "not started yet"
+        for c in sorted(commitments, key=lambda c: c["frame"]):
+            started = started or c.get("target") is not None
+            if c["frame"] <= last:
                 continue
             if c.get("target") is None:
-                if len(committed) < len(plan):  # the Task Manager's plan ran out early
+                if started and len(committed) < len(plan):  # the manager's plan ran out early
                     return "reason"
-            elif not _matches(c["target"], unfinished, "object"):
+            elif c.get("role") == "object" and not _matches(c, unfinished, "object"):
                 return "reason"
         return "pick"
     for e, s in zip(plan, credits, strict=True):  # rule 8
@@ -384,6 +391,8 @@ def trial_pattern_sr(
 ) -> dict:
     """Pattern SR pooled over trials: per-label recall, their mean, frame accuracy.
 
+    Label 0 (``NO_LABEL``) marks a step without a prediction (the runner's
+    record of a router that had not answered yet): it counts as a miss.
     Each trial's prediction (router argmax or gate output) must be as long as
     its ``pattern_true``; trials without ground truth or without a prediction
     are skipped (``trials`` says how many were used).
@@ -406,12 +415,17 @@ def trial_pattern_sr(
         }
     t, p = np.concatenate(true), np.concatenate(pred)
     vocab.validate_labels(t, "pattern_true")
-    vocab.validate_labels(p, "pattern prediction")
-    per = pattern_sr(confusion_matrix(t, p, vocab.num_labels))
+    vocab.validate_labels(p[p != NO_LABEL], "pattern prediction")
+    # a step without a prediction (label 0) is a miss for its true label
+    made = p != NO_LABEL
+    conf = confusion_matrix(t[made], p[made], vocab.num_labels)
+    missed = np.bincount(t[~made] - 1, minlength=vocab.num_labels)
+    per = pattern_sr(np.hstack([conf, missed[:, None]]))  # rows: true; extra column: none
     valid = [v for v in per.values() if v is not None]
     return {
         "trials": len(true),
         "frames": len(t),
+        "no_prediction": int((~made).sum()),
         "pattern_sr": {vocab.pattern(i).name: v for i, v in per.items()},
         "mean_pattern_sr": float(np.mean(valid)),
         "frame_accuracy": float((t == p).mean()),
@@ -463,7 +477,9 @@ def commitments_ok(record) -> list[bool]:
     peg: its object / goal must be ``plan[i]``'s. Sorting (any order): its
     object must be a plan object not committed at an earlier position, its goal
     the goal of the object committed at this position. ``target`` None ("plan
-    done") is right once every plan position has been committed.
+    done") is right once every plan position has been committed (or before
+    any target: nothing started yet). A commitment's ``entity`` (the phrase
+    resolved to a scene entity by the runner) is preferred to its ``target``.
     """
     plan = record.plan
     goal_of = {e["object"]: e for e in plan}
@@ -472,9 +488,9 @@ def commitments_ok(record) -> list[bool]:
     obj_at: dict[int, Mapping] = {}
     out = []
     for c in sorted(record.commitments, key=lambda c: c["frame"]):
-        target, role = c.get("target"), c.get("role", "object")
-        if target is None:
-            out.append(len(position) >= len(plan))
+        target, role = c.get("target"), c.get("role") or "object"
+        if target is None:  # before the first target: not started yet; after: "plan done"
+            out.append(not position or len(position) >= len(plan))
             continue
         pos = position.setdefault(c.get("subtask_index"), len(position))
         if pos >= len(plan):
@@ -483,16 +499,16 @@ def commitments_ok(record) -> list[bool]:
         if record.task == "sorting":
             if role == "goal":
                 entry = obj_at.get(pos)
-                out.append(entry is not None and _matches(target, [entry], "goal"))
+                out.append(entry is not None and _matches(c, [entry], "goal"))
                 continue
             free = [e for e in plan if e["object"] not in used or obj_at.get(pos) is e]
-            entry = next((e for e in free if target in _names(e, "object")), None)
+            entry = next((e for e in free if _matches(c, [e], "object")), None)
             out.append(entry is not None)
             if entry is not None:
                 obj_at[pos] = goal_of[entry["object"]]
                 used.add(entry["object"])
             continue
-        out.append(_matches(target, [plan[pos]], "goal" if role == "goal" else "object"))
+        out.append(_matches(c, [plan[pos]], "goal" if role == "goal" else "object"))
     return out
 
 

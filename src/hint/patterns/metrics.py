@@ -214,8 +214,8 @@ def plot_pattern_rows(rows: Sequence[dict], vocab: Vocabulary, path: str | Path)
     Each row is ``{"title", "bands": {name: labels}, "transitions": [frame],
     "marks": [(frame, text)]}``; ``transitions`` (accepted gate events) are
     black ticks on the last band, ``marks`` (e.g. commitment changes) dashed
-    red lines across the panel with their text above it. Missing bands (empty
-    arrays) are drawn grey.
+    red lines across the panel with their text above it. Frames without a
+    label (0, or past the end of a shorter band) are drawn grey.
     """
     import matplotlib
 
@@ -236,7 +236,7 @@ def plot_pattern_rows(rows: Sequence[dict], vocab: Vocabulary, path: str | Path)
         bands = np.full((len(names), max(n, 1)), vocab.num_labels, dtype=np.int64)  # grey
         for i, name in enumerate(names):
             v = np.asarray(row["bands"][name], dtype=np.int64)
-            bands[i, : len(v)] = v - 1
+            bands[i, : len(v)] = np.where(v >= 1, v - 1, vocab.num_labels)  # 0: no label, grey
         ax.imshow(
             bands,
             aspect="auto",
