@@ -64,3 +64,44 @@ def test_draw_box_clips_to_image():
     draw_box(img, Box(5, 5, 30, 30), px=1)
     assert img[5, 5:].any(axis=-1).all() and img[5:, 5].any(axis=-1).all()
     assert not img[:5, :5].any() and not img[7, 7].any()
+
+
+def test_trial_video_from_agent_steps(tmp_path):
+    """The runner's call: add_frame(step, obs, env, t) with StepRecord-like steps."""
+    from types import SimpleNamespace
+
+    from hint.eval.video import TrialVideo
+    from hint.types import (
+        Commitment,
+        Role,
+        TargetSource,
+        TargetState,
+        Transition,
+        TransitionReason,
+        View,
+    )
+
+    mask = np.zeros((48, 64), bool)
+    mask[10:20, 10:30] = True
+    state = TargetState(View.LEFT_WRIST, Box(10, 10, 30, 20), 0.9, mask, TargetSource.TRACKED)
+    step = SimpleNamespace(
+        label=2,
+        raw_label=2,
+        kind="tracking",
+        pending=False,
+        transition=Transition(1, 2, 3, TransitionReason.GATED),
+        commitment=Commitment("pick up the apple", "apple", Role.OBJECT, 0),
+        targets={View.LEFT_WRIST: state},
+        routed=(View.LEFT_WRIST,),
+    )
+    env = SimpleNamespace(variant=SimpleNamespace(instruction="sort the fruit"))
+    video = TrialVideo(tmp_path / "videos" / "t.mp4")
+    for t, (images, _) in enumerate(frames(n=3)):
+        video.add_frame(step if t else None, {"pixels": images}, env, t)
+    text = video.label(step, 3)
+    assert "pre_contact_left" in text and "TRANSITION free_move -> pre_contact_left" in text
+    assert "target 'apple'" in text and "left_wrist: tracked 0.90" in text
+    assert video.label(None, 0, "sort the fruit").endswith("sort the fruit")
+    assert video.close() == tmp_path / "videos" / "t.mp4"
+    with av.open(str(tmp_path / "videos" / "t.mp4")) as f:
+        assert sum(1 for _ in f.decode(video=0)) == 3

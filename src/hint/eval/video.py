@@ -198,3 +198,88 @@ class EpisodeVideo:
 
     def __exit__(self, *exc) -> None:
         self.close()
+
+
+class TrialVideo:
+    """``EpisodeVideo`` fed from the runner's loop: ``add_frame(step, obs, env, t)``.
+
+    ``step`` is the agent's ``StepRecord`` (None for a policy run without HINT);
+    ``obs`` the HINT-Bench observation (``obs["pixels"][view]``). Views are
+    taken from the first observation (global, then the wrists). The label bar
+    shows the step, gated pattern (raw in brackets), step kind and transition,
+    then the commitment (subtask, instruction, target) and each routed view's
+    target source and confidence.
+    """
+
+    def __init__(self, path: str | Path, fps: int = 10) -> None:
+        self.path = Path(path)
+        self.fps = fps
+        self._video: EpisodeVideo | None = None
+        self.vocab = None
+
+    def _open(self, pixels: Mapping[str, np.ndarray]) -> EpisodeVideo:
+        from hint.patterns.vocabulary import BIMANUAL, SINGLE_ARM
+
+        names = [str(v) for v in pixels]
+        self.vocab = SINGLE_ARM if "wrist" in names else BIMANUAL
+        order = [str(v) for v in self.vocab.views]
+        views = [v for v in order if v in names] + sorted(v for v in names if v not in order)
+        return EpisodeVideo(self.path, views, fps=self.fps)
+
+    def _pattern(self, label) -> str:
+        if label is None or int(label) == 0:
+            return "--"
+        try:
+            return self.vocab.pattern(int(label)).name
+        except ValueError:
+            return f"label {label}"
+
+    def label(self, step, t: int, instruction: str = "") -> str:
+        if step is None:
+            return f"t={t}  base policy (no HINT)\n{instruction}"
+        line1 = f"t={t}  {self._pattern(step.label)} (raw {self._pattern(step.raw_label)})  [{step.kind}]"
+        if getattr(step, "pending", False):
+            line1 += "  grounding pending"
+        tr = step.transition
+        if tr is not None:
+            line1 += f"  TRANSITION {self._pattern(tr.from_label)} -> {self._pattern(tr.to_label)}"
+        c = step.commitment
+        if c is None:
+            line2 = "no commitment (plan not started or done)"
+        else:
+            line2 = f"subtask {c.subtask_index}: {c.instruction} | target '{c.target}' ({c.role})"
+        states = [
+            f"{v}: {s.source} {s.confidence:.2f}" if s.found else f"{v}: not found"
+            for v, s in step.targets.items()
+        ]
+        if states:
+            line2 += " | " + ", ".join(states)
+        return f"{line1}\n{line2}"
+
+    def add_frame(self, step, obs: Mapping, env=None, t: int = 0) -> None:
+        pixels = obs["pixels"]
+        if self._video is None:
+            self._video = self._open(pixels)
+        images = {str(k): np.asarray(v) for k, v in pixels.items()}
+        masks, boxes, routed = {}, {}, ()
+        if step is not None:
+            for view, state in step.targets.items():
+                masks[str(view)] = state.mask
+                boxes[str(view)] = state.box
+            routed = {str(v) for v in step.routed}
+        variant = getattr(env, "variant", None)
+        instruction = getattr(variant, "instruction", "") if variant is not None else ""
+        self._video.add_frame(images, masks, boxes, self.label(step, t, instruction), routed)
+
+    @property
+    def codec(self) -> str | None:
+        return self._video.codec if self._video else None
+
+    def close(self) -> Path | None:
+        return self._video.close() if self._video else None
+
+    def __enter__(self) -> TrialVideo:
+        return self
+
+    def __exit__(self, *exc) -> None:
+        self.close()
