@@ -4,6 +4,8 @@
 already has a test_metrics.py.)
 """
 
+import importlib.util
+
 import pytest
 from eval_records import PEG_PLAN, SORT_PLAN, SPELL_PLAN, commit, cycle, good_cycles, record
 from hypothesis import given
@@ -405,3 +407,50 @@ def test_runner_commitment_format():
     r = record("peg", cycles=good_cycles(PEG_PLAN)[:1], credits=[1.0, 0.0], commitments=commits)
     r.cycles[0].update(t_grasp=2, t_release=6)
     assert first_cause(r) == "reason"
+
+
+def test_names_match_up_to_case_and_underscores():
+    from hint.eval.metrics import norm_name
+
+    assert norm_name("Blue_Basket") == norm_name("blue  basket") == "blue basket"
+    commits = [
+        commit(0, 0, "apple", "object"),
+        commit(10, 0, "blue basket", "goal"),  # the grammar planner's phrase for blue_basket
+        commit(20, 1, "carrot", "object"),
+        commit(30, 1, "red basket", "goal"),
+    ]
+    assert first_cause(record("sorting", commitments=commits, credits=[1.0, 0.0])) == "place"
+
+
+def test_hand_built_records_are_not_resolved_against_a_real_scene():
+    from hint.eval.metrics import resolve_entities
+
+    r = record("sorting", commitments=[commit(0, 0, "apple", "object")])
+    assert resolve_entities(r) is False  # no bench resolver here, or not this record's scene
+    assert "entity" not in r.commitments[0]
+
+
+@pytest.mark.skipif(
+    importlib.util.find_spec("hint.bench.oracle") is None,
+    reason="needs hint.bench.oracle (runtime)",
+)
+def test_planner_phrases_resolve_to_the_episodes_entities():
+    from hint.bench.tasks import TASKS
+    from hint.eval.metrics import commitments_ok, resolve_entities
+
+    spec = TASKS["sorting"]()
+    v = spec.sample(3, "id", "mixed")
+    plan = [{"object": s.object, "goal": s.goal} for s in v.plan]
+    goal_phrase = {
+        p.entity.name: f"{p.entity.attrs['colour']} {p.entity.attrs['type']}"
+        for p in v.placements
+        if p.entity.kind == "receptacle"
+    }
+    commits = []
+    for i, s in enumerate(v.plan):
+        commits.append(commit(20 * i, i, s.object, "object"))
+        commits.append(commit(20 * i + 10, i, goal_phrase[s.goal], "goal"))
+    r = record("sorting", plan=plan, seed=3, commitments=commits, credits=[1.0] * len(plan))
+    assert resolve_entities(r)
+    assert [c["entity"] for c in r.commitments[1::2]] == [s.goal for s in v.plan]
+    assert all(commitments_ok(r))

@@ -77,6 +77,7 @@ grounding phrases.
 from __future__ import annotations
 
 import math
+import re
 from collections.abc import Iterable, Mapping, Sequence
 from dataclasses import dataclass
 from statistics import NormalDist
@@ -195,20 +196,22 @@ class EventCount:
 # ---------------------------------------------------------------- first cause
 
 
+def norm_name(name: str) -> str:
+    """Case, underscores and punctuation do not matter: "blue_basket" == "Blue basket"."""
+    return re.sub(r"\s+", " ", re.sub(r"[^a-z0-9 ]", " ", name.lower().replace("_", " "))).strip()
+
+
 def _names(entry: Mapping, key: str) -> set[str]:
-    names = {entry[key]}
-    if entry.get(f"{key}_phrase"):
-        names.add(entry[f"{key}_phrase"])
-    names.update(entry.get(f"{key}_aliases", ()))
-    return names
+    names = [entry[key], entry.get(f"{key}_phrase"), *entry.get(f"{key}_aliases", ())]
+    return {norm_name(n) for n in names if n}
 
 
 def _matches(target, entries: Iterable[Mapping], key: str) -> bool:
     """``target``: a phrase / entity name, or a commitment dict (its ``entity``, when the
-    runner resolved the phrase to a scene entity, else its ``target``)."""
+    phrase was resolved to a scene entity, else its ``target``)."""
     if isinstance(target, Mapping):
         target = target.get("entity") or target.get("target")
-    return target is not None and any(target in _names(e, key) for e in entries)
+    return target is not None and any(norm_name(target) in _names(e, key) for e in entries)
 
 
 def _last_commitment(
@@ -568,3 +571,36 @@ def records_switch_sr(records: Sequence, k: int = 5) -> dict:
         "spurious_transitions": spurious,
         "accepted_by": accepted_by,
     }
+
+
+def resolve_entities(record) -> bool:
+    """Add ``entity`` to each commitment with a target phrase, from the episode's variant.
+
+    HINT-Bench variants are a pure function of (task, split, setting, seed), so
+    the scene can be re-sampled without simulating and the planner's phrases
+    ("blue basket", "letter C block") resolved to entity names with
+    ``hint.bench.oracle.PhraseResolver``. Returns False (record unchanged) when
+    that resolver is not available, or the rebuilt variant's plan is not the
+    record's (a different bench version, a hand-built record); matching
+    then falls back to ``norm_name`` on the phrase. A phrase the scene does
+    not know resolves to None (and stays a wrong target).
+    """
+    todo = [c for c in record.commitments if c.get("target") is not None and "entity" not in c]
+    if not todo:
+        return True
+    try:
+        from hint.bench.oracle import PhraseResolver
+        from hint.bench.tasks import TASKS
+
+        spec = TASKS[record.task]()
+        variant = spec.sample(record.seed, record.split, record.setting or spec.settings[0])
+    except (ImportError, KeyError, ValueError):
+        return False
+    if [(s.object, s.goal) for s in variant.plan] != [
+        (e["object"], e["goal"]) for e in record.plan
+    ]:
+        return False  # not the scene this record came from (other code version, hand-built)
+    resolve = PhraseResolver(variant)
+    for c in todo:
+        c["entity"] = resolve(c["target"])
+    return True

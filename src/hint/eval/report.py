@@ -21,6 +21,7 @@ import json
 import math
 from collections import Counter
 from collections.abc import Mapping, Sequence
+from dataclasses import replace
 from pathlib import Path
 
 import numpy as np
@@ -39,6 +40,7 @@ from hint.eval.metrics import (
     first_cause,
     format_ci,
     records_switch_sr,
+    resolve_entities,
     trial_pattern_sr,
     wilson_interval,
 )
@@ -184,6 +186,10 @@ def aggregate(records: Sequence[TrialRecord], meta: Mapping | None = None) -> di
     meta = dict(meta or {})
     vocab = get_vocabulary(meta.get("vocabulary", "bimanual"))
     k = int(meta.get("switch_k", 5))
+    # judge commitments by scene entity: planners commit phrases ("blue basket"), plans
+    # name entities ("blue_basket"); the records themselves are left as they are
+    records = [replace(r, commitments=[dict(c) for c in r.commitments]) for r in records]
+    unresolved = [r for r in records if r.commitments and not resolve_entities(r)]
     methods, cells = ordered(records)
     groups = _group(records)
     table = []
@@ -219,6 +225,9 @@ def aggregate(records: Sequence[TrialRecord], meta: Mapping | None = None) -> di
         "cells_table": table,
         "latency": latency,
         "step_latency": step_rows,
+        "unresolved_commitments": [
+            {"method": r.method, "cell": cell_of(r), "seed": r.seed} for r in unresolved
+        ],
         "crashed": [
             {"method": r.method, "cell": cell_of(r), "seed": r.seed, "error": r.error}
             for r in records
@@ -357,6 +366,14 @@ def render_markdown(
         "zero credit.",
         "",
     ]
+
+    if tables.get("unresolved_commitments"):
+        out += [
+            f"> {len(tables['unresolved_commitments'])} trials' commitment phrases could not be "
+            "resolved to scene entities (HINT-Bench variant or phrase resolver unavailable); "
+            "their targets were compared to the plan by name only.",
+            "",
+        ]
 
     # main table: rows = method, columns = cell x metric
     out += ["## IS / Sub.SR / Full SR (%, 95% Wilson CI)", ""]
