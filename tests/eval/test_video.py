@@ -20,7 +20,7 @@ def test_writes_an_mp4_that_reads_back(tmp_path):
     mask = np.zeros((48, 64), bool)
     mask[10:30, 20:44] = True
     path = tmp_path / "ep.mp4"
-    with EpisodeVideo(path, VIEWS, fps=10) as video:
+    with EpisodeVideo(path, VIEWS, fps=10, min_tile_width=0) as video:  # native size
         for images, t in frames():
             video.add_frame(
                 images,
@@ -44,6 +44,16 @@ def test_writes_an_mp4_that_reads_back(tmp_path):
         inside[..., 1].mean() - inside[..., 0].mean()
         > outside[..., 1].mean() - outside[..., 0].mean() + 20
     )
+
+
+def test_small_views_are_enlarged_and_long_labels_wrapped(tmp_path):
+    video = EpisodeVideo(tmp_path / "z.mp4", VIEWS)  # default: tiles at least 240 px wide
+    images, _ = next(frames())
+    frame = video.compose(images, label="word " * 200)
+    assert frame.shape[1] >= 3 * 240 and frame.shape[1] % 2 == 0
+    # three wrapped lines of text in the bar, nothing drawn past it
+    bar = frame[-3 * 18 :]
+    assert (bar.max(axis=(1, 2)) > 200).sum() > 20
 
 
 def test_bad_input_named(tmp_path):

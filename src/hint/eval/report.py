@@ -567,10 +567,10 @@ def render_markdown(
 
 
 def main(argv: Sequence[str] | None = None) -> int:
-    """``python -m hint.eval.report RESULTS_JSON [--out DIR] [--no-plots]``: re-report."""
+    """``python -m hint.eval RESULTS_JSON [--out DIR] [--no-plots]``: re-report."""
     import argparse
 
-    ap = argparse.ArgumentParser(prog="python -m hint.eval.report", description=main.__doc__)
+    ap = argparse.ArgumentParser(prog="python -m hint.eval", description=main.__doc__)
     ap.add_argument("results", help="a results.json written by write_report / hint eval")
     ap.add_argument("--out", default=None, help="folder for the new report (default: beside it)")
     ap.add_argument("--no-plots", action="store_true", help="tables only")

@@ -8,11 +8,15 @@ its box, the routed views marked, and a text bar (pattern, subtask/target, step)
 Frames are encoded as they arrive (memory stays flat over any episode length).
 H.264 (libx264, yuv420p) through PyAV; when this FFmpeg build has no libx264
 the MPEG-4 Part 2 encoder ('mpeg4') is used instead and ``codec`` says so.
-Text is drawn with Pillow's built-in default font (no font file needed).
+Text is drawn with Pillow's built-in default font (no font file needed) and
+wrapped to the frame width; views narrower than ``min_tile_width`` are
+enlarged by an integer factor (nearest neighbour) so labels and boxes stay
+legible on small renders.
 """
 
 from __future__ import annotations
 
+import textwrap
 from collections.abc import Collection, Mapping, Sequence
 from pathlib import Path
 
@@ -21,7 +25,8 @@ import numpy as np
 from hint.injection.highlight import highlight
 from hint.types import Box
 
-BAR_PX = 20  # text bar height per line
+BAR_PX = 18  # text bar height per line
+CHAR_PX = 7  # about one character of the default font at size 12 (for wrapping)
 GAP_PX = 4  # gap between tiles
 TITLE_PX = 14  # view name strip above each tile
 ROUTED_COLOR = (255, 170, 0)  # frame around a routed view
@@ -65,7 +70,14 @@ def _text(canvas: np.ndarray, xy: tuple[int, int], text: str, fill=(255, 255, 25
 class EpisodeVideo:
     """Tiles ``views`` left to right; see the module doc. Use as a context manager."""
 
-    def __init__(self, path: str | Path, views: Sequence[str], fps: int = 10, bar_lines: int = 2):
+    def __init__(
+        self,
+        path: str | Path,
+        views: Sequence[str],
+        fps: int = 10,
+        bar_lines: int = 3,
+        min_tile_width: int = 240,
+    ):
         if not views:
             raise ValueError("EpisodeVideo needs at least one view")
         if fps <= 0:
@@ -74,6 +86,7 @@ class EpisodeVideo:
         self.views = [str(v) for v in views]
         self.fps = int(fps)
         self.bar_lines = bar_lines
+        self.min_tile_width = min_tile_width  # small renders are enlarged (nearest) to stay legible
         self.codec, self.note = _codec()
         self.frames = 0
         self.size: tuple[int, int] | None = None  # (width, height) of the encoded frames
@@ -120,9 +133,12 @@ class EpisodeVideo:
                 )
             m = masks.get(v)
             tile = highlight(img, m) if m is not None else img.copy()
+            scale = max(1, -(-self.min_tile_width // tile.shape[1]))  # ceil
+            if scale > 1:
+                tile = np.repeat(np.repeat(tile, scale, axis=0), scale, axis=1)
             b = boxes.get(v)
-            if b is not None:
-                draw_box(tile, b)
+            if b is not None:  # drawn after enlarging: a thin outline at any scale
+                draw_box(tile, Box(b.x1 * scale, b.y1 * scale, b.x2 * scale, b.y2 * scale))
             if v in routed:  # an orange frame: this view is routed (highlighted for the policy)
                 draw_box(tile, Box(0, 0, tile.shape[1], tile.shape[0]), ROUTED_COLOR, 3)
             strip = np.zeros((TITLE_PX, tile.shape[1], 3), np.uint8)
@@ -144,7 +160,9 @@ class EpisodeVideo:
             canvas[: t.shape[0], x : x + t.shape[1]] = t
             x += t.shape[1] + GAP_PX
         canvas[height:] = 32  # the text bar
-        for i, line in enumerate(label.splitlines()[: self.bar_lines]):
+        chars = max(10, (full_w - 8) // CHAR_PX)
+        lines = [w for line in label.splitlines() for w in textwrap.wrap(line, chars) or [""]]
+        for i, line in enumerate(lines[: self.bar_lines]):
             _text(canvas[height:], (4, 3 + BAR_PX * i), line)
         return canvas
 
