@@ -140,3 +140,12 @@ def test_a_cell_of_crashes_only():
     assert g["outcomes"]["SubSR"]["opportunities"] == 3  # the plan's subtasks, all zero
     assert g["failures"]["crashed"] == 1 and g["failures"]["success"] == 0
     assert g["routing"] is None
+
+
+def test_rereport_elsewhere_keeps_video_links(tmp_path):
+    r = record("peg", credits=[1.0, 0.0], video="videos/peg_0.mp4")
+    write_report([r], tmp_path / "run", plots=False)
+    text = rereport(
+        tmp_path / "run" / "results.json", tmp_path / "elsewhere", plots=False
+    ).read_text()
+    assert "[videos/peg_0.mp4](../run/videos/peg_0.mp4)" in text

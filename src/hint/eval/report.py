@@ -2,6 +2,7 @@
 
     write_report(records, out_dir, meta)   # after a run
     rereport("old/results.json", out_dir)  # the same report again, from the file
+                                           # (video links follow: relative to out_dir)
 
 Tables (paper, supplement "Metrics, Results, and Statistical Reporting"):
 IS / Sub.SR / Full SR per method and task/split cell with Wilson intervals,
@@ -19,6 +20,7 @@ from __future__ import annotations
 
 import json
 import math
+import os
 from collections import Counter
 from collections.abc import Mapping, Sequence
 from dataclasses import replace
@@ -274,8 +276,13 @@ def write_report(
     out_dir: str | Path,
     meta: Mapping | None = None,
     plots: bool = True,
+    video_root: str | Path | None = None,
 ) -> Path:
-    """Write results.json, report.md and the PNG plots into ``out_dir``; returns report.md."""
+    """Write results.json, report.md and the PNG plots into ``out_dir``; returns report.md.
+
+    ``video_root``: the folder the records' ``video`` paths are relative to, when it
+    is not ``out_dir`` (a re-report elsewhere); the report's links are adjusted.
+    """
     records = list(records)
     if not records:
         raise ValueError("write_report: no trial records")
@@ -301,8 +308,13 @@ def write_report(
 
         vocab = get_vocabulary(meta.get("vocabulary", "bimanual"))
         figures = P.write_plots(records, tables, out_dir, vocab)
+    links = {}
+    if video_root is not None:
+        for r in records:
+            if r.video:
+                links[r.video] = os.path.relpath(Path(video_root) / r.video, out_dir)
     path = out_dir / "report.md"
-    path.write_text(render_markdown(records, tables, meta, figures))
+    path.write_text(render_markdown(records, tables, meta, figures, links))
     return path
 
 
@@ -311,8 +323,9 @@ def rereport(
 ) -> Path:
     """Re-report a results.json (default: into its own folder, so video links still resolve)."""
     meta, records = load_results(results_json)
-    out_dir = Path(results_json).parent if out_dir is None else Path(out_dir)
-    return write_report(records, out_dir, meta, plots=plots)
+    root = Path(results_json).parent
+    out_dir = root if out_dir is None else Path(out_dir)
+    return write_report(records, out_dir, meta, plots=plots, video_root=root)
 
 
 # ---------------------------------------------------------------- markdown
@@ -341,7 +354,11 @@ def _rate(x: float | None) -> str:
 
 
 def render_markdown(
-    records: Sequence[TrialRecord], tables: dict, meta: Mapping, figures: Mapping[str, list[str]]
+    records: Sequence[TrialRecord],
+    tables: dict,
+    meta: Mapping,
+    figures: Mapping[str, list[str]],
+    video_links: Mapping[str, str] | None = None,
 ) -> str:
     methods, cells = tables["methods"], tables["cells"]
     by = {(row["method"], row["cell"]): row for row in tables["cells_table"]}
@@ -536,7 +553,9 @@ def render_markdown(
         out += [
             "Frame rows: the paper's path sums (reasoning = policy + router + planner + "
             "grounder + overhead, tracking = policy + router + tracker + overhead); "
-            "'measured total' is the step's own wall-clock total. Auxiliary = frame − policy.",
+            "'measured total' is the step's own wall-clock total (a module that ran off its "
+            "path, e.g. the tracker on a reasoning frame, is counted there only). "
+            "Auxiliary = frame − policy.",
             "",
             "### Control-step latency per step kind",
             "",
@@ -561,7 +580,11 @@ def render_markdown(
     videos = [r for r in records if r.video]
     if videos:
         out += ["## Videos", ""]
-        out += [f"- {r.method} {cell_of(r)} seed {r.seed}: [{r.video}]({r.video})" for r in videos]
+        links = video_links or {}
+        out += [
+            f"- {r.method} {cell_of(r)} seed {r.seed}: [{r.video}]({links.get(r.video, r.video)})"
+            for r in videos
+        ]
         out.append("")
     return "\n".join(out)
 
