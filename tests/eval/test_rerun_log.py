@@ -40,4 +40,19 @@ def test_writes_a_recording(tmp_path):
                 commitment="pick up the apple -> apple",
                 routed={"left_wrist"},
             )
+        # the runner's call with an agent step, and without HINT
+        from types import SimpleNamespace
+
+        from hint.types import Commitment, Role, TargetSource, TargetState, View
+
+        state = TargetState(View.LEFT_WRIST, Box(8, 4, 20, 12), 0.8, mask, TargetSource.TRACKED)
+        step = SimpleNamespace(
+            label=2,
+            raw_label=2,
+            commitment=Commitment("pick up the apple", "apple", Role.OBJECT, 0),
+            targets={View.LEFT_WRIST: state},
+            routed=(View.LEFT_WRIST,),
+        )
+        log.add_frame(step, {"pixels": images}, None, 4)
+        log.add_frame(None, {"pixels": images}, None, 5)
     assert path.stat().st_size > 4 * 2 * 24 * 32 * 3 // 2  # the images are in it

@@ -112,6 +112,35 @@ class RerunLog:
             )
             self._commitment = commitment
 
+    def add_frame(self, step, obs: Mapping, env=None, t: int = 0) -> None:
+        """The runner's call, as ``TrialVideo.add_frame``: ``step`` is the agent's
+        ``StepRecord`` (None without HINT), ``obs`` the HINT-Bench observation."""
+        from hint.patterns.vocabulary import BIMANUAL, SINGLE_ARM
+
+        images = {str(k): np.asarray(v) for k, v in obs["pixels"].items()}
+        if step is None:
+            self.step(t, images)
+            return
+        vocab = SINGLE_ARM if "wrist" in images else BIMANUAL
+        name = ""
+        if step.label:
+            try:
+                name = vocab.pattern(int(step.label)).name
+            except ValueError:
+                name = f"label {step.label}"
+        c = step.commitment
+        self.step(
+            t,
+            images,
+            masks={str(v): s.mask for v, s in step.targets.items()},
+            boxes={str(v): s.box for v, s in step.targets.items()},
+            pattern=step.label or None,
+            pattern_raw=step.raw_label or None,
+            pattern_name=name,
+            commitment=None if c is None else f"{c.instruction} -> {c.target}",
+            routed={str(v) for v in step.routed},
+        )
+
     def close(self) -> Path:
         if not self._closed:
             self.rec.flush()  # blocks until the file sink has everything (default in every version)
