@@ -149,3 +149,16 @@ def test_rereport_elsewhere_keeps_video_links(tmp_path):
         tmp_path / "run" / "results.json", tmp_path / "elsewhere", plots=False
     ).read_text()
     assert "[videos/peg_0.mp4](../run/videos/peg_0.mp4)" in text
+
+
+def test_crashed_trial_without_a_plan_uses_its_variant():
+    """The runner's failed-trial record has plan=[]: the denominators come from the
+    re-sampled HINT-Bench variant (a pure function of task/split/setting/seed)."""
+    from hint.bench.tasks import TASKS
+
+    r = record("spelling", plan=[], error="RuntimeError: x", credits=[], cycles=[], decisions=[])
+    r.full_success = False
+    m = len(TASKS["spelling"]().sample(0, "id", None).plan)
+    o = aggregate([r])["cells_table"][0]["outcomes"]
+    assert o["SubSR"]["opportunities"] == m and o["IS"]["opportunities"] == 2 * m
+    assert o["crashed_without_plan"] == 0

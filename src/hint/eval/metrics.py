@@ -604,3 +604,17 @@ def resolve_entities(record) -> bool:
     for c in todo:
         c["entity"] = resolve(c["target"])
     return True
+
+
+def plan_length(record) -> int | None:
+    """Subtasks of the trial's plan; for a crashed record without one, the plan of its
+    re-sampled HINT-Bench variant (None when that cannot be rebuilt)."""
+    if record.plan:
+        return len(record.plan)
+    try:
+        from hint.bench.tasks import TASKS
+
+        spec = TASKS[record.task]()
+        return len(spec.sample(record.seed, record.split, record.setting or spec.settings[0]).plan)
+    except (ImportError, KeyError, ValueError):
+        return None

@@ -41,6 +41,7 @@ from hint.eval.metrics import (
     EventCount,
     first_cause,
     format_ci,
+    plan_length,
     records_switch_sr,
     resolve_entities,
     trial_pattern_sr,
@@ -98,17 +99,25 @@ def _group(records: Sequence[TrialRecord]) -> dict[tuple[str, str], list[TrialRe
 def outcome_counts(trials: Sequence[TrialRecord]) -> dict:
     """Pooled IS / Sub.SR event counts and Full SR for one (method, cell); crashes count as 0."""
     is_ev, sub_ev = EventCount(0, 0), EventCount(0, 0)
-    wins = 0
+    wins = unknown = 0
     for r in trials:
         if r.error is not None:
-            is_ev += EventCount(0, 2 * len(r.plan))
-            sub_ev += EventCount(0, len(r.plan))
+            m = plan_length(r)  # the runner may not know the plan of an episode that crashed
+            if m is None:
+                unknown += 1
+                continue
+            is_ev += EventCount(0, 2 * m)
+            sub_ev += EventCount(0, m)
             continue
         is_ev += EventCount.of(r.decisions)
         sub_ev += EventCount.of(r.credits)
         wins += bool(r.full_success)
     n = len(trials)
-    out = {"trials": n, "crashed": sum(r.error is not None for r in trials)}
+    out = {
+        "trials": n,
+        "crashed": sum(r.error is not None for r in trials),
+        "crashed_without_plan": unknown,  # not in IS / Sub.SR denominators (plan unknown)
+    }
     for name, ev in (("IS", is_ev), ("SubSR", sub_ev), ("FullSR", EventCount(wins, n))):
         lo, hi = (
             wilson_interval(ev.credited, ev.opportunities) if ev.opportunities else (None, None)
@@ -384,6 +393,13 @@ def render_markdown(
         "",
     ]
 
+    no_plan = sum(g["outcomes"]["crashed_without_plan"] for g in tables["cells_table"])
+    if no_plan:
+        out += [
+            f"> {no_plan} crashed trials have no plan (and their variant could not be rebuilt): "
+            "they count in Full SR but not in the IS / Sub.SR denominators.",
+            "",
+        ]
     if tables.get("unresolved_commitments"):
         out += [
             f"> {len(tables['unresolved_commitments'])} trials' commitment phrases could not be "
