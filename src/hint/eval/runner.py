@@ -192,19 +192,16 @@ def make_agent(cfg: EvalConfig, env, policy):
 # ------------------------------------------------------------------ one episode
 
 
-def _commitment_dict(frame: int, c) -> dict:
+def _commitment_dict(frame: int, c, resolve) -> dict:
+    """One commitment, with the scene entity its phrase names (None: names nothing)."""
     if c is None:
-        return {
-            "frame": frame,
-            "subtask_index": None,
-            "target": None,
-            "role": None,
-            "instruction": None,
-        }
+        keys = ("subtask_index", "target", "entity", "role", "instruction")
+        return {"frame": frame, **dict.fromkeys(keys)}
     return {
         "frame": frame,
         "subtask_index": c.subtask_index,
         "target": c.target,
+        "entity": resolve(c.target),
         "role": str(c.role),
         "instruction": c.instruction,
     }
@@ -226,6 +223,7 @@ def run_trial(
     policy = make_policy(cfg, env)
     agent = make_agent(cfg, env, policy) if cfg.hint else None
     gt = ScenePatternOracle()
+    resolve = _Resolver(env)
     rec = TrialRecord(
         task=cfg.task,
         split=cfg.split,
@@ -234,7 +232,7 @@ def run_trial(
         method=cfg.method,
         policy=cfg.policy,
         instruction=v.instruction,
-        plan=[{"object": s.object, "goal": s.goal} for s in v.plan],
+        plan=[{"object": s.object, "goal": s.goal, "dexterous": s.dexterous} for s in v.plan],
         decisions=[],
         credits=[],
         full_success=False,
@@ -242,10 +240,15 @@ def run_trial(
         steps=0,
         pattern_source="scene",
     )
-    video = None
+    sinks = []  # per-step viewers: the mp4, the rerun recording
     if cfg.video and out_dir is not None:
         video = _open_video(cfg, seed, out_dir)
-        rec.video = str(Path("videos") / Path(video.path).name) if video else None
+        rec.video = str(Path("videos") / Path(video.path).name)
+        sinks.append(video)
+    if cfg.rerun and out_dir is not None:
+        from hint.eval.rerun_log import RerunLog
+
+        sinks.append(RerunLog(Path(out_dir) / "rerun" / f"{Path(_open_name(cfg, seed)).stem}.rrd"))
     clock = StepClock.for_device(cfg.device)
     info: dict = {}
     last_commit = ("unset",)
@@ -274,11 +277,11 @@ def run_trial(
                 c = step.commitment
                 key = None if c is None else (c.subtask_index, c.target, str(c.role))
                 if key != last_commit:
-                    rec.commitments.append(_commitment_dict(t, c))
+                    rec.commitments.append(_commitment_dict(t, c, resolve))
                     last_commit = key
                 rec.timings.append(StepTiming(step.kind, dict(step.timings)))
-                if video is not None:
-                    video.add_frame(step, obs, env, t)
+                for sink in sinks:
+                    sink.add_frame(step, obs, env, t)
             else:
                 clock.start()
                 with clock.time("policy"):
@@ -290,8 +293,8 @@ def run_trial(
                         )
                     )
                 rec.timings.append(StepTiming("base", clock.stop()))
-                if video is not None:
-                    video.add_frame(None, obs, env, t)
+                for sink in sinks:
+                    sink.add_frame(None, obs, env, t)
             obs, _, terminated, truncated, info = env.step(action)
             bar.update(1)
             expert_done = getattr(getattr(policy, "_expert", None), "finished", False)
@@ -316,8 +319,8 @@ def run_trial(
             if agent.skipped:
                 rec.perception["skipped_observations"] = agent.skipped
     finally:
-        if video is not None:
-            video.close()
+        for sink in sinks:
+            sink.close()
         if agent is not None:
             agent.close()
         env.close()
@@ -334,8 +337,11 @@ def _bar(total: int, desc: str, enabled: bool):
 def _open_video(cfg: EvalConfig, seed: int, out_dir):
     from hint.eval.video import TrialVideo
 
-    path = Path(out_dir) / "videos" / f"{cfg.task}_{cfg.split}_{_slug(cfg.method)}_{seed}.mp4"
-    return TrialVideo(path)
+    return TrialVideo(Path(out_dir) / "videos" / _open_name(cfg, seed))
+
+
+def _open_name(cfg: EvalConfig, seed: int) -> str:
+    return f"{cfg.task}_{cfg.split}_{cfg.setting or 'default'}_{_slug(cfg.method)}_{seed}.mp4"
 
 
 def _slug(method: str) -> str:

@@ -310,10 +310,13 @@ class TargetTracking:
             mem.tracking = False
         mask = track.mask if track.mask is not None else found.mask
         state = TargetState(view, found.box, found.confidence, mask, source)
+        if source is TargetSource.REGROUNDED:
+            self.counts["regrounded"] += 1
         mem.last = state
         return state
 
     def _held(self, view: View) -> TargetState:
+        self.counts["held"] += 1
         last = self.memory[view].last
         if last is None:
             return TargetState(view, None, 0.0, None, TargetSource.HELD)

@@ -1,0 +1,63 @@
+"""`hint eval` end to end: episodes -> trial records -> report, videos, re-report."""
+
+import json
+
+import av
+
+from hint.cli import main
+
+
+def test_hint_eval_with_and_without_hint_into_one_report(tmp_path, capsys):
+    out = tmp_path / "eval"
+    common = [
+        "eval",
+        "--task",
+        "sorting",
+        "--episodes",
+        "1",
+        "--seed",
+        "4",
+        "--image-size",
+        "48",
+        "--max-steps",
+        "70",
+        "--planner",
+        "oracle",
+        "--out",
+        str(out),
+    ]
+    assert main(common) == 0
+    assert main([*common, "--no-hint", "--no-video"]) == 0
+    printed = capsys.readouterr().out
+    assert "report:" in printed and "videos:" in printed
+
+    results = json.loads((out / "results.json").read_text())
+    methods = {r["method"] for r in results["records"]}
+    assert methods == {"hint", "base"}
+    hint = next(r for r in results["records"] if r["method"] == "hint")
+    assert hint["steps"] == 70 and len(hint["pattern_true"]) == 70
+    assert hint["transitions"]
+    # the first commitment names one of the plan's objects (the planner resolves phrases)
+    assert hint["commitments"][0]["entity"] in {p["object"] for p in hint["plan"]}
+    assert {t["kind"] for t in hint["timings"]} == {"reasoning", "tracking"}
+    report = (out / "report.md").read_text()
+    for needle in ("IS", "Sub.SR", "Full SR", "base", "hint", "privileged"):
+        assert needle in report, needle
+    assert sorted(p.name for p in (out / "plots").glob("*.png"))
+
+    (video,) = (out / "videos").glob("*.mp4")
+    with av.open(str(video)) as f:
+        assert sum(1 for _ in f.decode(video=0)) == 70
+
+    # a rerun of the same command reuses the finished episode
+    assert main(common) == 0
+    assert len(list((out / "trials").rglob("*.json"))) == 2
+
+    again = tmp_path / "again"
+    assert main(["eval", "--rereport", str(out / "results.json"), "--out", str(again)]) == 0
+    assert (again / "report.md").read_text().count("| hint") == report.count("| hint")
+
+
+def test_hint_eval_rejects_contradictory_flags(tmp_path, capsys):
+    code = main(["eval", "--no-hint", "--ablation", "no_highlight", "--out", str(tmp_path)])
+    assert code == 2 and "--ablation needs HINT" in capsys.readouterr().err
