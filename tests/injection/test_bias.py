@@ -62,3 +62,13 @@ def test_layout_and_implementation_errors():
             check_implementation(impl, "test")
     check_implementation("sdpa", "test")
     check_implementation(None, "test")
+
+
+def test_per_sample_query_rows():
+    mask = torch.zeros(2, 1, 3, 2)
+    rows = torch.tensor([[True, False, False], [False, False, True]])  # action rows differ
+    out = biased_mask(mask, torch.ones(2, 2), rows, 3, 2)
+    assert out[0, 0, :, 0].tolist() == [1.0, 0.0, 0.0]
+    assert out[1, 0, :, 0].tolist() == [0.0, 0.0, 1.0]
+    with pytest.raises(InjectionLayoutError, match=r"\(2, 3\)"):
+        biased_mask(mask, torch.ones(2, 2), torch.ones(3, 3, dtype=torch.bool), 3, 2)

@@ -108,8 +108,9 @@ def biased_mask(
 ) -> torch.Tensor:
     """The additive float32 mask = mask + bias on allowed entries, (B, 1|H, Q|1, K).
 
-    ``key_bias`` (B, K) is shared by all heads; ``query_rows`` (Q,) bool selects the
-    rows that get it. A bool mask (True = attend) becomes 0 / -inf. When every row
+    ``key_bias`` (B, K) is shared by all heads; ``query_rows`` (Q,) or (B, Q) bool
+    selects the rows that get it (per sample when the action queries sit at different
+    positions, e.g. after texts of different lengths). A bool mask (True = attend) becomes 0 / -inf. When every row
     is selected and there is no mask, the result is (B, 1, 1, K) and broadcasts over
     the queries (no Q x K tensor is built).
     """
@@ -117,12 +118,17 @@ def biased_mask(
         raise InjectionLayoutError(
             f"key bias has shape {tuple(key_bias.shape)}; the attention call has {k_len} keys"
         )
-    if query_rows.shape != (q_len,):
-        raise InjectionLayoutError(f"query rows have {query_rows.shape[0]} entries, need {q_len}")
+    if query_rows.shape not in ((q_len,), (key_bias.shape[0], q_len)):
+        raise InjectionLayoutError(
+            f"query rows have shape {tuple(query_rows.shape)}, need ({q_len},) or "
+            f"({key_bias.shape[0]}, {q_len})"
+        )
     dev = key_bias.device
     bias = key_bias.to(torch.float32)[:, None, None, :]  # (B, 1, 1, K)
     if not bool(query_rows.all()):
-        bias = bias * query_rows.to(dev, torch.float32)[:, None]  # (B, 1, Q, K)
+        rows = query_rows.to(dev, torch.float32)
+        rows = rows[:, None] if rows.ndim == 1 else rows[:, None, :, None]
+        bias = bias * rows  # (B, 1, Q, K)
     if mask is None:
         if not causal:
             return bias
@@ -145,7 +151,7 @@ def biased_mask(
 class Site:
     """One injected attention module.
 
-    ``resolve(step, q_len, k_len, batch)`` returns ``(key_bias (B,K), query_rows (Q,))``
+    ``resolve(step, q_len, k_len, batch)`` returns ``(key_bias (B,K), query_rows (Q,) or (B,Q))``
     for this call, or None to leave it alone. ``kind`` picks how the mask reaches the
     module: ``"hf"`` (transformers attention, ``attention_mask`` argument) or
     ``"mha"`` (``torch.nn.MultiheadAttention``, ``attn_mask``).
