@@ -141,3 +141,162 @@ def pi05_batch(policy, batch_size=2, seed=0, drop=()):
     batch["observation.language.attention_mask"] = lang_mask
     batch["action"] = torch.rand(batch_size, cfg.chunk_size, 14, generator=g)
     return batch
+
+
+# Qwen2.5-VL's special tokens plus the ones Wall-X's prompt uses (get_wallx_normal_text)
+WALLX_SPECIALS = [
+    "<|endoftext|>",
+    "<|im_start|>",
+    "<|im_end|>",
+    "<|vision_start|>",
+    "<|vision_end|>",
+    "<|image_pad|>",
+    "<|video_pad|>",
+    "<|propri|>",
+    "<|action|>",
+    "<|action_fast|>",
+]
+WALLX_CORPUS = [
+    "system user assistant You are a helpful assistant.",
+    "Observation: global view left wrist view right wrist view Instruction:",
+    "Predict the next action in robot action. Proprioception:",
+    "pick up the apple and put it in the blue basket",
+]
+
+
+def wall_x_processor():
+    """A Qwen2.5-VL processor: real image processor (14 px patches, 2x2 merge), a byte-level
+    BPE trained here on a few strings, with the special tokens Wall-X needs."""
+    from tokenizers import Tokenizer, decoders, models, pre_tokenizers, trainers
+    from transformers import PreTrainedTokenizerFast, Qwen2_5_VLProcessor, Qwen2VLImageProcessor
+    from transformers.models.qwen2_vl.video_processing_qwen2_vl import Qwen2VLVideoProcessor
+
+    tok = Tokenizer(models.BPE())
+    tok.pre_tokenizer = pre_tokenizers.ByteLevel(add_prefix_space=False)
+    tok.decoder = decoders.ByteLevel()
+    trainer = trainers.BpeTrainer(
+        vocab_size=320,
+        special_tokens=WALLX_SPECIALS,
+        initial_alphabet=pre_tokenizers.ByteLevel.alphabet(),
+    )
+    tok.train_from_iterator(WALLX_CORPUS, trainer)
+    tokenizer = PreTrainedTokenizerFast(
+        tokenizer_object=tok,
+        eos_token="<|im_end|>",
+        pad_token="<|endoftext|>",
+        additional_special_tokens=WALLX_SPECIALS[1:],
+    )
+    return Qwen2_5_VLProcessor(
+        image_processor=Qwen2VLImageProcessor(),
+        tokenizer=tokenizer,
+        video_processor=Qwen2VLVideoProcessor(),
+    )
+
+
+def write_wall_x_checkpoint(root, width=32, depth=4, vision_depth=4, dof=8, fullatt=(1, 3)):
+    """A random Wall-X checkpoint directory in the layout ``Qwen2_5_VLMoEForAction.
+    from_pretrained`` reads (config.json, processor files, model.safetensors), built with
+    LeRobot's own config and model classes, so ``WallXPolicy`` loads it unchanged."""
+    from lerobot.policies.wall_x.modeling_wall_x import Qwen2_5_VLMoEForAction
+    from lerobot.policies.wall_x.qwen_model import Qwen2_5_VLConfig
+    from safetensors.torch import save_file
+
+    processor = wall_x_processor()
+    tokenizer = processor.tokenizer
+    ids = {t: tokenizer.convert_tokens_to_ids(t) for t in WALLX_SPECIALS}
+    expert = dict(hidden_size=width, intermediate_size=2 * width, hidden_act="silu")
+    config = Qwen2_5_VLConfig(
+        text_config=dict(
+            vocab_size=len(tokenizer),
+            hidden_size=width,
+            intermediate_size=2 * width,
+            num_hidden_layers=depth,
+            num_attention_heads=4,
+            num_key_value_heads=2,
+            max_position_embeddings=2048,
+            rope_parameters={
+                "rope_type": "default",
+                "rope_theta": 10000.0,
+                "mrope_section": [2, 1, 1],  # head_dim 8 -> 4 rotary pairs
+            },
+            num_experts=2,  # Wall-X routes text (0) and action (1) tokens to separate MLPs
+            experts=[expert, expert],
+            dim_inputs=(width, width),
+            mlp_moe=True,
+            dof_config={"arm": dof},
+        ),
+        vision_config=dict(
+            depth=vision_depth,
+            hidden_size=32,
+            intermediate_size=64,
+            num_heads=2,
+            out_hidden_size=width,
+            window_size=112,  # Qwen2.5-VL's: 112 px = 4x4 merge units a window
+            fullatt_block_indexes=list(fullatt),
+        ),
+        image_token_id=ids["<|image_pad|>"],
+        video_token_id=ids["<|video_pad|>"],
+        vision_start_token_id=ids["<|vision_start|>"],
+        vision_end_token_id=ids["<|vision_end|>"],
+    )
+    config.agent_pos_config = {"arm": dof}  # read by Wall-X's ActionHead
+    config._attn_implementation = "eager"
+    torch.manual_seed(0)
+    model = Qwen2_5_VLMoEForAction(config, processor=processor)
+    root.mkdir(parents=True, exist_ok=True)
+    config.save_pretrained(root)
+    processor.save_pretrained(root)
+    state = {k: v.detach().contiguous().clone() for k, v in model.state_dict().items()}
+    save_file(state, str(root / "model.safetensors"))
+    return root
+
+
+def build_wall_x(
+    root,
+    cameras=("global", "left_wrist", "right_wrist"),
+    image_hw=(96, 96),
+    chunk_size=4,
+    **sizes,
+):
+    """A tiny real WallXPolicy, loaded by LeRobot's own from_pretrained path from a random
+    checkpoint written to ``root`` (``write_wall_x_checkpoint``). Wall-X resizes every
+    camera to 252 px (18x18 patches, 9x9 LLM tokens a view) whatever its size."""
+    from lerobot.configs.types import FeatureType, PolicyFeature
+    from lerobot.policies.wall_x.configuration_wall_x import WallXConfig
+    from lerobot.policies.wall_x.modeling_wall_x import WallXPolicy
+
+    if not (root / "model.safetensors").exists():
+        write_wall_x_checkpoint(root, **sizes)
+    feats = {
+        f"observation.images.{c}": PolicyFeature(FeatureType.VISUAL, (3, *image_hw))
+        for c in cameras
+    }
+    feats["observation.state"] = PolicyFeature(FeatureType.STATE, (6,))
+    cfg = WallXConfig(
+        input_features=feats,
+        output_features={"action": PolicyFeature(FeatureType.ACTION, (6,))},
+        chunk_size=chunk_size,
+        n_action_steps=chunk_size,
+        max_action_dim=8,
+        max_state_dim=8,
+        pretrained_name_or_path=str(root),
+        device="cpu",
+    )
+    policy = WallXPolicy(cfg).eval()
+    return policy
+
+
+def wall_x_batch(policy, batch_size=2, seed=0, drop=(), tasks=None):
+    """Tasks of different lengths by default, so the samples' prompts are padded differently."""
+    g = torch.Generator().manual_seed(seed)
+    cfg = policy.config
+    batch = {
+        k: torch.rand(batch_size, *f.shape, generator=g)
+        for k, f in cfg.image_features.items()
+        if k.split(".")[-1] not in drop
+    }
+    batch["observation.state"] = torch.rand(batch_size, 6, generator=g)
+    batch["action"] = torch.rand(batch_size, cfg.chunk_size, 6, generator=g)
+    default = ["pick up the apple and put it in the blue basket", "pick up the apple"]
+    batch["task"] = list(tasks or (default * batch_size)[:batch_size])
+    return batch

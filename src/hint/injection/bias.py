@@ -193,6 +193,7 @@ class AttentionBiasEngine:
         self.sites = list(sites)
         self.patches = list(patches)
         self._handles: list = []
+        self._entered = False  # hooks and patches in place (an adapter may have only patches)
         self._step: Any = None
         self._in_forward: set[int] = set()  # modules whose forward is running
         self.applied: dict[str, int] = {}  # site name -> calls biased in this step
@@ -200,7 +201,7 @@ class AttentionBiasEngine:
     # state ----------------------------------------------------------------
     @property
     def installed(self) -> bool:
-        return bool(self._handles)
+        return self._entered
 
     @property
     def active_step(self) -> Any:
@@ -236,6 +237,7 @@ class AttentionBiasEngine:
         except BaseException:
             self._remove()
             raise
+        self._entered = True
         return self
 
     def __exit__(self, *exc) -> None:
@@ -251,6 +253,7 @@ class AttentionBiasEngine:
                 p._original = None
         self._step = None
         self._in_forward.clear()
+        self._entered = False
 
     # the bias -------------------------------------------------------------
     def bias_for(
