@@ -319,7 +319,7 @@ def build_parser() -> argparse.ArgumentParser:
 
     tp = sub.add_parser(
         "train-policy",
-        help="lerobot-train with the HINT attention prior active (pi05, act)",
+        help="lerobot-train with the HINT attention prior active (pi05, wall_x, act)",
         description="Runs LeRobot's lerobot-train with the same arguments, on a dataset "
         "written by `hint data render`: each training batch's hint.prior.<view> columns "
         "bias the policy's attention (no parameters are added). Example:\n"
@@ -332,14 +332,16 @@ def build_parser() -> argparse.ArgumentParser:
         type=int,
         nargs="*",
         default=None,
-        help="1-based vision-encoder layers (pi05 default: 6 12 14-18 20 24; none for act)",
+        help="1-based vision-encoder layers (pi05 default: 6 12 14-18 20 24; wall_x: "
+        "middle-concentrated for the tower depth; none for act)",
     )
     tp.add_argument(
         "--decoder-layers",
         type=int,
         nargs="*",
         default=None,
-        help="1-based action-decoder layers (pi05 default: 15-18; act: all decoder layers)",
+        help="1-based action-decoder layers (pi05 default: 15-18; wall_x: 4 around 0.6 x "
+        "depth; act: all decoder layers)",
     )
     tp.add_argument("--alpha", type=float, default=1.0, help="bias scale (paper: 1.0)")
     tp.add_argument(

@@ -57,6 +57,32 @@ def test_pi05_training_step_with_batch_priors():
     assert vision_q.encoder.layers[0].self_attn.q_proj.weight.grad.abs().sum() > 0
 
 
+def test_wall_x_training_step_with_batch_priors(wall_x_checkpoint):
+    from tiny_policies import build_wall_x, wall_x_batch
+
+    from hint.injection.adapters.wall_x import WallXInjector
+    from hint.injection.train import InjectionOptions, attach
+
+    policy = build_wall_x(wall_x_checkpoint)  # a fresh copy: this test trains it
+    batch = wall_x_batch(policy, batch_size=2)
+    opts = InjectionOptions(vision_layers=(1,), decoder_layers=(3,))
+    inj = attach(policy, opts)
+    assert isinstance(inj, WallXInjector)
+    prior = np.zeros((2, inj.tokens_per_view), np.float32)
+    prior[:, 40:44] = 1.0
+    prior[1] = 0.0  # sample 1 not routed
+    plain, loss, applied, grads = _train_step(
+        policy, inj, batch, {"hint.prior.left_wrist": torch.from_numpy(prior)}
+    )
+    assert torch.isfinite(loss) and loss != plain
+    assert applied == {"wall_x.vision.1": 1, "wall_x.llm.3": 1}
+    assert all(g is None or torch.isfinite(g).all() for g in grads)
+    visual = policy.model.visual
+    assert visual.blocks[0].attn.qkv.weight.grad.abs().sum() > 0  # through the biased block
+    assert policy.model.model.layers[2].self_attn.q_proj.weight.grad.abs().sum() > 0
+    assert "preprocess_inputs" not in vars(policy)
+
+
 def test_batches_without_priors_run_unbiased():
     policy = build_act()
     batch = act_batch(policy)

@@ -31,7 +31,7 @@ class InjectionOptions:
 
 
 def attach(policy, opts: InjectionOptions | None = None) -> PolicyInjector:
-    """The injector for a LeRobot policy instance (pi05 or act)."""
+    """The injector for a LeRobot policy instance (pi05, wall_x or act)."""
     opts = opts or InjectionOptions()
     name = getattr(policy, "name", type(policy).__name__)
     if name == "pi05":
@@ -43,6 +43,15 @@ def attach(policy, opts: InjectionOptions | None = None) -> PolicyInjector:
             decoder_layers=GEMMA_LAYERS if opts.decoder_layers is None else opts.decoder_layers,
             alpha=opts.alpha,
         )
+    if name == "wall_x":
+        from hint.injection.adapters.wall_x import WallXInjector
+
+        return WallXInjector(
+            policy,
+            vision_layers=opts.vision_layers,  # None: middle-concentrated for the model's depth
+            decoder_layers=opts.decoder_layers,
+            alpha=opts.alpha,
+        )
     if name == "act":
         from hint.injection.adapters.act import ACTInjector
 
@@ -50,7 +59,7 @@ def attach(policy, opts: InjectionOptions | None = None) -> PolicyInjector:
             raise ValueError("ACT has no vision transformer to inject into (ResNet backbone)")
         return ACTInjector(policy, layers=opts.decoder_layers, alpha=opts.alpha)
     raise ValueError(
-        f"no attention-prior adapter for policy type '{name}' (have: pi05, act). Any LeRobot "
+        f"no attention-prior adapter for policy type '{name}' (have: pi05, wall_x, act). Any LeRobot "
         "policy can still train on highlighted images: `hint data render --highlight`."
     )
 

@@ -2,4 +2,6 @@
 
 - ``act.ACTInjector``: LeRobot ``ACTPolicy`` (decoder cross-attention).
 - ``pi05.PI05Injector``: LeRobot ``PI05Policy`` (SigLIP layers + Gemma action queries).
+- ``wall_x.WallXInjector``: LeRobot ``WallXPolicy`` (Qwen2.5-VL vision blocks + ``<|action|>``
+  queries in the LLM).
 """
