@@ -8,7 +8,11 @@
    policy unbiased, calls interleaved in one run. Goal: <= 3 %. The policy is
    LeRobot's real PI05Policy at reduced width (no weights can be downloaded and
    the CPU has 2 cores), with the paper's depths (SigLIP 27, Gemma 18), 3 views x
-   256 tokens, chunk 50, 10 denoising steps; ACT (ResNet-18, 3 views) likewise.
+   256 tokens, chunk 50, 10 denoising steps; ACT (ResNet-18, 3 views) likewise;
+   Wall-X (LeRobot's WallXPolicy loaded from a random checkpoint) at reduced width
+   with Qwen2.5-VL-3B's depths (vision 32 blocks, 4 of them full attention; LLM 36
+   layers), 3 views x 324 patches / 81 LLM tokens, chunk 32, 10 Euler steps, the
+   adapter's default layers.
 
     PYTHONPATH=src .venv/bin/python benchmarks/injection.py [--no-write]
 """
@@ -75,10 +79,20 @@ def _time(fn, calls, warmup=20):
 
 
 def bench_bias(calls: int) -> list[tuple[str, float, float, float]]:
-    from tiny_policies import act_batch, build_act, build_pi05, pi05_batch
+    import tempfile
+
+    from tiny_policies import (
+        act_batch,
+        build_act,
+        build_pi05,
+        build_wall_x,
+        pi05_batch,
+        wall_x_batch,
+    )
 
     from hint.injection.adapters.act import ACTInjector
     from hint.injection.adapters.pi05 import PI05Injector
+    from hint.injection.adapters.wall_x import WallXInjector
 
     rows = []
     pi05 = build_pi05(
@@ -91,6 +105,19 @@ def bench_bias(calls: int) -> list[tuple[str, float, float, float]]:
         num_steps=10,
     )
     act = build_act(image_hw=(224, 224))
+    ckpt = tempfile.TemporaryDirectory()
+    wall_x = build_wall_x(
+        Path(ckpt.name),
+        image_hw=(224, 224),
+        chunk_size=32,
+        width=128,
+        depth=36,
+        vision_depth=32,
+        vision_hidden=64,
+        fullatt=(7, 15, 23, 31),
+    )
+    wx_batch = wall_x_batch(wall_x, batch_size=1)
+    wx_batch.pop("action")
     cases = [
         (
             "pi05 predict_action_chunk (SigLIP 27 x 96, Gemma 18 x 128)",
@@ -105,6 +132,13 @@ def bench_bias(calls: int) -> list[tuple[str, float, float, float]]:
             ACTInjector(act),
             act_batch(act, batch_size=1),
             act.predict_action_chunk,
+        ),
+        (
+            "wall_x predict_action_chunk (vision 32 x 64, LLM 36 x 128, bf16)",
+            wall_x,
+            WallXInjector(wall_x),
+            wx_batch,
+            wall_x.predict_action_chunk,
         ),
     ]
     for name, _policy, inj, batch, fn in cases:

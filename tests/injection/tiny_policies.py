@@ -193,7 +193,9 @@ def wall_x_processor():
     )
 
 
-def write_wall_x_checkpoint(root, width=32, depth=4, vision_depth=4, dof=8, fullatt=(1, 3)):
+def write_wall_x_checkpoint(
+    root, width=32, depth=4, vision_depth=4, vision_hidden=32, dof=8, fullatt=(1, 3)
+):
     """A random Wall-X checkpoint directory in the layout ``Qwen2_5_VLMoEForAction.
     from_pretrained`` reads (config.json, processor files, model.safetensors), built with
     LeRobot's own config and model classes, so ``WallXPolicy`` loads it unchanged."""
@@ -205,6 +207,8 @@ def write_wall_x_checkpoint(root, width=32, depth=4, vision_depth=4, dof=8, full
     tokenizer = processor.tokenizer
     ids = {t: tokenizer.convert_tokens_to_ids(t) for t in WALLX_SPECIALS}
     expert = dict(hidden_size=width, intermediate_size=2 * width, hidden_act="silu")
+    half = width // 4 // 2  # rotary pairs of a head (4 heads); M-RoPE splits them t/h/w
+    mrope = [half // 2, half // 4, half - half // 2 - half // 4]
     config = Qwen2_5_VLConfig(
         text_config=dict(
             vocab_size=len(tokenizer),
@@ -217,7 +221,7 @@ def write_wall_x_checkpoint(root, width=32, depth=4, vision_depth=4, dof=8, full
             rope_parameters={
                 "rope_type": "default",
                 "rope_theta": 10000.0,
-                "mrope_section": [2, 1, 1],  # head_dim 8 -> 4 rotary pairs
+                "mrope_section": mrope,
             },
             num_experts=2,  # Wall-X routes text (0) and action (1) tokens to separate MLPs
             experts=[expert, expert],
@@ -227,8 +231,8 @@ def write_wall_x_checkpoint(root, width=32, depth=4, vision_depth=4, dof=8, full
         ),
         vision_config=dict(
             depth=vision_depth,
-            hidden_size=32,
-            intermediate_size=64,
+            hidden_size=vision_hidden,
+            intermediate_size=2 * vision_hidden,
             num_heads=2,
             out_hidden_size=width,
             window_size=112,  # Qwen2.5-VL's: 112 px = 4x4 merge units a window
