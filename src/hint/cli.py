@@ -306,8 +306,11 @@ def build_parser() -> argparse.ArgumentParser:
     render.add_argument("--highlight", action="store_true", help="highlight routed views")
     render.add_argument("--prior", action="store_true", help="write hint.prior.<view> columns")
     render.add_argument(
-        "--grid", type=int, default=16, help="patch grid: 16 for pi0.5 (224/14), 18 for LeRobot's Wall-X (square "
-        "cameras -> 252/14), 32 for Wall-OSS at 448 px"
+        "--grid",
+        type=int,
+        default=16,
+        help="patch grid: 16 for pi0.5 (224/14), 18 for LeRobot's Wall-X (square "
+        "cameras -> 252/14), 32 for Wall-OSS at 448 px",
     )
     render.add_argument(
         "--letterbox",

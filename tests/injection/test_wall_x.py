@@ -5,6 +5,8 @@ The policy is LeRobot's own ``WallXPolicy``, loaded through its real
 (tiny sizes, no download). LeRobot makes it bfloat16 (layernorms and action head float32).
 Every camera is resized by Wall-X to 252 px: 18x18 patches in the tower, 9x9 tokens in
 the LLM. The vision config keeps 2 of 4 blocks windowed (blocks 1, 3) and 2 full (2, 4).
+Captured weights are bf16 (eager returns them in the query dtype), so the "+1 on the
+target logits" odds checks use rtol 5e-2: no bias would give 1, not e.
 """
 
 import contextlib
@@ -21,7 +23,7 @@ from hint.injection.adapters.wall_x import (
     merge_pool,
     tower_order,
 )
-from hint.injection.bias import UnsupportedAttentionError
+from hint.injection.bias import InjectionLayoutError, UnsupportedAttentionError
 from hint.injection.prior import patch_prior
 
 G = 18  # patch grid a view (252 / 14)
@@ -240,10 +242,10 @@ def test_c_decoder_training_pass_only_action_rows_at_injected_layer(pol):
         assert (_mass(a1, keys) > _mass(a0, keys)).all()
         # exactly +1 on the target logits: the odds against another image key grow by e
         odds = (a1[..., keys[0]] / a1[..., other]) / (a0[..., keys[0]] / a0[..., other])
-        assert torch.allclose(odds, torch.full_like(odds, np.e), rtol=2e-2)
+        assert torch.allclose(odds, torch.full_like(odds, np.e), rtol=5e-2)
         # the other views' keys keep their odds against each other (zero bias there)
         g0, g1 = a0[..., pos[s, :2]], a1[..., pos[s, :2]]
-        assert torch.allclose(g1[..., 0] / g1[..., 1], g0[..., 0] / g0[..., 1], rtol=2e-2)
+        assert torch.allclose(g1[..., 0] / g1[..., 1], g0[..., 0] / g0[..., 1], rtol=5e-2)
 
 
 def test_c_decoder_inference_every_ode_step_biased(pol):
@@ -288,7 +290,7 @@ def test_missing_camera_shifts_the_token_layout(pol):
         glob = pos[s, TARGET_CELLS]
         assert (_mass(a1, right) > _mass(a0, right)).all()
         assert torch.allclose(
-            a1[..., glob[0]] / a1[..., glob[1]], a0[..., glob[0]] / a0[..., glob[1]], rtol=2e-2
+            a1[..., glob[0]] / a1[..., glob[1]], a0[..., glob[0]] / a0[..., glob[1]], rtol=5e-2
         )
 
 
@@ -324,7 +326,7 @@ def test_c_vision_windowed_block_bias_lands_on_the_permuted_patches(pol):
         other = next(k for k in range(hi - lo) if k not in inside)
         assert (_mass(w1, inside) > _mass(w0, inside)).all()  # every query, every head
         odds = (w1[..., inside[0]] / w1[..., other]) / (w0[..., inside[0]] / w0[..., other])
-        assert torch.allclose(odds, torch.full_like(odds, np.e), rtol=2e-2)
+        assert torch.allclose(odds, torch.full_like(odds, np.e), rtol=5e-2)
     assert hits == 2 * len(TARGET_PATCHES)  # every target found in both samples
 
 
@@ -416,6 +418,15 @@ def test_clear_errors(pol):
             pass
         with pytest.raises(KeyError, match="cameras"), inj.step({"front": patches_prior()}):
             pass
+    wrong = wall_x_batch(pol)
+    wrong["observation.images.global"] = torch.rand(2, 3, 96, 160)  # not the config's size
+    with inj:
+        run(pol, wrong, train=True)  # unbiased: the policy runs as usual
+        with (
+            inj.step({"global": patches_prior()}),
+            pytest.raises(InjectionLayoutError, match="grids"),
+        ):
+            run(pol, wrong, train=True)
     with pytest.raises(ValueError, match=r"outside 1\.\.4"):
         WallXInjector(pol, vision_layers=[5])
     visual = pol.model.visual

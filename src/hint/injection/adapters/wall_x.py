@@ -109,17 +109,27 @@ def default_decoder_layers(depth: int) -> tuple[int, ...]:
 
 
 class _Layout:
-    """Where the tokens of the current policy call are (set by ``preprocess_inputs``)."""
+    """Where the tokens of the current policy call are (set by ``preprocess_inputs``).
 
-    def __init__(self, cameras, input_ids, image_token_id, action_token_id, n_llm):
+    ``error`` says why this call's tokens do not fit the adapter's grid; it is raised
+    only when a prior is actually applied (an unbiased call runs as usual).
+    """
+
+    def __init__(self, cameras, input_ids, image_token_id, action_token_id, n_llm, grids, grid):
         self.cameras = tuple(cameras)
         self.batch = input_ids.shape[0]
         self.image = input_ids == image_token_id  # (B, L)
         self.action = input_ids == action_token_id  # (B, L)
-        want = len(self.cameras) * n_llm
+        self.error = None
+        want = torch.tensor([1, *grid])
         got = self.image.sum(dim=1)
-        if bool((got != want).any()):
-            raise InjectionLayoutError(
+        if grids is not None and not bool((grids.cpu() == want).all()):
+            self.error = (
+                f"the vision tower gets image grids {grids.tolist()}, the adapter expects "
+                f"{want.tolist()} (are the cameras the size in the policy config?)"
+            )
+        elif bool((got != len(self.cameras) * n_llm).any()):
+            self.error = (
                 f"the prompt has {got.tolist()} image tokens per sample; the layout needs "
                 f"{len(self.cameras)} cameras x {n_llm} tokens"
             )
@@ -201,7 +211,6 @@ class WallXInjector(PolicyInjector):
             )
         self.image_token_id = int(model.config.image_token_id)
         self.action_token_id = int(model.action_token_id_set["action_token_id"])
-        self._vision_attn = {id(blocks[r - 1].attn): r for r in self.vision_layers}
         self._layout: _Layout | None = None
         self._layout_version = 0  # bumped per policy call: keys the bias cache
         self._vision: _VisionCall | None = None
@@ -220,7 +229,7 @@ class WallXInjector(PolicyInjector):
             attn = blocks[r - 1].attn
             patches.append(Patch(attn, "forward", self._wrap_vision_forward(attn, r)))
             if hasattr(attn, "_resolve_backend"):  # LeRobot's WallXVisionAttention (varlen)
-                patches.append(Patch(attn, "_resolve_backend", self._wrap_backend(attn)))
+                patches.append(Patch(attn, "_resolve_backend", self._wrap_backend))
         super().__init__(sites, patches, alpha=alpha, skip_zero=skip_zero)
 
     def _device(self):
@@ -231,20 +240,14 @@ class WallXInjector(PolicyInjector):
         def preprocess_inputs(batch, *args, **kwargs):
             inputs = original(batch, *args, **kwargs)
             cameras = [k for k in self.camera_keys if k in batch]  # Wall-X's img_keys
-            grids = inputs.get("image_grid_thw")
-            if grids is not None:
-                want = torch.tensor([1, *self.grid])
-                if not bool((grids.cpu() == want).all()):
-                    raise InjectionLayoutError(
-                        f"the vision tower gets image grids {grids.tolist()}, the adapter expects "
-                        f"{want.tolist()} (cameras of the size in the policy config?)"
-                    )
             self._layout = _Layout(
                 cameras,
                 inputs["input_ids"],
                 self.image_token_id,
                 self.action_token_id,
                 self.llm_tokens_per_view,
+                inputs.get("image_grid_thw"),
+                self.grid,
             )
             self._layout_version += 1
             return inputs
@@ -257,6 +260,8 @@ class WallXInjector(PolicyInjector):
                 "no Wall-X token layout: call the policy (forward / predict_action_chunk / "
                 "select_action) inside the injector, which reads it from preprocess_inputs"
             )
+        if self._layout.error:
+            raise InjectionLayoutError(self._layout.error)
         return self._layout
 
     def _priors(self, step, layout):
@@ -315,17 +320,14 @@ class WallXInjector(PolicyInjector):
 
         return make
 
-    def _wrap_backend(self, module):
-        def make(original):
-            def resolve(*args, **kwargs):
-                # the packed varlen kernel takes no mask: biased blocks use Qwen's SDPA path
-                if self._vision_active():
-                    return "sdpa"
-                return original(*args, **kwargs)
+    def _wrap_backend(self, original):
+        def resolve(*args, **kwargs):
+            # the packed varlen kernel takes no mask: biased blocks use Qwen's SDPA path
+            if self._vision_active():
+                return "sdpa"
+            return original(*args, **kwargs)
 
-            return resolve
-
-        return make
+        return resolve
 
     def _wrap_interface(self, registry):
         return _BiasingInterface(registry, self._wrap_attention)
