@@ -187,13 +187,16 @@ def main() -> None:
     args = ap.parse_args()
     torch.set_num_threads(args.threads)
 
+    load_before = _loadavg()
     frame = bench_frame(args.frame_calls)
     bias = bench_bias(args.policy_calls)
+    load_after = _loadavg()
     lines = [
         f"Machine: {cpu_name()}, `nproc` = {os.cpu_count()}, torch {torch.__version__}, "
         f"{torch.get_num_threads()} threads, {time.strftime('%Y-%m-%d')}. The 2 cores were shared "
         "with two other engineers' jobs while this ran, so absolute numbers are noisy; compare "
-        "the ratios, which come from the same run (the policy calls are interleaved).",
+        "the ratios, which come from the same run (the policy calls are interleaved). "
+        f"Load average (1/5/15 min) before: {load_before}, after: {load_after}.",
         "",
         f"Per frame ({args.frame_calls} calls after 20 warm-up):",
         "",
@@ -213,6 +216,13 @@ def main() -> None:
     print(table)
     if not args.no_write:
         write_section("INJECTION", table, intro=INTRO)
+
+
+def _loadavg() -> str:
+    try:
+        return " / ".join(Path("/proc/loadavg").read_text().split()[:3])
+    except OSError:
+        return "n/a"
 
 
 INTRO = """## Intent injection (CPU)

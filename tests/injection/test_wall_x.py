@@ -132,7 +132,8 @@ def test_default_layers_are_middle_concentrated():
 @pytest.mark.parametrize("grid", [(18, 18), (14, 18), (32, 32), (8, 8)])
 def test_tower_order_is_the_models_window_order(pol, grid):
     visual = pol.model.visual
-    order, lengths = tower_order(*grid, merge=2, window=112 // 2 // 14)
+    window = visual.window_size // visual.spatial_merge_size // visual.patch_size  # 4 units
+    order, lengths = tower_order(*grid, visual.spatial_merge_size, window)
     assert sorted(order.tolist()) == list(range(grid[0] * grid[1]))  # a permutation
     thw = torch.tensor([[1, *grid], [1, *grid]])  # two images: windows never cross them
     window_index, cu = visual.get_window_index(thw)
