@@ -215,6 +215,14 @@ def test_a_params_and_b_zero_prior_bit_identical(pol):
             if not skip_zero:  # the float32 add path really ran, in both levels
                 assert {"wall_x.vision.1", "wall_x.llm.3", "wall_x.llm.4"} <= set(inj.applied)
         assert torch.equal(act, ref_act) and torch.equal(loss, ref_loss)
+    inj = WallXInjector(pol, vision_layers=[1], decoder_layers=[3], skip_zero=False)
+    obs = {k: v for k, v in batch.items() if k != "action"}
+    pol.reset()
+    with inj, inj.step({"global": np.zeros(N, np.float32)}):
+        torch.manual_seed(3)
+        first = pol.select_action(obs)  # the queue path: one predict_action_chunk
+        assert inj.applied == {"wall_x.vision.1": 1, "wall_x.llm.3": 10}
+    assert torch.equal(first, ref_act[:, 0])
 
 
 # ------------------------------------------------------------------ (c) action decoder
@@ -350,6 +358,10 @@ def test_c_vision_full_block_only_routed_camera_and_downstream(pol):
             assert torch.equal(w0, w1) and torch.equal(
                 full["vision.4"][image], full1["vision.4"][image]
             )
+    ref = run(pol, batch)  # the inference path biases the tower the same way
+    with inj, inj.step({"global": patches_prior()}):
+        assert not torch.equal(run(pol, batch), ref)
+        assert inj.applied == {"wall_x.vision.2": 1}
     v1_0 = [w for m, w in base if m == "vision.1"]
     v1_1 = [w for m, w in biased if m == "vision.1"]
     assert all(torch.equal(a, b) for a, b in zip(v1_0, v1_1, strict=True))  # before block 2
