@@ -8,7 +8,11 @@
    policy unbiased, calls interleaved in one run. Goal: <= 3 %. The policy is
    LeRobot's real PI05Policy at reduced width (no weights can be downloaded and
    the CPU has 2 cores), with the paper's depths (SigLIP 27, Gemma 18), 3 views x
-   256 tokens, chunk 50, 10 denoising steps; ACT (ResNet-18, 3 views) likewise.
+   256 tokens, chunk 50, 10 denoising steps; ACT (ResNet-18, 3 views) likewise;
+   Wall-X (LeRobot's WallXPolicy loaded from a random checkpoint) at reduced width
+   with Qwen2.5-VL-3B's depths (vision 32 blocks, 4 of them full attention; LLM 36
+   layers), 3 views x 324 patches / 81 LLM tokens, chunk 32, 10 Euler steps, the
+   adapter's default layers.
 
     PYTHONPATH=src .venv/bin/python benchmarks/injection.py [--no-write]
 """
@@ -75,10 +79,20 @@ def _time(fn, calls, warmup=20):
 
 
 def bench_bias(calls: int) -> list[tuple[str, float, float, float]]:
-    from tiny_policies import act_batch, build_act, build_pi05, pi05_batch
+    import tempfile
+
+    from tiny_policies import (
+        act_batch,
+        build_act,
+        build_pi05,
+        build_wall_x,
+        pi05_batch,
+        wall_x_batch,
+    )
 
     from hint.injection.adapters.act import ACTInjector
     from hint.injection.adapters.pi05 import PI05Injector
+    from hint.injection.adapters.wall_x import WallXInjector
 
     rows = []
     pi05 = build_pi05(
@@ -91,6 +105,19 @@ def bench_bias(calls: int) -> list[tuple[str, float, float, float]]:
         num_steps=10,
     )
     act = build_act(image_hw=(224, 224))
+    ckpt = tempfile.TemporaryDirectory()
+    wall_x = build_wall_x(
+        Path(ckpt.name),
+        image_hw=(224, 224),
+        chunk_size=32,
+        width=128,
+        depth=36,
+        vision_depth=32,
+        vision_hidden=64,
+        fullatt=(7, 15, 23, 31),
+    )
+    wx_batch = wall_x_batch(wall_x, batch_size=1)
+    wx_batch.pop("action")
     cases = [
         (
             "pi05 predict_action_chunk (SigLIP 27 x 96, Gemma 18 x 128)",
@@ -105,6 +132,13 @@ def bench_bias(calls: int) -> list[tuple[str, float, float, float]]:
             ACTInjector(act),
             act_batch(act, batch_size=1),
             act.predict_action_chunk,
+        ),
+        (
+            "wall_x predict_action_chunk (vision 32 x 64, LLM 36 x 128, bf16)",
+            wall_x,
+            WallXInjector(wall_x),
+            wx_batch,
+            wall_x.predict_action_chunk,
         ),
     ]
     for name, _policy, inj, batch, fn in cases:
@@ -153,13 +187,16 @@ def main() -> None:
     args = ap.parse_args()
     torch.set_num_threads(args.threads)
 
+    load_before = _loadavg()
     frame = bench_frame(args.frame_calls)
     bias = bench_bias(args.policy_calls)
+    load_after = _loadavg()
     lines = [
         f"Machine: {cpu_name()}, `nproc` = {os.cpu_count()}, torch {torch.__version__}, "
         f"{torch.get_num_threads()} threads, {time.strftime('%Y-%m-%d')}. The 2 cores were shared "
         "with two other engineers' jobs while this ran, so absolute numbers are noisy; compare "
-        "the ratios, which come from the same run (the policy calls are interleaved).",
+        "the ratios, which come from the same run (the policy calls are interleaved). "
+        f"Load average (1/5/15 min) before: {load_before}, after: {load_after}.",
         "",
         f"Per frame ({args.frame_calls} calls after 20 warm-up):",
         "",
@@ -179,6 +216,13 @@ def main() -> None:
     print(table)
     if not args.no_write:
         write_section("INJECTION", table, intro=INTRO)
+
+
+def _loadavg() -> str:
+    try:
+        return " / ".join(Path("/proc/loadavg").read_text().split()[:3])
+    except OSError:
+        return "n/a"
 
 
 INTRO = """## Intent injection (CPU)
