@@ -33,3 +33,18 @@ def machine_info(device: str = "cpu") -> dict:
     with contextlib.suppress(OSError):
         info["load_average"] = [round(x, 2) for x in os.getloadavg()]
     return info
+
+
+def machine_line(info: dict) -> str:
+    """``machine_info`` as one readable line for reports."""
+    parts = [
+        f"{info['cpu']}, {info['cores']} cores",
+        f"Python {info['python']}",
+        f"torch {info['torch']}",
+        f"device {info['device']}",
+    ]
+    if "gpu" in info:
+        parts.append(info["gpu"])
+    if "load_average" in info:
+        parts.append("load average " + " / ".join(f"{x:.1f}" for x in info["load_average"]))
+    return ", ".join(parts)

@@ -80,11 +80,11 @@ def add_eval_parser(sub) -> None:
 
 
 def _meta(args, wall_s: float) -> dict:
-    from hint.machine import machine_info
+    from hint.machine import machine_info, machine_line
 
     return {
         "command": "hint " + " ".join(sys.argv[1:]),
-        "machine": machine_info(args.device),
+        "machine": machine_line(machine_info(args.device)),
         "date": time.strftime("%Y-%m-%d %H:%M UTC", time.gmtime()),
         "wall_s": round(wall_s, 1),
     }

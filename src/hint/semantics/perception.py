@@ -106,7 +106,10 @@ class Perception:
         return {
             "privileged": self.privileged,
             "failures": dict(self.failures),
-            "calls": dict(self.machine.counts),
+            "calls": {
+                k: self.machine.counts.get(k, 0)
+                for k in ("grounded", "tracked", "regrounded", "held")
+            },
             "subtask": self.manager.context.active,
             "completed": list(self.manager.context.completed),
         }
