@@ -201,7 +201,7 @@ def main() -> None:
     torch.set_num_threads(args.threads)
     import tempfile
 
-    from conftest import build_act_checkpoint
+    from runtime_fixtures import build_act_checkpoint
 
     tmp = Path(tempfile.mkdtemp())
     act_path = str(build_act_default(tmp / "act", build_act_checkpoint))

@@ -23,7 +23,7 @@ def _rss_mib() -> float:
 def _soak(tmp_path, steps: int):
     """The learned router (tiny, random), oracle perception and a real ACT policy with the
     attention prior on one scene; observations jitter so the router keeps switching."""
-    from conftest import build_act_checkpoint
+    from runtime_fixtures import build_act_checkpoint
 
     cfg = EvalConfig(task="sorting", planner="oracle", image_size=32)
     env = make_env(cfg)

@@ -194,7 +194,7 @@ def test_perception_holds_when_the_vlm_grounder_times_out(server):
     p.on_reset("cup to tray", {View.GLOBAL: IMAGE})
     images = {v: IMAGE for v in View}
     assert p.on_transition(1, images)[View.GLOBAL].source is TargetSource.HELD
-    assert p.failures["grounder_error"] == 1 and p.commitment.target == "cup"
+    assert p.failures["vlm_timeout"] == 1 and p.commitment.target == "cup"  # counted apart
     state = p.on_frame(images)[View.GLOBAL]  # retried on the next frame
     assert state.source is TargetSource.GROUNDED and state.box.as_xyxy() == (10, 5, 20, 10)
     assert p.privileged  # the oracle tracker reads ground truth
