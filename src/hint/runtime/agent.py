@@ -157,9 +157,13 @@ class HintAgent:
         self.policy, self.router = policy, router
         self.config = config or AgentConfig()
         self.clock = StepClock.for_device(getattr(policy, "device", "cpu"))
-        # charge grounder/tracker calls to their modules on this clock
-        perception.grounder = TimedGrounder(perception.grounder, self.clock)
-        perception.tracker = TimedTracker(perception.tracker, self.clock)
+        # charge grounder/tracker calls to their modules on this clock (a perception reused
+        # from another agent is unwrapped first: its old clock would get the time)
+        grounder, tracker = perception.grounder, perception.tracker
+        grounder = grounder.inner if isinstance(grounder, TimedGrounder) else grounder
+        tracker = tracker.inner if isinstance(tracker, TimedTracker) else tracker
+        perception.grounder = TimedGrounder(grounder, self.clock)
+        perception.tracker = TimedTracker(tracker, self.clock)
         if not self.config.wrist:
             perception.vocab = global_only(perception.vocab)
         perception.__post_init__()  # rebuild manager/machine around the wrapped backends
@@ -184,6 +188,7 @@ class HintAgent:
         self._t = 0
         self._last_action = None
         self.skipped = 0
+        self.clock.start()
         with self.clock.time("planner"):
             plan = self.perception.on_reset(instruction, o.images, scene)
         self.reset_ms = self.clock.ms.get("planner", 0.0)
@@ -278,7 +283,6 @@ class HintAgent:
             return {}, False
         routed = self.perception.vocab.routed_views(label)
         self.worker.submit(commitment, routed, images, self._t)
-        self._pending = (commitment, routed)
         if previous is None:  # nothing to act on yet: the loop keeps acting unhighlighted
             return {}, True
         return self.perception.machine.on_frame(images), True
