@@ -581,10 +581,11 @@ def render_markdown(
 
     if tables["crashed"]:
         out += ["## Crashed episodes", "", "Counted as failed trials (Full SR 0, zero credit).", ""]
-        out += [
-            f"- {c['method']} {c['cell']} seed {c['seed']}: `{c['error']}`"
-            for c in tables["crashed"]
-        ]
+        for c in tables["crashed"]:
+            first, _, rest = str(c["error"]).partition("\n")
+            out.append(f"- {c['method']} {c['cell']} seed {c['seed']}: `{first}`")
+            if rest.strip():  # the traceback, fenced so markdown keeps its lines
+                out += ["", "  ```", *("  " + line for line in rest.rstrip().splitlines()), "  ```"]
         out.append("")
 
     if figures:
