@@ -72,7 +72,11 @@ def add_eval_parser(sub) -> None:
     p.add_argument("--max-steps", type=int, default=None)
     p.add_argument("--workers", type=int, default=1, help="episodes in parallel processes")
     p.add_argument("--no-video", action="store_true", help="skip the per-episode mp4s")
-    p.add_argument("--rerun", action="store_true", help="also log a rerun recording (rerun-sdk)")
+    p.add_argument(
+        "--rerun",
+        action="store_true",
+        help="also write OUT/rerun/*.rrd recordings (pip install rerun-sdk, or the [rerun] extra)",
+    )
     p.add_argument("--device", default="cpu")
     p.add_argument("--out", required=True, help="report folder")
     p.add_argument("--rereport", default=None, help="re-write the report of a results.json")
@@ -132,6 +136,13 @@ def cmd_eval(args) -> int:
         video=not args.no_video,
         rerun=args.rerun,
     )
+    if cfg.rerun:  # fail before any episode runs, with the install hint
+        from hint.eval.rerun_log import import_rerun
+
+        try:
+            import_rerun()
+        except ImportError as e:
+            raise ValueError(str(e)) from e
     t0 = time.perf_counter()
     records = run_eval(cfg, out, workers=args.workers)
     failed = [r for r in records if r.error]
