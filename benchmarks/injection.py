@@ -148,24 +148,29 @@ def bench_bias(calls: int) -> list[tuple[str, float, float, float]]:
             p = np.zeros(inj.tokens_per_view, np.float32)
             p[rng.choice(inj.tokens_per_view, min(20, inj.tokens_per_view), replace=False)] = 1
             priors[key] = p
-        plain, biased = [], []
+        plain, biased, cpu_plain, cpu_biased = [], [], [], []
         with inj:
             for i in range(calls + 5):
                 for which in (0, 1) if i % 2 else (1, 0):  # alternate the order
-                    t = time.perf_counter()
+                    t, c = time.perf_counter(), time.thread_time()
                     if which:
                         with inj.step(priors):
                             fn(batch)
                     else:
                         fn(batch)
                     (biased if which else plain).append((time.perf_counter() - t) * 1e3)
+                    # CPU time of this thread (1 torch thread): not charged while another
+                    # job holds the core, so far less noisy than wall time on a shared box
+                    (cpu_biased if which else cpu_plain).append((time.thread_time() - c) * 1e3)
         plain, biased = np.array(plain[5:]), np.array(biased[5:])  # drop warm-up
+        cpu_plain, cpu_biased = np.array(cpu_plain[5:]), np.array(cpu_biased[5:])
         rows.append(
             (
                 name,
                 float(np.median(plain)),
                 float(np.median(biased)),
                 float(np.median(biased) / np.median(plain)),
+                float(np.median(cpu_biased / cpu_plain)),  # per-pair CPU-time ratio
             )
         )
     return rows
@@ -208,10 +213,11 @@ def main() -> None:
         "",
         f"Attention-bias overhead (batch 1, {args.policy_calls} interleaved pairs after 5 warm-up):",
         "",
-        "| policy | unbiased median ms | biased median ms | ratio (goal <= 1.03) |",
-        "|---|---|---|---|",
+        "| policy | unbiased median ms | biased median ms | wall ratio | CPU-time ratio, "
+        "median of pairs (goal <= 1.03) |",
+        "|---|---|---|---|---|",
     ]
-    lines += [f"| {n} | {a:.1f} | {b:.1f} | {r:.3f} |" for n, a, b, r in bias]
+    lines += [f"| {n} | {a:.1f} | {b:.1f} | {r:.3f} | {c:.3f} |" for n, a, b, r, c in bias]
     table = "\n".join(lines)
     print(table)
     if not args.no_write:

@@ -90,6 +90,12 @@ def episode(act_path: str, async_reasoning: bool, seed: int, max_steps: int | No
     perception = Perception(p.planner, SlowOracleGrounder(p.grounder), p.tracker)
     policy = ActComputesExpertDrives(LeRobotPolicy.from_pretrained(act_path), ExpertPolicy(env))
     agent = HintAgent(policy, make_router(cfg, env), perception, agent_cfg)
+    from hint.runtime.policy import PolicyInput
+
+    warm = PolicyInput({k: obs["pixels"][k] for k in obs["pixels"]}, obs["agent_pos"], "warm-up")
+    for _ in range(3):  # the first forwards of a fresh model are slow (allocator, kernels)
+        policy.act_policy.policy.reset()
+        policy.act_policy.act(warm)
     agent.reset(env.variant.instruction, obs, scene=scene_facts(env.variant))
     recs = []
     for _ in range(env.max_steps):
@@ -220,7 +226,8 @@ def main() -> None:
         f"{args.threads} threads, load average {load} at the end, {time.strftime('%Y-%m-%d')}; "
         f"one sorting (mixed) episode per mode, seed {args.seed}, 224 px, wall {wall:.0f} s.",
         "",
-        "HINT's own cost per tracking frame (model inference excluded):",
+        "HINT's own cost per tracking frame (model inference excluded; the policy was warmed up "
+        "with 3 forwards before each episode):",
         "",
         "| part | median ms | p99 ms |",
         "|---|---|---|",
