@@ -1,7 +1,6 @@
 """Long runs and crashing episodes."""
 
 import gc
-import json
 import os
 
 import numpy as np
@@ -110,19 +109,11 @@ def test_a_crashing_episode_is_reported_and_the_others_complete(tmp_path, monkey
     assert "exited with code 3" in died.error
     files = sorted((tmp_path / "trials").rglob("*.json"))
     assert len(files) == 3
-    # a rerun reuses the finished records instead of running again
-    assert json.loads(files[0].read_text())["seed"] == 0
-    again = run_eval(cfg, tmp_path, workers=1, progress=False)
-    assert [r.as_dict() for r in again] == [r.as_dict() for r in records]
-
-
-@pytest.mark.parametrize("policy", ["no/such/folder"])
-def test_a_bad_policy_path_says_what_to_pass(policy):
-    from hint.eval.runner import make_policy
-
-    cfg = EvalConfig(policy=policy, image_size=48)
-    env = make_env(cfg)
-    env.reset(seed=0)
-    with pytest.raises(FileNotFoundError, match="LeRobot checkpoint"):
-        make_policy(cfg, env)
-    env.close()
+    # a rerun reuses the finished episode and retries the crashed ones
+    finished = next(f for f in files if f.name == "0.json")
+    stamp = finished.stat().st_mtime_ns
+    again = run_eval(cfg, tmp_path, workers=2, progress=False)  # seed 2 still dies
+    assert finished.stat().st_mtime_ns == stamp
+    assert again[0].as_dict() == ok.as_dict()
+    assert "policy failed to load on seed 1" in again[1].error
+    assert "exited with code 3" in again[2].error

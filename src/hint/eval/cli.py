@@ -18,9 +18,9 @@ examples:
   hint eval --rereport runs/eval/results.json --out runs/eval2
 
 Every episode is written to OUT/trials/... as soon as it ends; a rerun skips
-finished episodes. The report (OUT/report.md, results.json, plots, videos)
-covers every trial in OUT, so base and HINT runs into the same folder are
-compared side by side.
+finished episodes and retries crashed ones. The report (OUT/report.md,
+results.json, plots, videos) covers every trial in OUT, so base and HINT runs
+into the same folder are compared side by side.
 """
 
 

@@ -2,8 +2,8 @@
 
 Each episode runs in its own worker process when ``workers > 1`` (spawned, so
 MuJoCo's GL context and torch threads start clean) and writes
-``trials/<method>/<seed>.json`` as soon as it ends: a rerun skips finished
-episodes, and an episode whose worker crashes (an exception, or the process
+``trials/<cell>/<method>/<seed>.json`` as soon as it ends: a rerun skips finished
+episodes (and retries crashed ones), and an episode whose worker crashes (an exception, or the process
 dying) is recorded as failed with its error while the others complete.
 """
 
@@ -412,7 +412,8 @@ def run_eval(
     progress: bool = True,
     on_trial: Callable[[TrialRecord], None] | None = None,
 ) -> list[TrialRecord]:
-    """Every seed of ``cfg``; finished episodes (``trials/...json``) are reused."""
+    """Every seed of ``cfg``; finished episodes (``trials/...json``) are reused, crashed ones
+    are run again."""
     import multiprocessing as mp
 
     from tqdm.auto import tqdm
@@ -421,10 +422,11 @@ def run_eval(
     todo, records = [], {}
     for seed in cfg.seeds():
         p = _trial_path(out, cfg, seed)
-        if p.exists():
-            records[seed] = TrialRecord.from_dict(json.loads(p.read_text()))
+        old = TrialRecord.from_dict(json.loads(p.read_text())) if p.exists() else None
+        if old is not None and old.error is None:
+            records[seed] = old  # finished: reused
         else:
-            todo.append(seed)
+            todo.append(seed)  # new, or crashed last time: (re)run
     bar = tqdm(
         total=len(todo),
         desc=f"{cfg.task}/{cfg.split} {cfg.method}",
