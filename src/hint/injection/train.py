@@ -31,7 +31,7 @@ class InjectionOptions:
 
 
 def attach(policy, opts: InjectionOptions | None = None) -> PolicyInjector:
-    """The injector for a LeRobot policy instance (pi05, wall_x or act)."""
+    """The injector for a LeRobot policy instance (pi05, wall_x, act or tiny_vla)."""
     opts = opts or InjectionOptions()
     name = getattr(policy, "name", type(policy).__name__)
     if name == "pi05":
@@ -58,8 +58,18 @@ def attach(policy, opts: InjectionOptions | None = None) -> PolicyInjector:
         if opts.vision_layers:
             raise ValueError("ACT has no vision transformer to inject into (ResNet backbone)")
         return ACTInjector(policy, layers=opts.decoder_layers, alpha=opts.alpha)
+    if name == "tiny_vla":
+        from hint.injection.adapters.tiny_vla import TinyVLAInjector
+
+        return TinyVLAInjector(
+            policy,
+            vision_layers=opts.vision_layers,  # None: the config's vision_inject_layers
+            policy_layers=opts.decoder_layers,  # None: the config's policy_inject_layers
+            alpha=opts.alpha,
+        )
     raise ValueError(
-        f"no attention-prior adapter for policy type '{name}' (have: pi05, wall_x, act). Any LeRobot "
+        f"no attention-prior adapter for policy type '{name}' (have: pi05, wall_x, act, tiny_vla). "
+        "Any LeRobot "
         "policy can still train on highlighted images: `hint data render --highlight`."
     )
 

@@ -88,6 +88,8 @@ class LeRobotPolicy:
         from lerobot.configs.policies import PreTrainedConfig
         from lerobot.policies.factory import get_policy_class, make_pre_post_processors
 
+        import hint.policies.tiny_vla  # noqa: F401  registers the "tiny_vla" config type
+
         try:
             cfg = PreTrainedConfig.from_pretrained(path)
         except (OSError, FileNotFoundError) as e:

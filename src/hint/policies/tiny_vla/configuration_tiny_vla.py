@@ -1,0 +1,114 @@
+"""``TinyVLAConfig``: the LeRobot config of the small reference policy.
+
+Registered with LeRobot as ``"tiny_vla"``. LeRobot finds the policy class and its
+processors by naming convention from this module's path
+(``configuration_tiny_vla`` -> ``modeling_tiny_vla.TinyVLAPolicy`` and
+``processor_tiny_vla.make_tiny_vla_pre_post_processors``), so importing
+``hint.policies.tiny_vla`` is all the registration needed.
+
+The fields are a draccus dataclass like every LeRobot config (LeRobot itself
+sets ``device`` after loading, so the class cannot be frozen); treat an instance
+as read-only once the policy is built.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+
+from lerobot.configs import NormalizationMode, PreTrainedConfig
+from lerobot.optim import AdamWConfig
+
+MINILM_DIM = 384  # all-MiniLM-L6-v2 sentence embeddings
+
+
+@PreTrainedConfig.register_subclass("tiny_vla")
+@dataclass
+class TinyVLAConfig(PreTrainedConfig):
+    """Sizes default to ~1 M parameters, 8x8 patches of 12 px on 96 px views."""
+
+    n_obs_steps: int = 1
+    chunk_size: int = 10  # 1 s of actions at HINT-Bench's 10 Hz
+    n_action_steps: int = 5  # re-plan every 0.5 s
+
+    normalization_mapping: dict[str, NormalizationMode] = field(
+        default_factory=lambda: {
+            "VISUAL": NormalizationMode.MEAN_STD,
+            "STATE": NormalizationMode.MEAN_STD,
+            "ACTION": NormalizationMode.MEAN_STD,
+        }
+    )
+
+    # vision: every view is resized to image_size and cut into (image_size / patch_size)^2
+    # patches; the grid must equal the prior grid of the dataset (hint data render --grid)
+    image_size: int = 96
+    patch_size: int = 12
+    stem_channels: int = 32
+    dim_model: int = 128
+    n_heads: int = 4
+    dim_feedforward: int = 256
+    n_vision_layers: int = 2  # shared by all views
+    n_policy_layers: int = 3
+    dropout: float = 0.0
+
+    # the injection layers tiny_vla's injector uses by default (1-based, as the paper)
+    vision_inject_layers: tuple[int, ...] = (2,)
+    policy_inject_layers: tuple[int, ...] = (2, 3)
+
+    # which action space the dataset's `action` holds ("joint" or "ee"); eval reads it
+    action_space: str = "joint"
+
+    optimizer_lr: float = 3e-4
+    optimizer_weight_decay: float = 1e-4
+
+    def __post_init__(self):
+        super().__post_init__()
+        if self.image_size % self.patch_size:
+            raise ValueError(
+                f"image_size {self.image_size} is not a multiple of patch_size {self.patch_size}"
+            )
+        if self.patch_size % 2:
+            raise ValueError("patch_size must be even (the stem's first conv has stride 2)")
+        if self.n_action_steps > self.chunk_size:
+            raise ValueError(
+                f"n_action_steps ({self.n_action_steps}) > chunk_size ({self.chunk_size})"
+            )
+        if self.n_obs_steps != 1:
+            raise ValueError("tiny_vla uses one observation step")
+        if self.dim_model % self.n_heads:
+            raise ValueError("dim_model must be divisible by n_heads")
+        if self.action_space not in ("joint", "ee"):
+            raise ValueError(f"action_space must be 'joint' or 'ee', got {self.action_space!r}")
+
+    @property
+    def grid(self) -> int:
+        return self.image_size // self.patch_size
+
+    @property
+    def tokens_per_view(self) -> int:
+        return self.grid * self.grid
+
+    def get_optimizer_preset(self) -> AdamWConfig:
+        return AdamWConfig(lr=self.optimizer_lr, weight_decay=self.optimizer_weight_decay)
+
+    def get_scheduler_preset(self) -> None:
+        return None
+
+    def validate_features(self) -> None:
+        if not self.image_features:
+            raise ValueError("tiny_vla needs at least one camera (observation.images.*)")
+        if self.robot_state_feature is None:
+            raise ValueError("tiny_vla needs observation.state (the proprio token)")
+        if self.action_feature is None:
+            raise ValueError("tiny_vla needs an action output feature")
+
+    @property
+    def observation_delta_indices(self) -> None:
+        return None
+
+    @property
+    def action_delta_indices(self) -> list:
+        return list(range(self.chunk_size))
+
+    @property
+    def reward_delta_indices(self) -> None:
+        return None

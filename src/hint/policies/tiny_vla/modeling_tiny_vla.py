@@ -1,0 +1,189 @@
+"""``TinyVLAPolicy``: a small transformer VLA whose patch grid is the prior grid.
+
+Per camera view (resized to ``image_size``), a patchifying conv stem turns each
+``patch_size`` patch into one token: a 2x2/stride-2 conv then a
+``p/2``/stride-``p/2`` conv, so token j sees exactly patch j (no overlap) and the
+patch prior w_j describes exactly what token j is made of. A learned patch
+position and camera embedding are added, and a self-attention stack shared by
+all views encodes each view on its own (``vision``). The policy transformer
+(``policy``) then runs over::
+
+    [lang (1), proprio (1), view_1 (N), ..., view_V (N), action queries (chunk_size)]
+
+with ``N = (image_size / patch_size)^2`` and the views in ``config.image_features``
+order; the action-query outputs are read out as the action chunk. The
+instruction token is the frozen all-MiniLM-L6-v2 embedding of the task string,
+projected. All attention is ``nn.MultiheadAttention`` (batch first), which the
+HINT bias engine biases through its ``attn_mask`` (``TinyVLAInjector``).
+"""
+
+from __future__ import annotations
+
+import contextlib
+from collections import deque
+
+import torch
+import torch.nn.functional as F
+from lerobot.policies.pretrained import PreTrainedPolicy
+from lerobot.utils.constants import ACTION, OBS_STATE
+from torch import Tensor, nn
+
+from hint.policies.tiny_vla.configuration_tiny_vla import MINILM_DIM, TinyVLAConfig
+from hint.policies.tiny_vla.language import embed_tasks
+
+N_PREFIX = 2  # lang, proprio: the tokens before the first view
+
+
+class Block(nn.Module):
+    """Pre-norm transformer layer. ``capture = True`` keeps the last attention weights
+    (B, heads, Q, K) in ``weights`` (tests and inspection; off by default)."""
+
+    def __init__(self, d: int, heads: int, ff: int, dropout: float):
+        super().__init__()
+        self.norm1 = nn.LayerNorm(d)
+        self.attn = nn.MultiheadAttention(d, heads, dropout=dropout, batch_first=True)
+        self.norm2 = nn.LayerNorm(d)
+        self.mlp = nn.Sequential(nn.Linear(d, ff), nn.GELU(), nn.Linear(ff, d), nn.Dropout(dropout))
+        self.capture = False
+        self.weights: Tensor | None = None
+
+    def forward(self, x: Tensor) -> Tensor:
+        h = self.norm1(x)
+        if self.capture:
+            a, w = self.attn(h, h, h, need_weights=True, average_attn_weights=False)
+            self.weights = w.detach()
+        else:
+            a, _ = self.attn(h, h, h, need_weights=False)
+        x = x + a
+        return x + self.mlp(self.norm2(x))
+
+
+def resize_views(images: Tensor, size: int) -> Tensor:
+    """(..., 3, H, W) -> (..., 3, size, size); area resampling (the prior's geometry:
+    ``patch_prior`` is an area resize + patch mean), a no-op at the policy size."""
+    if images.shape[-2:] == (size, size):
+        return images
+    lead = images.shape[:-3]
+    flat = images.reshape(-1, *images.shape[-3:])
+    return F.interpolate(flat, size=(size, size), mode="area").reshape(*lead, 3, size, size)
+
+
+class TinyVLA(nn.Module):
+    def __init__(self, cfg: TinyVLAConfig):
+        super().__init__()
+        d, half = cfg.dim_model, cfg.patch_size // 2
+        self.cfg = cfg
+        self.cameras = tuple(cfg.image_features)
+        self.stem = nn.Sequential(
+            nn.Conv2d(3, cfg.stem_channels, 2, stride=2),
+            nn.GELU(),
+            nn.Conv2d(cfg.stem_channels, d, half, stride=half),
+        )
+        self.patch_pos = nn.Parameter(torch.randn(cfg.tokens_per_view, d) * 0.02)
+        self.camera_embed = nn.Parameter(torch.randn(len(self.cameras), d) * 0.02)
+        layer = lambda: Block(d, cfg.n_heads, cfg.dim_feedforward, cfg.dropout)  # noqa: E731
+        self.vision = nn.ModuleList(layer() for _ in range(cfg.n_vision_layers))
+        self.vision_norm = nn.LayerNorm(d)
+        self.lang_proj = nn.Linear(MINILM_DIM, d)
+        self.state_proj = nn.Linear(cfg.robot_state_feature.shape[0], d)
+        self.queries = nn.Parameter(torch.randn(cfg.chunk_size, d) * 0.02)
+        self.policy = nn.ModuleList(layer() for _ in range(cfg.n_policy_layers))
+        self.out_norm = nn.LayerNorm(d)
+        self.action_head = nn.Linear(d, cfg.action_feature.shape[0])
+
+    def encode_views(self, images: Tensor) -> Tensor:
+        """(B, V, 3, S, S) -> (B, V * N, d). The vision stack sees (B * V, N, d),
+        sample-major and camera-minor (the injector's layout)."""
+        b, v = images.shape[:2]
+        x = self.stem(images.flatten(0, 1)).flatten(2).transpose(1, 2)  # (B*V, N, d)
+        x = x + self.patch_pos + self.camera_embed.repeat(b, 1)[:, None]
+        for blk in self.vision:
+            x = blk(x)
+        return self.vision_norm(x).reshape(b, v * x.shape[1], -1)
+
+    def forward(self, images: Tensor, state: Tensor, lang: Tensor) -> Tensor:
+        """images (B, V, 3, H, W) normalised, state (B, S), lang (B, 384) -> (B, chunk, A)."""
+        images = resize_views(images, self.cfg.image_size)
+        b = images.shape[0]
+        seq = torch.cat(
+            [
+                self.lang_proj(lang)[:, None],
+                self.state_proj(state)[:, None],
+                self.encode_views(images),
+                self.queries.expand(b, -1, -1),
+            ],
+            dim=1,
+        )
+        for blk in self.policy:
+            seq = blk(seq)
+        return self.action_head(self.out_norm(seq[:, -self.cfg.chunk_size :]))
+
+
+class TinyVLAPolicy(PreTrainedPolicy):
+    """LeRobot policy wrapper: batch dict in, action chunk / queued action out."""
+
+    config_class = TinyVLAConfig
+    name = "tiny_vla"
+
+    def __init__(self, config: TinyVLAConfig, **kwargs):
+        super().__init__(config)
+        config.validate_features()
+        self.config = config
+        self.model = TinyVLA(config)
+        self.reset()
+
+    def get_optim_params(self):
+        return self.parameters()
+
+    def reset(self) -> None:
+        self._action_queue: deque = deque(maxlen=self.config.n_action_steps)
+
+    def _inputs(self, batch: dict) -> tuple[Tensor, Tensor, Tensor]:
+        missing = [k for k in (*self.model.cameras, OBS_STATE, "task") if k not in batch]
+        if missing:
+            raise KeyError(f"tiny_vla batch lacks {missing}")
+        size = self.config.image_size
+        images = torch.stack([resize_views(batch[k], size) for k in self.model.cameras], dim=1)
+        state = batch[OBS_STATE]
+        return images, state, embed_tasks(batch["task"], state.device)
+
+    @torch.no_grad()
+    def predict_action_chunk(self, batch: dict, **kwargs) -> Tensor:
+        self.eval()
+        return self.model(*self._inputs(batch))
+
+    @torch.no_grad()
+    def select_action(self, batch: dict, **kwargs) -> Tensor:
+        self.eval()
+        if not self._action_queue:
+            chunk = self.predict_action_chunk(batch)[:, : self.config.n_action_steps]
+            self._action_queue.extend(chunk.transpose(0, 1))  # (n_action_steps, B, A)
+        return self._action_queue.popleft()
+
+    def forward(self, batch: dict) -> tuple[Tensor, dict]:
+        """Masked L1 on the normalised action chunk (padding past an episode's end is
+        ignored)."""
+        pred = self.model(*self._inputs(batch))
+        err = F.l1_loss(pred, batch[ACTION], reduction="none")
+        pad = batch.get("action_is_pad")
+        if pad is None:
+            loss = err.mean()
+        else:
+            valid = (~pad.bool())[..., None].to(err.dtype)
+            loss = (err * valid).sum() / (valid.sum() * err.shape[-1]).clamp_min(1)
+        return loss, {"l1_loss": float(loss.detach())}
+
+
+@contextlib.contextmanager
+def capture_attention(policy: TinyVLAPolicy):
+    """Keep every block's attention weights while inside: yields
+    ``{"vision.i": Block, "policy.i": Block}`` (1-based), read ``block.weights``."""
+    blocks = {f"vision.{i + 1}": b for i, b in enumerate(policy.model.vision)}
+    blocks |= {f"policy.{i + 1}": b for i, b in enumerate(policy.model.policy)}
+    for b in blocks.values():
+        b.capture = True
+    try:
+        yield blocks
+    finally:
+        for b in blocks.values():
+            b.capture, b.weights = False, None
