@@ -1,0 +1,258 @@
+"""tiny_vla: a real LeRobot plugin policy, and the issue-5 injection proofs on it."""
+
+import numpy as np
+import pytest
+import torch
+
+from conftest import CAMERAS, random_batch, small_config
+from hint.injection.adapters.tiny_vla import TinyVLAInjector
+from hint.injection.bias import InjectionLayoutError
+from hint.injection.train import InjectionOptions, attach
+from hint.policies.tiny_vla import TinyVLAPolicy, capture_attention
+from hint.policies.tiny_vla.modeling_tiny_vla import N_PREFIX
+
+N = 64  # 96 px / 12 px patches = 8x8
+
+
+def no_hooks(module) -> bool:
+    return all(not m._forward_pre_hooks and not m._forward_hooks for m in module.modules())
+
+
+def test_forward_backward_and_shapes(tiny_policy):
+    cfg = tiny_policy.config
+    batch = random_batch(cfg, b=2)
+    tiny_policy.train()
+    loss, info = tiny_policy.forward(batch)
+    assert loss.ndim == 0 and torch.isfinite(loss) and info["l1_loss"] == pytest.approx(loss.item())
+    loss.backward()
+    grads = [p.grad for p in tiny_policy.parameters()]
+    assert all(g is not None and torch.isfinite(g).all() for g in grads)
+    assert tiny_policy.predict_action_chunk(batch).shape == (2, cfg.chunk_size, 14)
+    # padded chunk steps do not count
+    pad = dict(batch, action_is_pad=torch.ones(2, cfg.chunk_size, dtype=torch.bool))
+    pad["action_is_pad"][:, 0] = False
+    pad["action"] = batch["action"].clone()
+    pad["action"][:, 1:] += 100.0
+    tiny_policy.eval()
+    first = tiny_policy.predict_action_chunk(batch)[:, :1]
+    with torch.no_grad():
+        padded_loss = tiny_policy.forward(pad)[0].item()
+    assert padded_loss == pytest.approx(
+        float((first - batch["action"][:, :1]).abs().mean()), rel=1e-5
+    )
+
+
+def test_select_action_queues_the_chunk(tiny_policy):
+    batch = random_batch(tiny_policy.config, b=2)
+    chunk = tiny_policy.predict_action_chunk(batch)
+    tiny_policy.reset()
+    a0 = tiny_policy.select_action(batch)
+    a1 = tiny_policy.select_action(random_batch(tiny_policy.config, b=2, seed=5))  # from the queue
+    assert torch.equal(a0, chunk[:, 0]) and torch.equal(a1, chunk[:, 1])
+    a2 = tiny_policy.select_action(batch)  # queue of n_action_steps=2 empty: re-plan
+    assert torch.equal(a2, chunk[:, 0])
+
+
+def test_other_image_sizes_are_resized_and_views_are_in_config_order(tiny_policy):
+    batch = random_batch(tiny_policy.config, b=2, size=120)
+    assert tiny_policy.predict_action_chunk(batch).shape == (2, 4, 14)
+    swapped = dict(batch)
+    k0, k1 = list(tiny_policy.config.image_features)[:2]
+    swapped[k0], swapped[k1] = batch[k1], batch[k0]
+    assert not torch.equal(
+        tiny_policy.predict_action_chunk(batch), tiny_policy.predict_action_chunk(swapped)
+    )
+
+
+def test_lerobot_resolves_the_plugin_by_its_own_factory():
+    from lerobot.policies.factory import (
+        get_policy_class,
+        make_policy_config,
+        make_pre_post_processors,
+    )
+
+    assert get_policy_class("tiny_vla") is TinyVLAPolicy
+    cfg = make_policy_config("tiny_vla", **{"device": "cpu"})
+    assert cfg.type == "tiny_vla" and cfg.grid == 8
+    pre, post = make_pre_post_processors(small_config())
+    names = [type(s).__name__ for s in pre.steps]
+    assert "NormalizerProcessorStep" in names and "DeviceProcessorStep" in names
+    assert type(post.steps[0]).__name__ == "UnnormalizerProcessorStep"
+
+
+def test_config_rejects_bad_geometry():
+    with pytest.raises(ValueError, match="multiple of patch_size"):
+        small_config(image_size=100)
+    with pytest.raises(ValueError, match="n_action_steps"):
+        small_config(n_action_steps=9)
+    with pytest.raises(ValueError, match="action_space"):
+        small_config(action_space="torque")
+
+
+# ------------------------------------------------------------------ injection
+
+
+def test_attach_gives_the_tiny_vla_injector_with_the_prior_grid(tiny_policy):
+    inj = attach(tiny_policy)
+    assert isinstance(inj, TinyVLAInjector)
+    assert inj.grid == (8, 8) and inj.tokens_per_view == N
+    assert inj.vision_layers == (2,) and inj.policy_layers == (2, 3)  # config defaults
+    inj = attach(tiny_policy, InjectionOptions(vision_layers=(1,), decoder_layers=(3,)))
+    assert [s.name for s in inj.engine.sites] == ["tiny_vla.vision.1", "tiny_vla.policy.3"]
+    with pytest.raises(ValueError, match=r"outside 1\.\.3"):
+        TinyVLAInjector(tiny_policy, policy_layers=(4,))
+
+
+def test_priors_from_masks_gives_the_patch_grid(tiny_policy):
+    inj = attach(tiny_policy)
+    mask = np.zeros((240, 240), bool)
+    mask[:120, :60] = True  # top half, left quarter of a 240 px camera
+    pri = inj.priors_from_masks({"global": mask, "left_wrist": mask}, routed=["global"])
+    grid = pri["global"].reshape(8, 8)
+    assert pri["global"].shape == (N,)
+    np.testing.assert_allclose(grid[:4, :2], 1.0)
+    assert grid[4:].sum() == 0 and grid[:, 2:].sum() == 0
+    assert not pri["left_wrist"].any()  # not routed
+    with pytest.raises(ValueError, match="8x8 patch grid"):
+        inj.make_step({"global": np.ones(16, np.float32)})  # a 4x4 prior: grid mismatch
+
+
+def test_parameters_unchanged_and_zero_prior_bit_identical(tiny_policy):
+    batch = random_batch(tiny_policy.config)
+    ref = tiny_policy.predict_action_chunk(batch)
+    params = {k: v.clone() for k, v in tiny_policy.state_dict().items()}
+    inj = TinyVLAInjector(tiny_policy, vision_layers=(1, 2), policy_layers=(1, 2, 3))
+    with inj:
+        assert sum(p.numel() for p in tiny_policy.parameters()) == sum(
+            v.numel() for v in params.values()
+        )
+        with inj.step({c: np.zeros(N, np.float32) for c in CAMERAS}):
+            assert torch.equal(tiny_policy.predict_action_chunk(batch), ref)
+        assert inj.applied == {}
+        with inj.step({"global": np.ones(N, np.float32)}):
+            assert not torch.equal(tiny_policy.predict_action_chunk(batch), ref)
+    assert no_hooks(tiny_policy)  # exact restore after exit
+    assert torch.equal(tiny_policy.predict_action_chunk(batch), ref)
+    assert all(torch.equal(v, params[k]) for k, v in tiny_policy.state_dict().items())
+
+
+def _prior(seed=0):
+    w = np.zeros(N, np.float32)
+    w[np.random.default_rng(seed).choice(N, 10, replace=False)] = 1.0
+    return w
+
+
+def _reweighted(w_old, bias):
+    """softmax(z + b) from softmax(z): w * e^b, renormalised."""
+    out = w_old * torch.exp(bias)
+    return out / out.sum(-1, keepdim=True)
+
+
+def test_policy_level_biases_only_action_query_rows_at_injected_layers(tiny_policy):
+    cfg = tiny_policy.config
+    batch = random_batch(cfg)
+    w = _prior()
+    with capture_attention(tiny_policy) as blocks:
+        tiny_policy.predict_action_chunk(batch)
+        before = {k: b.weights.clone() for k, b in blocks.items()}
+        inj = TinyVLAInjector(tiny_policy, vision_layers=(), policy_layers=(2,))
+        with inj, inj.step({"left_wrist": w}):
+            tiny_policy.predict_action_chunk(batch)
+            after = {k: b.weights.clone() for k, b in blocks.items()}
+            assert inj.applied == {"tiny_vla.policy.2": 1}
+    q, start = cfg.chunk_size, N_PREFIX + N  # left_wrist is the second view
+    target = torch.zeros(N_PREFIX + 3 * N + q, dtype=torch.bool)
+    target[start : start + N] = torch.from_numpy(w > 0)
+    for k in ("vision.1", "vision.2", "policy.1"):  # upstream of / not injected
+        assert torch.equal(after[k], before[k]), k
+    b2, a2 = before["policy.2"], after["policy.2"]
+    assert torch.equal(a2[..., :-q, :], b2[..., :-q, :])  # lang, proprio, visual rows
+    assert (a2[..., -q:, :][..., target].sum(-1) > b2[..., -q:, :][..., target].sum(-1)).all()
+    bias = target.float()  # alpha = 1, w in {0, 1}
+    torch.testing.assert_close(a2[..., -q:, :], _reweighted(b2[..., -q:, :], bias))
+
+
+def test_vision_level_biases_the_routed_view_only(tiny_policy):
+    batch = random_batch(tiny_policy.config)
+    w = _prior(1)
+    with capture_attention(tiny_policy) as blocks:
+        tiny_policy.predict_action_chunk(batch)
+        before = {k: b.weights.clone() for k, b in blocks.items()}
+        inj = TinyVLAInjector(tiny_policy, vision_layers=(1,), policy_layers=())
+        with inj, inj.step({"global": w}):
+            tiny_policy.predict_action_chunk(batch)
+            after = {k: b.weights.clone() for k, b in blocks.items()}
+            assert inj.applied == {"tiny_vla.vision.1": 1}
+    b1 = before["vision.1"].view(2, 3, *before["vision.1"].shape[1:])  # (B, V, H, N, N)
+    a1 = after["vision.1"].view_as(b1)
+    assert torch.equal(a1[:, 1:], b1[:, 1:])  # the wrist views: no prior
+    target = torch.from_numpy(w > 0)
+    assert (a1[:, 0][..., target].sum(-1) > b1[:, 0][..., target].sum(-1)).all()
+    torch.testing.assert_close(a1[:, 0], _reweighted(b1[:, 0], target.float()))
+
+
+def test_batched_priors_and_layout_errors(tiny_policy):
+    batch = random_batch(tiny_policy.config)
+    inj = TinyVLAInjector(tiny_policy)
+    w = np.stack([_prior(0), np.zeros(N, np.float32)])  # per sample: second sample unbiased
+    ref = tiny_policy.predict_action_chunk(batch)
+    with inj, inj.step({"global": w}):
+        out = tiny_policy.predict_action_chunk(batch)
+    assert not torch.allclose(out[0], ref[0], atol=1e-4)
+    # the unbiased sample runs through the masked kernel: equal up to rounding only
+    torch.testing.assert_close(out[1], ref[1], rtol=1e-5, atol=1e-5)
+    bad = TinyVLAInjector(tiny_policy)
+    bad.tokens_per_view = 16  # as if the policy expected a 4x4 grid
+    with bad, bad.step({}), pytest.raises(InjectionLayoutError, match="patches"):
+        tiny_policy.predict_action_chunk(batch)
+
+
+# ------------------------------------------------------------------ checkpoint round trip
+
+
+def test_save_pretrained_then_hint_loads_it_and_acts(tiny_policy, tmp_path):
+    from lerobot.policies.factory import make_pre_post_processors
+
+    from hint.runtime.policy import LeRobotPolicy, PolicyInput
+
+    cfg = tiny_policy.config
+    stats = {
+        k: {"mean": torch.full((3, 1, 1), 0.4), "std": torch.full((3, 1, 1), 0.2)}
+        for k in cfg.image_features
+    }
+    stats["observation.state"] = {"mean": torch.zeros(14), "std": torch.ones(14)}
+    stats["action"] = {"mean": torch.full((14,), 0.5), "std": torch.full((14,), 2.0)}
+    pre, post = make_pre_post_processors(cfg, dataset_stats=stats)
+    folder = tmp_path / "pretrained_model"
+    tiny_policy.save_pretrained(folder)
+    pre.save_pretrained(folder)
+    post.save_pretrained(folder)
+
+    loaded = LeRobotPolicy.from_pretrained(str(folder))
+    assert isinstance(loaded.policy, TinyVLAPolicy) and isinstance(loaded.injector, TinyVLAInjector)
+    sd = tiny_policy.state_dict()
+    assert all(torch.equal(v, sd[k]) for k, v in loaded.policy.state_dict().items())
+    rng = np.random.default_rng(0)
+    imgs = {c: rng.integers(0, 256, (96, 96, 3), dtype=np.uint8) for c in CAMERAS}
+    inp = PolicyInput(
+        images=imgs, state=rng.standard_normal(14).astype(np.float32), task="spell CAT"
+    )
+    loaded.reset()
+    action = loaded.act(inp)
+    assert action.shape == (14,) and action.dtype == np.float32 and np.isfinite(action).all()
+    # the same numbers by hand: normalise, predict, unnormalise
+    x = {
+        f"observation.images.{c}": torch.from_numpy(imgs[c]).permute(2, 0, 1)[None] / 255.0
+        for c in CAMERAS
+    }
+    x = {k: (v - 0.4) / 0.2 for k, v in x.items()}
+    x["observation.state"] = torch.from_numpy(inp.state)[None]
+    x["task"] = ["spell CAT"]
+    want = tiny_policy.predict_action_chunk(x)[0, 0] * 2.0 + 0.5
+    np.testing.assert_allclose(action, want.numpy(), rtol=1e-5, atol=1e-5)
+    # with priors through the injector the policy loaded for `hint eval`
+    loaded.reset()
+    biased = loaded.act(PolicyInput(imgs, inp.state, inp.task, priors={"global": _prior()}))
+    assert loaded.injector.applied and not np.array_equal(biased, action)
+    loaded.close()
+    assert no_hooks(loaded.policy)
