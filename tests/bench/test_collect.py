@@ -47,6 +47,33 @@ def test_dataset_round_trip_through_lerobot(collected):
     assert frame["task"].startswith(("Spell", "Use", "Put", "Arrange", "Write"))
 
 
+def test_ee_action_space_stores_the_expert_ee_command(collected, tmp_path):
+    from hint.bench.collect import action_space_of
+    from hint.data.schema import open_dataset
+
+    joint_root, cfg, _ = collected
+    root = tmp_path / "ee"
+    collect(root, CollectConfig(**(cfg.__dict__ | {"action_space": "ee"})), progress=False)
+    ee, joint = open_dataset(root), open_dataset(joint_root)
+    names = ee.features["action"]["names"]
+    assert ee.features["action"]["shape"] == (10,) and names[:5] == [
+        "left_x",
+        "left_y",
+        "left_z",
+        "left_yaw",
+        "left_gripper",
+    ]
+    assert action_space_of(ee.features) == "ee" and action_space_of(joint.features) == "joint"
+    a_ee = np.asarray(ee.hf_dataset.with_format("numpy")["action"])
+    a_joint = np.asarray(joint.hf_dataset.with_format("numpy")["action"])
+    # the same seed, the same expert run: the grippers agree, the arm values are ee poses
+    assert a_ee.shape == (a_joint.shape[0], 10)
+    np.testing.assert_array_equal(a_ee[:, [4, 9]], a_joint[:, [6, 13]])
+    assert np.all(np.abs(a_ee[:, [0, 1, 2, 5, 6, 7]]) < 2.0)  # metres in the workspace
+    with pytest.raises(ValueError, match="stores ee actions"):
+        collect(root, cfg, progress=False)
+
+
 def test_rerun_resumes_without_rewriting(collected):
     root, cfg, _ = collected
     again = collect(root, cfg, progress=False)
@@ -71,9 +98,9 @@ def test_failed_first_runs_are_logged_once_the_dataset_exists(tmp_path, monkeypa
 
     real, calls = collect_mod.record_episode, []
 
-    def fail_first(env, seed):
+    def fail_first(env, seed, *rest):
         calls.append(seed)
-        frames, success, info = real(env, seed)
+        frames, success, info = real(env, seed, *rest)
         return frames, success and len(calls) > 1, info
 
     monkeypatch.setattr(collect_mod, "record_episode", fail_first)

@@ -28,6 +28,7 @@ def cmd_collect(args) -> int:
         episodes=args.episodes,
         seed=args.seed,
         image_size=args.image_size,
+        action_space=args.action_space,
     )
     summary = collect(args.out, cfg)
     print(
@@ -83,6 +84,13 @@ def add_bench_parser(sub) -> None:
     col.add_argument("--episodes", type=int, default=10, help="episodes to write (default: 10)")
     col.add_argument("--out", required=True, help="dataset folder (created, or resumed)")
     col.add_argument("--seed", type=int, default=0, help="first variant seed (default: 0)")
+    col.add_argument(
+        "--action-space",
+        default="joint",
+        choices=["joint", "ee"],
+        help="what `action` stores: the expert's 14 joint targets (default) or its 10-d "
+        "end-effector command (per arm x, y, z, yaw, gripper; the env's ee action space)",
+    )
     col.set_defaults(func=cmd_collect)
 
     ren = bsub.add_parser(

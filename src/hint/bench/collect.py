@@ -6,6 +6,12 @@ again resumes after the last complete episode (episode k always uses seed
 ``seed + k`` plus however many seeds failed before it, recorded in
 ``meta/hint_episodes.jsonl``). Failed expert runs are not written as
 demonstrations but are listed there with ``"written": false``.
+
+``action_space="ee"`` stores the expert's end-effector command
+(``ExpertStep.ee_action``: per arm x, y, z, yaw, gripper, the env's ``ee`` action
+space) as ``action``, with feature names ``<side>_x ... <side>_gripper``; the
+simulation is still driven by the expert's joint targets, which are the env's
+IK solution of that same command. ``action_space_of(features)`` reads it back.
 """
 
 from __future__ import annotations
@@ -37,6 +43,23 @@ from hint.data.schema import (
 )
 
 EPISODES_FILE = "hint_episodes.jsonl"
+EE_FIELDS = ("x", "y", "z", "yaw", "gripper")
+
+
+def ee_action_names(sides) -> list[str]:
+    return [f"{s}_{f}" for s in sides for f in EE_FIELDS]
+
+
+def action_space_of(features: dict) -> str:
+    """'ee' when the dataset's ``action`` carries the ee names written here, else 'joint'."""
+    names = (features.get("action") or {}).get("names")
+    if isinstance(names, dict):  # LeRobot also allows {"axes": [...]}
+        names = next(iter(names.values()), None)
+    if names and len(names) % len(EE_FIELDS) == 0:
+        sides = [str(n).rsplit("_", 1)[0] for n in names[:: len(EE_FIELDS)]]
+        if list(names) == ee_action_names(sides):
+            return "ee"
+    return "joint"
 
 
 @dataclass(frozen=True)
@@ -49,6 +72,11 @@ class CollectConfig:
     image_size: int = 224
     max_steps: int = 900
     repo_id: str | None = None
+    action_space: str = "joint"  # what `action` stores: joint targets or the ee command
+
+    def __post_init__(self) -> None:
+        if self.action_space not in ("joint", "ee"):
+            raise ValueError(f"action_space must be 'joint' or 'ee', got {self.action_space!r}")
 
 
 def _read_log(root: Path) -> list[dict]:
@@ -63,7 +91,7 @@ def _append_log(root: Path, record: dict) -> None:
         f.write(json.dumps(record) + "\n")
 
 
-def record_episode(env: HintBenchEnv, seed: int):
+def record_episode(env: HintBenchEnv, seed: int, action_space: str = "joint"):
     """Run the expert once; returns (frames, success, info)."""
     env.reset(seed=seed)
     scene, variant = env.scene, env.variant
@@ -79,7 +107,7 @@ def record_episode(env: HintBenchEnv, seed: int):
         frame = {
             STATE_KEY: obs["agent_pos"],
             EFFORT_KEY: obs["effort"],
-            "action": st.action,
+            "action": st.action if action_space == "joint" else st.ee_action,
             PATTERN_KEY: np.array([st.label], dtype=np.int64),
             SUBTASK_KEY: np.array([st.subtask], dtype=np.int64),
             TARGET_KEY: np.array([vocab.index(target) if target else -1], dtype=np.int64),
@@ -123,6 +151,12 @@ def collect(out: str | Path, cfg: CollectConfig, progress: bool = True) -> dict:
                 f"{root} holds {v['task']}/{v['split']}/{v['setting']} demonstrations; "
                 f"collecting {'/'.join(want)} into it would mix them; choose a new --out"
             )
+        have = log[0].get("action_space", "joint")
+        if have != cfg.action_space:
+            raise ValueError(
+                f"{root} stores {have} actions; collecting {cfg.action_space} actions into it "
+                "would mix them; choose a new --out"
+            )
     info_file = root / "meta" / "info.json"
     if info_file.is_file():
         total = int(json.loads(info_file.read_text()).get("total_episodes", 0))
@@ -153,9 +187,10 @@ def collect(out: str | Path, cfg: CollectConfig, progress: bool = True) -> dict:
     while written < cfg.episodes:
         seed = next_seed
         next_seed += 1
-        frames, success, info = record_episode(env, seed)
+        frames, success, info = record_episode(env, seed, cfg.action_space)
         record = {
             "seed": seed,
+            "action_space": cfg.action_space,
             "written": success,
             "frames": len(frames),
             "instruction": env.variant.instruction,
@@ -168,6 +203,13 @@ def collect(out: str | Path, cfg: CollectConfig, progress: bool = True) -> dict:
             else:
                 if root.exists():  # an empty folder, or one left by a crash before finalize
                     shutil.rmtree(root)
+                if cfg.action_space == "ee":
+                    names = ee_action_names(a.side for a in env.scene.robot.arms)
+                    features["action"] = {
+                        "dtype": "float32",
+                        "shape": (len(names),),
+                        "names": names,
+                    }
                 ds = LeRobotDataset.create(
                     repo_id, fps=round(1 / env.dt), features=features, root=root, use_videos=True
                 )
