@@ -13,7 +13,8 @@ all views encodes each view on its own (``vision``). The policy transformer
 with ``N = (image_size / patch_size)^2`` and the views in ``config.image_features``
 order; the action-query outputs are read out as the action chunk. The
 instruction token is the frozen all-MiniLM-L6-v2 embedding of the task string,
-projected. All attention is ``nn.MultiheadAttention`` (batch first), which the
+projected; the action queries are learned embeddings plus the instruction and
+proprio embeddings. All attention is ``nn.MultiheadAttention`` (batch first), which the
 HINT bias engine biases through its ``attn_mask`` (``TinyVLAInjector``).
 """
 
@@ -104,16 +105,12 @@ class TinyVLA(nn.Module):
     def forward(self, images: Tensor, state: Tensor, lang: Tensor) -> Tensor:
         """images (B, V, 3, H, W) normalised, state (B, S), lang (B, 384) -> (B, chunk, A)."""
         images = resize_views(images, self.cfg.image_size)
-        b = images.shape[0]
-        seq = torch.cat(
-            [
-                self.lang_proj(lang)[:, None],
-                self.state_proj(state)[:, None],
-                self.encode_views(images),
-                self.queries.expand(b, -1, -1),
-            ],
-            dim=1,
-        )
+        lang_tok, state_tok = self.lang_proj(lang)[:, None], self.state_proj(state)[:, None]
+        # the queries start from the instruction and proprio embeddings too, so each
+        # sample's queries differ from step 0 (without it they only tell samples apart
+        # through attention over ~200 keys, and learning state conditioning is slow)
+        queries = self.queries + lang_tok + state_tok
+        seq = torch.cat([lang_tok, state_tok, self.encode_views(images), queries], dim=1)
         for blk in self.policy:
             seq = blk(seq)
         return self.action_head(self.out_norm(seq[:, -self.cfg.chunk_size :]))

@@ -1,0 +1,242 @@
+"""HINT-Bench datasets for tiny_vla: which variant a dataset can train, and a
+decoded, memory-mapped frame cache at the policy resolution.
+
+Variants and the data each needs (``hint data render`` records its options in
+``meta/hint_render.json``, so a dataset says what it holds):
+
+- ``base``: raw images, no prior (the dataset ``hint bench collect`` wrote, or a
+  ``--prior``-only render: its images are untouched);
+- ``highlight``: highlighted images (``hint data render --highlight``, or both);
+- ``attention``: raw images + ``hint.prior.<view>`` columns (``--prior`` only);
+- ``hint``: highlighted images + prior columns (``hint data render``, both).
+
+Decoding video frames through ``LeRobotDataset.__getitem__`` is the slow part of
+reading a dataset on a CPU, so it is done once: every frame's views are resized
+(area) to the policy resolution and written as uint8 into ``images.npy``
+(``np.lib.format.open_memmap``), next to the state, action, episode ends, task
+ids and priors. Training then samples batches from memory-mapped arrays.
+"""
+
+from __future__ import annotations
+
+import json
+import time
+from dataclasses import dataclass
+from pathlib import Path
+
+import numpy as np
+import torch
+import torch.nn.functional as F
+from tqdm.auto import tqdm
+
+from hint.data.schema import IMAGE_PREFIX, STATE_KEY, DatasetSchemaError, open_dataset
+from hint.injection.adapters.base import PRIOR_PREFIX
+
+VARIANTS = ("base", "highlight", "attention", "hint")
+HIGHLIGHTED = {"base": False, "highlight": True, "attention": False, "hint": True}
+WITH_PRIOR = {"base": False, "highlight": False, "attention": True, "hint": True}
+RENDER_MARKER = "hint_render.json"  # hint.data.render.MARKER (not imported: no cv2 at import)
+CACHE_VERSION = 1
+
+
+def check_variant(variant: str) -> str:
+    if variant not in VARIANTS:
+        raise ValueError(f"unknown variant {variant!r}; choose one of {', '.join(VARIANTS)}")
+    return variant
+
+
+@dataclass(frozen=True)
+class DatasetInfo:
+    root: Path
+    cameras: tuple[str, ...]  # observation.images.* feature keys, dataset order
+    highlighted: bool
+    prior_grid: int | None  # side of the hint.prior.* grid, None without prior columns
+    letterbox: int | None
+    action_space: str
+    frames: int
+    episodes: int
+
+
+def inspect_dataset(root: str | Path) -> DatasetInfo:
+    """What a HINT-Bench dataset (raw or rendered) holds, from its metadata only."""
+    from hint.bench.collect import action_space_of
+
+    root = Path(root)
+    info_file = root / "meta" / "info.json"
+    if not info_file.is_file():
+        raise DatasetSchemaError(f"'{root}' is not a LeRobotDataset v3 folder (no meta/info.json)")
+    info = json.loads(info_file.read_text())
+    feats = info["features"]
+    cameras = tuple(
+        k
+        for k, f in feats.items()
+        if k.startswith(IMAGE_PREFIX) and f["dtype"] in ("video", "image")
+    )
+    if not cameras or STATE_KEY not in feats or "action" not in feats:
+        raise DatasetSchemaError(
+            f"'{root}' needs camera images, {STATE_KEY} and action (a `hint bench collect` dataset)"
+        )
+    marker = root / "meta" / RENDER_MARKER
+    opts = json.loads(marker.read_text())["job"]["options"] if marker.is_file() else {}
+    priors = [PRIOR_PREFIX + c.removeprefix(IMAGE_PREFIX) for c in cameras]
+    have = [p for p in priors if p in feats]
+    grid = None
+    if have:
+        if len(have) != len(priors):
+            raise DatasetSchemaError(f"'{root}' has prior columns for some views only: {have}")
+        sizes = {int(np.prod(feats[p]["shape"])) for p in have}
+        side = round(float(np.sqrt(next(iter(sizes)))))
+        if len(sizes) != 1 or side * side not in sizes:
+            raise DatasetSchemaError(f"'{root}': prior columns are not one square grid ({sizes})")
+        grid = side
+    return DatasetInfo(
+        root=root,
+        cameras=cameras,
+        highlighted=bool(opts.get("highlight", False)),
+        prior_grid=grid,
+        letterbox=opts.get("letterbox"),
+        action_space=action_space_of(feats),
+        frames=int(info["total_frames"]),
+        episodes=int(info["total_episodes"]),
+    )
+
+
+def check_dataset_for(info: DatasetInfo, variant: str, grid: int) -> None:
+    """Raise with the command to run when ``info`` cannot train ``variant`` at ``grid``."""
+    check_variant(variant)
+    src = info.root
+    if HIGHLIGHTED[variant] and not info.highlighted:
+        raise DatasetSchemaError(
+            f"variant '{variant}' trains on highlighted images, '{src}' has raw ones; render "
+            f"them: hint data render {src} --out OUT"
+            + (f" --grid {grid}" if WITH_PRIOR[variant] else " --highlight")
+        )
+    if not HIGHLIGHTED[variant] and info.highlighted:
+        raise DatasetSchemaError(
+            f"variant '{variant}' trains on raw images, '{src}' is highlighted; use the source "
+            "dataset"
+            + (f" rendered with --prior only (--grid {grid})" if WITH_PRIOR[variant] else "")
+        )
+    if WITH_PRIOR[variant]:
+        if info.prior_grid is None:
+            raise DatasetSchemaError(
+                f"variant '{variant}' needs hint.prior.<view> columns, '{src}' has none; "
+                f"render them: hint data render SOURCE --out OUT --grid {grid}"
+                + ("" if HIGHLIGHTED[variant] else " --prior")
+            )
+        if info.prior_grid != grid:
+            raise DatasetSchemaError(
+                f"'{src}' has {info.prior_grid}x{info.prior_grid} priors but tiny_vla's patch "
+                f"grid is {grid}x{grid} (image_size / patch_size); render with --grid {grid}"
+            )
+        if info.letterbox is not None:
+            raise DatasetSchemaError(
+                f"'{src}' has letterboxed priors (--letterbox); tiny_vla stretches its views, "
+                "render without --letterbox"
+            )
+
+
+def resize_uint8(images: torch.Tensor, size: int) -> np.ndarray:
+    """(B, 3, H, W) float in [0, 1] -> uint8 (B, 3, size, size), area resampling."""
+    if images.shape[-2:] != (size, size):
+        images = F.interpolate(images, size=(size, size), mode="area")
+    return images.mul(255.0).round_().clamp_(0, 255).to(torch.uint8).numpy()
+
+
+class FrameCache:
+    """The memory-mapped arrays of one dataset at one resolution (see module doc)."""
+
+    def __init__(self, folder: Path):
+        self.folder = Path(folder)
+        meta = json.loads((self.folder / "cache.json").read_text())
+        self.meta = meta
+        self.cameras = tuple(meta["cameras"])
+        self.tasks = list(meta["tasks"])
+        load = lambda n: np.load(self.folder / f"{n}.npy", mmap_mode="r")  # noqa: E731
+        self.images = load("images")  # (N, V, 3, S, S) uint8
+        self.state = load("state")  # (N, S)
+        self.action = load("action")  # (N, A)
+        self.episode_end = load("episode_end")  # (N,) exclusive end of the frame's episode
+        self.task_index = load("task_index")  # (N,)
+        self.prior = load("prior") if meta["prior"] else None  # (N, V, G*G)
+
+    def __len__(self) -> int:
+        return int(self.state.shape[0])
+
+    def batch(self, idx: np.ndarray, chunk: int, with_prior: bool) -> tuple[dict, dict]:
+        """(LeRobot-style batch before the preprocessor, priors by camera or {})."""
+        idx = np.sort(np.asarray(idx, dtype=np.int64))  # sorted: sequential memmap reads
+        imgs = torch.from_numpy(np.ascontiguousarray(self.images[idx])).float().div_(255.0)
+        batch = {c: imgs[:, i] for i, c in enumerate(self.cameras)}
+        batch[STATE_KEY] = torch.from_numpy(np.ascontiguousarray(self.state[idx]))
+        steps = idx[:, None] + np.arange(chunk)[None]
+        end = np.asarray(self.episode_end[idx])[:, None]
+        pad = steps >= end  # past the episode's last frame: repeat it, masked in the loss
+        steps = np.minimum(steps, end - 1)
+        batch["action"] = torch.from_numpy(np.ascontiguousarray(self.action[steps]))
+        batch["action_is_pad"] = torch.from_numpy(pad)
+        batch["task"] = [self.tasks[int(t)] for t in self.task_index[idx]]
+        priors = {}
+        if with_prior:
+            if self.prior is None:
+                raise DatasetSchemaError(f"the cache at {self.folder} was built without priors")
+            p = torch.from_numpy(np.ascontiguousarray(self.prior[idx]))
+            priors = {c: p[:, i] for i, c in enumerate(self.cameras)}
+        return batch, priors
+
+
+def _cache_key(info: DatasetInfo, size: int) -> dict:
+    return {
+        "version": CACHE_VERSION,
+        "dataset": str(info.root.resolve()),
+        "frames": info.frames,
+        "episodes": info.episodes,
+        "size": size,
+        "cameras": list(info.cameras),
+        "prior": info.prior_grid is not None,
+    }
+
+
+def build_cache(
+    info: DatasetInfo, folder: str | Path, size: int, progress: bool = True
+) -> FrameCache:
+    """Decode ``info.root`` once into ``folder`` (reused when it matches)."""
+    folder = Path(folder)
+    key = _cache_key(info, size)
+    done = folder / "cache.json"
+    if done.is_file():
+        meta = json.loads(done.read_text())
+        if {k: meta.get(k) for k in key} == key:
+            return FrameCache(folder)
+        raise FileExistsError(f"'{folder}' caches another dataset or size; choose another --cache")
+    folder.mkdir(parents=True, exist_ok=True)
+    t0 = time.perf_counter()
+    ds = open_dataset(info.root)
+    hf = ds.hf_dataset.with_format("numpy")
+    n, v = len(ds), len(info.cameras)
+    ep = np.asarray(hf["episode_index"]).reshape(-1).astype(np.int64)
+    bounds = np.flatnonzero(np.diff(ep)) + 1
+    ends = np.repeat(np.r_[bounds, n], np.diff(np.r_[0, bounds, n]))
+    np.save(folder / "episode_end.npy", ends)
+    np.save(folder / "state.npy", np.asarray(hf[STATE_KEY], np.float32))
+    np.save(folder / "action.npy", np.asarray(hf["action"], np.float32))
+    task_ids = np.asarray(hf["task_index"]).reshape(-1).astype(np.int64)
+    tasks_df = ds.meta.tasks  # pandas: index = task string, column task_index
+    names = {int(i): str(t) for t, i in zip(tasks_df.index, tasks_df["task_index"], strict=True)}
+    order = sorted(names)
+    remap = {tid: k for k, tid in enumerate(order)}
+    np.save(folder / "task_index.npy", np.array([remap[int(t)] for t in task_ids], np.int64))
+    if info.prior_grid is not None:
+        cols = [PRIOR_PREFIX + c.removeprefix(IMAGE_PREFIX) for c in info.cameras]
+        np.save(folder / "prior.npy", np.stack([np.asarray(hf[c], np.float32) for c in cols], 1))
+    images = np.lib.format.open_memmap(
+        folder / "images.npy", mode="w+", dtype=np.uint8, shape=(n, v, 3, size, size)
+    )
+    for i in tqdm(range(n), desc="decode frames", unit="frame", disable=not progress):
+        item = ds[i]  # LeRobot decodes the views (CHW float in [0, 1])
+        images[i] = np.stack([resize_uint8(item[c][None].float(), size)[0] for c in info.cameras])
+    images.flush()
+    del images
+    meta = key | {"tasks": [names[t] for t in order], "decode_s": time.perf_counter() - t0}
+    done.write_text(json.dumps(meta, indent=1))
+    return FrameCache(folder)

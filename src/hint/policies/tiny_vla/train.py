@@ -1,0 +1,415 @@
+"""Train tiny_vla on a HINT-Bench dataset: ``hint train-policy --policy tiny_vla``.
+
+One run = one variant (``base``, ``highlight``, ``attention``, ``hint``; see
+``hint.policies.tiny_vla.data``) on one dataset. All variants share the
+architecture, optimiser, schedule, budget and seed; they differ only in the
+images the dataset holds and whether the prior is applied (``attention`` and
+``hint`` run every ``policy.forward`` inside ``TinyVLAInjector.step`` with the
+batch's ``hint.prior.<view>`` columns; no parameters are added).
+
+Optimisation: AdamW, linear warm-up then cosine decay to ``min_lr_ratio * lr``,
+gradient clipping, an EMA of the weights (decay ramped up as
+``min(decay, (1 + t) / (10 + t))`` so early checkpoints are not dominated by the
+random init). The EMA weights are what is saved as the policy.
+
+Output folder::
+
+    OUT/train_config.json                  the run's options (a resume must match them)
+    OUT/cache/                              decoded frames (unless --cache elsewhere)
+    OUT/checkpoints/NNNNNN/pretrained_model  config.json, model.safetensors (EMA),
+                                            policy_{pre,post}processor*.{json,safetensors}
+    OUT/checkpoints/NNNNNN/training_state/  model.safetensors (raw), optimizer.pt
+    OUT/checkpoints/last -> NNNNNN
+    OUT/loss.png, OUT/metrics.json
+
+``hint eval --policy OUT/checkpoints/last/pretrained_model`` loads the policy.
+Running the same command again resumes from ``checkpoints/last`` (more
+``--steps`` extends the run; the schedule follows the new total).
+"""
+
+from __future__ import annotations
+
+import contextlib
+import copy
+import json
+import math
+import os
+import time
+from dataclasses import asdict, dataclass, fields
+from pathlib import Path
+
+import numpy as np
+import torch
+from tqdm.auto import tqdm
+
+from hint.policies.tiny_vla.data import (
+    WITH_PRIOR,
+    DatasetInfo,
+    build_cache,
+    check_dataset_for,
+    check_variant,
+    inspect_dataset,
+)
+
+LAST = "last"
+
+
+@dataclass(frozen=True)
+class TrainConfig:
+    variant: str = "hint"
+    steps: int = 3000
+    batch_size: int = 32
+    lr: float = 3e-4
+    min_lr_ratio: float = 0.1
+    warmup_steps: int = 100
+    weight_decay: float = 1e-4
+    grad_clip: float = 1.0
+    ema_decay: float = 0.999
+    save_every: int = 500
+    seed: int = 0
+    action_space: str | None = None  # None: whatever the dataset stores; else it must match
+    overfit: bool = False  # sanity check: train on one fixed batch
+    # policy (TinyVLAConfig fields)
+    image_size: int = 96
+    patch_size: int = 12
+    chunk_size: int = 10
+    n_action_steps: int = 5
+    dim_model: int = 128
+    n_heads: int = 4
+    dim_feedforward: int = 256
+    stem_channels: int = 32
+    n_vision_layers: int = 2
+    n_policy_layers: int = 3
+    # injection (attention / hint variants); None: the config's defaults
+    vision_layers: tuple[int, ...] | None = None
+    policy_layers: tuple[int, ...] | None = None
+    alpha: float = 1.0
+
+    def __post_init__(self) -> None:
+        check_variant(self.variant)
+        if self.steps < 1 or self.batch_size < 1 or self.save_every < 1:
+            raise ValueError("steps, batch_size and save_every must be >= 1")
+        if self.action_space not in (None, "joint", "ee"):
+            raise ValueError(f"action_space must be joint or ee, got {self.action_space!r}")
+
+    @property
+    def grid(self) -> int:
+        return self.image_size // self.patch_size
+
+    def policy_kwargs(self) -> dict:
+        names = [
+            "image_size",
+            "patch_size",
+            "chunk_size",
+            "n_action_steps",
+            "dim_model",
+            "n_heads",
+            "dim_feedforward",
+            "stem_channels",
+            "n_vision_layers",
+            "n_policy_layers",
+        ]
+        out = {n: getattr(self, n) for n in names}
+        if self.vision_layers is not None:
+            out["vision_inject_layers"] = tuple(self.vision_layers)
+        if self.policy_layers is not None:
+            out["policy_inject_layers"] = tuple(self.policy_layers)
+        return out
+
+    def to_json(self) -> dict:
+        return json.loads(json.dumps(asdict(self)))
+
+    @classmethod
+    def from_json(cls, d: dict) -> TrainConfig:
+        known = {f.name for f in fields(cls)}
+        d = {k: (tuple(v) if isinstance(v, list) else v) for k, v in d.items() if k in known}
+        return cls(**d)
+
+
+# ------------------------------------------------------------------ pure schedule math
+
+
+def lr_factor(step: int, total: int, warmup: int, min_ratio: float) -> float:
+    """Linear warm-up to 1 over ``warmup`` steps, then cosine to ``min_ratio`` at ``total``."""
+    if warmup > 0 and step < warmup:
+        return (step + 1) / warmup
+    span = max(1, total - warmup)
+    t = min(1.0, (step - warmup) / span)
+    return min_ratio + (1.0 - min_ratio) * 0.5 * (1.0 + math.cos(math.pi * t))
+
+
+def ema_decay_at(step: int, decay: float) -> float:
+    return min(decay, (1.0 + step) / (10.0 + step))
+
+
+@torch.no_grad()
+def ema_update(ema: torch.nn.Module, model: torch.nn.Module, decay: float) -> None:
+    for e, p in zip(ema.parameters(), model.parameters(), strict=True):
+        e.lerp_(p.detach(), 1.0 - decay)
+
+
+# ------------------------------------------------------------------ building
+
+
+def policy_config(info: DatasetInfo, tc: TrainConfig, ds_features: dict):
+    from lerobot.configs.types import FeatureType, PolicyFeature
+
+    from hint.policies.tiny_vla import TinyVLAConfig
+
+    inputs = {
+        c: PolicyFeature(FeatureType.VISUAL, (3, tc.image_size, tc.image_size))
+        for c in info.cameras
+    }
+    inputs["observation.state"] = PolicyFeature(
+        FeatureType.STATE, tuple(ds_features["observation.state"]["shape"])
+    )
+    outputs = {"action": PolicyFeature(FeatureType.ACTION, tuple(ds_features["action"]["shape"]))}
+    return TinyVLAConfig(
+        input_features=inputs,
+        output_features=outputs,
+        device="cpu",
+        push_to_hub=False,
+        action_space=info.action_space,
+        **tc.policy_kwargs(),
+    )
+
+
+def dataset_stats(root: Path, keys) -> dict:
+    """The dataset's normalisation stats (meta/stats.json) for ``keys``, as tensors."""
+    from hint.data.schema import open_dataset
+
+    stats = open_dataset(root).meta.stats
+    missing = [k for k in keys if k not in stats]
+    if missing:
+        raise ValueError(f"'{root}' has no stats for {missing} (meta/stats.json)")
+    return {
+        k: {s: torch.as_tensor(np.asarray(v), dtype=torch.float32) for s, v in stats[k].items()}
+        for k in keys
+    }
+
+
+def _save_checkpoint(out: Path, step: int, policy, ema, pre, post, opt, sched, gen, history, tc):
+    from safetensors.torch import save_file
+
+    ckpt = out / "checkpoints" / f"{step:06d}"
+    tmp = ckpt.with_name(ckpt.name + ".tmp")
+    model_dir, state_dir = tmp / "pretrained_model", tmp / "training_state"
+    ema.save_pretrained(model_dir)  # the EMA weights are the policy
+    pre.save_pretrained(model_dir)
+    post.save_pretrained(model_dir)
+    (model_dir / "train_config.json").write_text(json.dumps(tc.to_json(), indent=1))
+    state_dir.mkdir(parents=True)
+    save_file(
+        {k: v.contiguous() for k, v in policy.state_dict().items()}, state_dir / "model.safetensors"
+    )
+    torch.save(
+        {
+            "step": step,
+            "optimizer": opt.state_dict(),
+            "scheduler": sched.state_dict(),
+            "generator": gen.get_state(),
+            "history": history,
+        },
+        state_dir / "optimizer.pt",
+    )
+    if ckpt.exists():
+        import shutil
+
+        shutil.rmtree(ckpt)
+    tmp.rename(ckpt)  # a checkpoint appears complete or not at all
+    link = out / "checkpoints" / LAST
+    tmp_link = link.with_name(LAST + ".tmp")
+    tmp_link.unlink(missing_ok=True)
+    tmp_link.symlink_to(ckpt.name)
+    os.replace(tmp_link, link)
+    return ckpt
+
+
+def _resume(out: Path, policy, ema, opt, sched, gen):
+    from safetensors.torch import load_file
+
+    last = out / "checkpoints" / LAST
+    if not last.exists():
+        return 0, []
+    state = torch.load(last / "training_state" / "optimizer.pt", weights_only=True)
+    policy.load_state_dict(load_file(last / "training_state" / "model.safetensors"))
+    ema.load_state_dict(load_file(last / "pretrained_model" / "model.safetensors"))
+    opt.load_state_dict(state["optimizer"])
+    sched.load_state_dict(state["scheduler"])
+    gen.set_state(state["generator"])
+    return int(state["step"]), list(state["history"])
+
+
+def _check_resumable(out: Path, tc: TrainConfig, dataset: Path) -> None:
+    path = out / "train_config.json"
+    if not path.is_file():
+        if (out / "checkpoints").exists():
+            raise FileExistsError(f"'{out}' has checkpoints but no train_config.json")
+        return
+    saved = json.loads(path.read_text())
+    want = {"dataset": str(dataset.resolve()), **tc.to_json()}
+    diff = sorted(k for k in want if k not in ("steps", "save_every") and saved.get(k) != want[k])
+    if diff:
+        raise ValueError(
+            f"'{out}' holds a run with other options ({', '.join(diff)}); resume with the same "
+            "options (only --steps may grow) or choose a new --out"
+        )
+
+
+def plot_losses(history: list, path: Path, title: str) -> None:
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    steps = np.array([h[0] for h in history])
+    loss = np.array([h[1] for h in history])
+    k = max(1, len(loss) // 50)
+    smooth = np.convolve(loss, np.ones(k) / k, mode="valid")
+    fig, ax = plt.subplots(figsize=(6, 3.5), dpi=120)
+    ax.plot(steps, loss, lw=0.6, alpha=0.4, label="batch L1")
+    ax.plot(steps[k - 1 :], smooth, lw=1.5, label=f"mean of {k}")
+    ax.set_yscale("log")
+    ax.set_xlabel("step")
+    ax.set_ylabel("L1 (normalised actions)")
+    ax.set_title(title, fontsize=9)
+    ax.legend()
+    fig.tight_layout()
+    fig.savefig(path)
+    plt.close(fig)
+
+
+# ------------------------------------------------------------------ the run
+
+
+def train_tiny_vla(
+    dataset: str | Path,
+    out: str | Path,
+    tc: TrainConfig | None = None,
+    cache: str | Path | None = None,
+    progress: bool = True,
+) -> dict:
+    """Train (or resume) one variant; returns the metrics written to ``OUT/metrics.json``."""
+    from lerobot.policies.factory import make_pre_post_processors
+
+    from hint.injection.adapters.tiny_vla import TinyVLAInjector
+    from hint.policies.tiny_vla import TinyVLAPolicy
+
+    tc = tc or TrainConfig()
+    dataset, out = Path(dataset), Path(out)
+    info = inspect_dataset(dataset)
+    check_dataset_for(info, tc.variant, tc.grid)
+    if tc.action_space is not None and tc.action_space != info.action_space:
+        raise ValueError(
+            f"--action-space {tc.action_space}, but '{dataset}' stores {info.action_space} actions "
+            f"(collect with `hint bench collect --action-space {tc.action_space}`)"
+        )
+    _check_resumable(out, tc, dataset)
+    out.mkdir(parents=True, exist_ok=True)
+    (out / "train_config.json").write_text(
+        json.dumps({"dataset": str(dataset.resolve()), **tc.to_json()}, indent=1)
+    )
+
+    t0 = time.perf_counter()
+    frames = build_cache(info, cache or out / "cache", tc.image_size, progress=progress)
+    cache_s = time.perf_counter() - t0
+
+    feats = json.loads((dataset / "meta" / "info.json").read_text())["features"]
+    torch.manual_seed(tc.seed)
+    cfg = policy_config(info, tc, feats)
+    policy = TinyVLAPolicy(cfg).train()
+    ema = copy.deepcopy(policy).eval().requires_grad_(False)
+    stats = dataset_stats(dataset, [*info.cameras, "observation.state", "action"])
+    pre, post = make_pre_post_processors(cfg, dataset_stats=stats)
+    opt = torch.optim.AdamW(policy.parameters(), lr=tc.lr, weight_decay=tc.weight_decay)
+    sched = torch.optim.lr_scheduler.LambdaLR(
+        opt, lambda s: lr_factor(s, tc.steps, tc.warmup_steps, tc.min_lr_ratio)
+    )
+    gen = torch.Generator().manual_seed(tc.seed)
+    start, history = _resume(out, policy, ema, opt, sched, gen)
+    for g, base in zip(opt.param_groups, sched.base_lrs, strict=True):  # a longer run's schedule
+        g["lr"] = base * lr_factor(start, tc.steps, tc.warmup_steps, tc.min_lr_ratio)
+
+    with_prior = WITH_PRIOR[tc.variant]
+    injector = None
+    if with_prior:
+        injector = TinyVLAInjector(
+            policy, tc.vision_layers, tc.policy_layers, alpha=tc.alpha, skip_zero=True
+        )
+    applied: dict[str, int] = {}
+    n = len(frames)
+    fixed = torch.randint(0, n, (tc.batch_size,), generator=gen).numpy() if tc.overfit else None
+    t1 = time.perf_counter()
+    bar = tqdm(
+        total=tc.steps,
+        initial=start,
+        desc=f"tiny_vla {tc.variant}",
+        unit="step",
+        disable=not progress,
+    )
+    ckpt = None
+    with injector if injector is not None else contextlib.nullcontext():
+        for step in range(start, tc.steps):
+            idx = (
+                fixed
+                if fixed is not None
+                else torch.randint(0, n, (tc.batch_size,), generator=gen).numpy()
+            )
+            raw, priors = frames.batch(idx, cfg.chunk_size, with_prior)
+            batch = pre(raw)
+            if injector is not None:
+                with injector.step(priors):
+                    loss, _ = policy.forward(batch)
+                for k, c in injector.applied.items():
+                    applied[k] = applied.get(k, 0) + c
+            else:
+                loss, _ = policy.forward(batch)
+            if not torch.isfinite(loss):
+                raise FloatingPointError(f"loss is {float(loss)} at step {step}")
+            opt.zero_grad(set_to_none=True)
+            loss.backward()
+            gnorm = torch.nn.utils.clip_grad_norm_(policy.parameters(), tc.grad_clip)
+            opt.step()
+            sched.step()
+            ema_update(ema, policy, ema_decay_at(step, tc.ema_decay))
+            history.append(
+                (step + 1, float(loss.detach()), float(gnorm), opt.param_groups[0]["lr"])
+            )
+            bar.update(1)
+            bar.set_postfix(loss=f"{history[-1][1]:.4f}")
+            if (step + 1) % tc.save_every == 0 or step + 1 == tc.steps:
+                ckpt = _save_checkpoint(
+                    out, step + 1, policy, ema, pre, post, opt, sched, gen, history, tc
+                )
+    bar.close()
+    train_s = time.perf_counter() - t1
+    done = tc.steps - start
+    last = out / "checkpoints" / LAST
+    losses = [h[1] for h in history]
+    tail = losses[-max(1, min(50, len(losses) // 10)) :]
+    metrics = {
+        "variant": tc.variant,
+        "dataset": str(dataset.resolve()),
+        "frames": info.frames,
+        "episodes": info.episodes,
+        "tasks": frames.tasks,
+        "action_space": info.action_space,
+        "parameters": sum(p.numel() for p in policy.parameters()),
+        "steps": tc.steps,
+        "resumed_from": start,
+        "batch_size": tc.batch_size,
+        "first_loss": losses[0] if losses else None,
+        "final_loss": float(np.mean(tail)) if tail else None,
+        "cache_s": round(cache_s, 2),
+        "train_s": round(train_s, 2),
+        "steps_per_s": round(done / train_s, 3) if done and train_s > 0 else None,
+        "torch_threads": torch.get_num_threads(),
+        "prior_applied_calls": applied,  # this invocation's biased attention calls per site
+        "checkpoint": str((last / "pretrained_model").resolve()) if last.exists() else None,
+        "config": tc.to_json(),
+    }
+    (out / "metrics.json").write_text(json.dumps(metrics, indent=1))
+    if history:
+        plot_losses(history, out / "loss.png", f"tiny_vla {tc.variant} on {dataset.name}")
+    metrics["wrote_checkpoint"] = ckpt is not None
+    return metrics

@@ -1,0 +1,148 @@
+"""tiny_vla training on small real LeRobot datasets with HINT ground truth, every variant."""
+
+import json
+import sys
+from pathlib import Path
+
+import numpy as np
+import pytest
+import torch
+
+from hint.data.render import RenderOptions, render_dataset
+from hint.data.schema import DatasetSchemaError
+from hint.policies.tiny_vla.train import TrainConfig, lr_factor, train_tiny_vla
+
+sys.path.insert(0, str(Path(__file__).parents[1] / "data"))
+from test_render import write_gt_dataset
+
+# a small policy: 48 px views, 6 px patches -> the 8x8 grid of the default policy
+SMALL = dict(
+    image_size=48,
+    patch_size=6,
+    chunk_size=4,
+    n_action_steps=2,
+    dim_model=32,
+    n_heads=2,
+    dim_feedforward=64,
+    stem_channels=8,
+    n_vision_layers=2,
+    n_policy_layers=2,
+    policy_layers=(2,),
+    batch_size=8,
+    warmup_steps=2,
+    save_every=1000,
+)
+
+
+@pytest.fixture(scope="module")
+def datasets(tmp_path_factory):
+    root = tmp_path_factory.mktemp("tinyvla")
+    raw = write_gt_dataset(root / "raw")
+    out = {"base": raw}
+    for name, opts in {
+        "highlight": RenderOptions(highlight=True, prior=False, grid=8),
+        "attention": RenderOptions(highlight=False, prior=True, grid=8),
+        "hint": RenderOptions(highlight=True, prior=True, grid=8),
+    }.items():
+        out[name] = render_dataset(raw, root / name, opts, progress=False)
+    return out
+
+
+@pytest.mark.parametrize("variant", ["base", "highlight", "attention", "hint"])
+def test_each_variant_overfits_one_batch_and_saves_a_loadable_policy(datasets, variant, tmp_path):
+    from hint.runtime.policy import LeRobotPolicy
+
+    tc = TrainConfig(variant=variant, steps=40, overfit=True, lr=1e-2, **SMALL)
+    m = train_tiny_vla(datasets[variant], tmp_path / "run", tc, progress=False)
+    hist = torch.load(
+        tmp_path / "run/checkpoints/last/training_state/optimizer.pt", weights_only=True
+    )["history"]
+    losses = [h[1] for h in hist]
+    assert len(losses) == 40 and np.isfinite(losses).all()
+    assert np.mean(losses[-5:]) < 0.75 * np.mean(losses[:5])  # it fits the batch
+    if variant in ("attention", "hint"):
+        assert m["prior_applied_calls"]["tiny_vla.vision.2"] > 0
+        assert m["prior_applied_calls"]["tiny_vla.policy.2"] > 0
+    else:
+        assert m["prior_applied_calls"] == {}
+    run = tmp_path / "run"
+    assert (run / "loss.png").stat().st_size > 1000
+    assert json.loads((run / "metrics.json").read_text())["variant"] == variant
+    folder = run / "checkpoints" / "last" / "pretrained_model"
+    assert {"config.json", "model.safetensors", "train_config.json"} <= {
+        p.name for p in folder.iterdir()
+    }
+    loaded = LeRobotPolicy.from_pretrained(str(folder))
+    assert loaded.policy.config.grid == 8 and loaded.injector is not None
+    loaded.close()
+
+
+def _history(run):
+    path = run / "checkpoints/last/training_state/optimizer.pt"
+    return torch.load(path, weights_only=True)["history"]
+
+
+def test_resume_continues_from_the_saved_step_exactly(datasets, tmp_path, monkeypatch):
+    from hint.policies.tiny_vla import train as train_mod
+
+    tc = TrainConfig(variant="hint", steps=6, **(SMALL | {"save_every": 3}))
+    full = train_tiny_vla(datasets["hint"], tmp_path / "full", tc, progress=False)
+    real = train_mod._save_checkpoint
+
+    def save_then_crash(out, step, *args):
+        real(out, step, *args)
+        raise KeyboardInterrupt  # killed right after the first checkpoint
+
+    part = tmp_path / "part"
+    monkeypatch.setattr(train_mod, "_save_checkpoint", save_then_crash)
+    with pytest.raises(KeyboardInterrupt):
+        train_tiny_vla(datasets["hint"], part, tc, progress=False)
+    monkeypatch.setattr(train_mod, "_save_checkpoint", real)
+    assert [h[0] for h in _history(part)] == [1, 2, 3]
+    again = train_tiny_vla(datasets["hint"], part, tc, progress=False)
+    assert again["resumed_from"] == 3 and again["steps"] == 6
+    assert sorted(p.name for p in (part / "checkpoints").iterdir()) == ["000003", "000006", "last"]
+    assert [h[0] for h in _history(part)] == [1, 2, 3, 4, 5, 6]
+    # same batches, weights, optimiser and schedule: the same run as without the crash
+    np.testing.assert_allclose(
+        [h[1] for h in _history(part)], [h[1] for h in _history(tmp_path / "full")], rtol=1e-6
+    )
+    assert full["final_loss"] == pytest.approx(again["final_loss"], rel=1e-6)
+    longer = train_tiny_vla(
+        datasets["hint"], part, TrainConfig(**(tc.to_json() | {"steps": 8})), progress=False
+    )
+    assert longer["resumed_from"] == 6 and len(_history(part)) == 8
+    with pytest.raises(ValueError, match="other options"):
+        train_tiny_vla(
+            datasets["hint"], part, TrainConfig(**(tc.to_json() | {"lr": 1e-3})), progress=False
+        )
+
+
+def test_bad_inputs_are_named(datasets, tmp_path):
+    with pytest.raises(ValueError, match="unknown variant"):
+        TrainConfig(variant="both")
+    with pytest.raises(DatasetSchemaError, match=r"needs hint\.prior"):
+        train_tiny_vla(datasets["base"], tmp_path / "a", TrainConfig(variant="attention", **SMALL))
+    with pytest.raises(DatasetSchemaError, match="highlighted"):
+        train_tiny_vla(datasets["hint"], tmp_path / "b", TrainConfig(variant="attention", **SMALL))
+    with pytest.raises(DatasetSchemaError, match="raw ones"):
+        train_tiny_vla(datasets["attention"], tmp_path / "c", TrainConfig(variant="hint", **SMALL))
+    with pytest.raises(DatasetSchemaError, match="grid is 4x4"):
+        train_tiny_vla(
+            datasets["attention"],
+            tmp_path / "d",
+            TrainConfig(variant="attention", **(SMALL | {"patch_size": 12})),
+        )
+    with pytest.raises(ValueError, match="stores joint actions"):
+        train_tiny_vla(
+            datasets["base"],
+            tmp_path / "e",
+            TrainConfig(variant="base", action_space="ee", **SMALL),
+        )
+
+
+def test_schedule_warms_up_then_decays_to_the_floor():
+    f = [lr_factor(s, 100, 10, 0.1) for s in range(100)]
+    assert f[0] == pytest.approx(0.1) and f[9] == pytest.approx(1.0)
+    assert all(a >= b for a, b in zip(f[10:], f[11:], strict=False))  # noqa: RUF007
+    assert lr_factor(100, 100, 10, 0.1) == pytest.approx(0.1)
