@@ -44,12 +44,59 @@ def cmd_data_render(args) -> int:
 
 
 # --------------------------------------------------------------------- policy
+def cmd_train_tiny_vla(args) -> int:
+    from hint.policies.tiny_vla.train import TrainConfig, train_tiny_vla
+
+    missing = [f"--{n}" for n in ("dataset", "variant", "out") if getattr(args, n) is None]
+    if missing:
+        raise ValueError(f"--policy tiny_vla needs {' '.join(missing)}")
+    given = {
+        "steps": args.steps,
+        "batch_size": args.batch,
+        "lr": args.lr,
+        "save_every": args.save_every,
+        "seed": args.seed,
+        "action_space": args.action_space,
+        "alpha": args.alpha,
+        "vision_layers": None if args.vision_layers is None else tuple(args.vision_layers),
+        "policy_layers": None if args.decoder_layers is None else tuple(args.decoder_layers),
+    }
+    tc = TrainConfig(variant=args.variant, **{k: v for k, v in given.items() if v is not None})
+    if args.threads:
+        import torch
+
+        torch.set_num_threads(args.threads)
+    m = train_tiny_vla(args.dataset, args.out, tc, cache=args.cache)
+    print(
+        f"tiny_vla {m['variant']}: {m['steps']} steps (from {m['resumed_from']}), final L1 "
+        f"{m['final_loss']:.4f}, {m['steps_per_s']} steps/s; policy: {m['checkpoint']} "
+        f"(hint eval --policy ...); loss curve and metrics in {args.out}"
+    )
+    return 0
+
+
 def cmd_train_policy(args) -> int:
     from hint.injection.train import InjectionOptions, train_policy
 
     rest = list(args.lerobot_args)
     if rest[:1] == ["--"]:
         rest = rest[1:]
+    if args.policy is not None:
+        if args.policy != "tiny_vla":
+            raise ValueError(
+                f"--policy {args.policy}: hint trains only tiny_vla itself; for LeRobot policies "
+                "give lerobot-train's arguments after '--' (--policy.type=...)"
+            )
+        if rest:
+            raise ValueError("--policy tiny_vla takes no lerobot-train arguments after '--'")
+        return cmd_train_tiny_vla(args)
+    tiny_only = [
+        f"--{n.replace('_', '-')}"
+        for n in ("dataset", "variant", "out", "steps", "batch", "lr", "action_space", "cache")
+        if getattr(args, n) is not None
+    ]
+    if tiny_only:
+        raise ValueError(f"{' '.join(tiny_only)} need --policy tiny_vla")
     if not rest:
         raise ValueError("give lerobot-train's arguments after '--' (see --help)")
     opts = InjectionOptions(
@@ -252,6 +299,7 @@ def build_parser() -> argparse.ArgumentParser:
         "  hint router eval --checkpoint run/checkpoint --dataset ann/dataset --out run/eval\n"
         "  hint data render --in BENCH --out BENCH_HINT --grid 16        # highlight + prior\n"
         "  hint train-policy -- --policy.type=pi05 --dataset.root=BENCH_HINT ...  # fine-tune\n"
+        "  hint train-policy --policy tiny_vla --dataset BENCH_HINT --variant hint --out RUN\n"
         "run 'hint COMMAND --help' for each command's options.",
         formatter_class=argparse.RawDescriptionHelpFormatter,
     )
@@ -325,21 +373,52 @@ def build_parser() -> argparse.ArgumentParser:
 
     tp = sub.add_parser(
         "train-policy",
-        help="lerobot-train with the HINT attention prior active (pi05, wall_x, act)",
-        description="Runs LeRobot's lerobot-train with the same arguments, on a dataset "
-        "written by `hint data render`: each training batch's hint.prior.<view> columns "
-        "bias the policy's attention (no parameters are added). Example:\n"
+        help="train tiny_vla (--policy tiny_vla), or lerobot-train with the HINT prior (-- ...)",
+        description="Two modes.\n"
+        "1. `--policy tiny_vla`: HINT's small reference VLA on a HINT-Bench dataset, one "
+        "variant per run (base: raw images; highlight: `hint data render --highlight`; "
+        "attention: `hint data render --prior --grid 8`; hint: `hint data render --grid 8`). "
+        "Rerunning the same command resumes. Example:\n"
+        "  hint train-policy --policy tiny_vla --dataset BENCH_HINT --variant hint "
+        "--out runs/tiny_hint --steps 3000\n"
+        "2. `-- LEROBOT_ARGS`: runs LeRobot's lerobot-train with the same arguments, on a "
+        "dataset written by `hint data render`: each training batch's hint.prior.<view> "
+        "columns bias the policy's attention (no parameters are added). Example:\n"
         "  hint train-policy -- --policy.type=pi05 --dataset.repo_id=local/ds "
         "--dataset.root=rendered --output_dir=runs/pi05_hint",
         formatter_class=argparse.RawDescriptionHelpFormatter,
     )
+    tp.add_argument("--policy", default=None, help="tiny_vla: train hint's reference policy")
+    tp.add_argument("--dataset", default=None, help="tiny_vla: the LeRobotDataset folder")
+    tp.add_argument(
+        "--variant",
+        default=None,
+        choices=["base", "highlight", "attention", "hint"],
+        help="tiny_vla: which images / whether the prior is applied",
+    )
+    tp.add_argument("--out", default=None, help="tiny_vla: run folder (created, or resumed)")
+    tp.add_argument("--steps", type=int, default=None, help="tiny_vla: total steps (3000)")
+    tp.add_argument("--batch", type=int, default=None, help="tiny_vla: batch size (32)")
+    tp.add_argument("--lr", type=float, default=None, help="tiny_vla: peak learning rate (3e-4)")
+    tp.add_argument(
+        "--save-every", type=int, default=None, help="tiny_vla: checkpoint period (500)"
+    )
+    tp.add_argument("--seed", type=int, default=None, help="tiny_vla: seed (0)")
+    tp.add_argument(
+        "--action-space",
+        default=None,
+        choices=["joint", "ee"],
+        help="tiny_vla: require the dataset's action space (`hint bench collect --action-space`)",
+    )
+    tp.add_argument("--cache", default=None, help="tiny_vla: decoded-frame cache (OUT/cache)")
+    tp.add_argument("--threads", type=int, default=None, help="tiny_vla: torch CPU threads")
     tp.add_argument(
         "--vision-layers",
         type=int,
         nargs="*",
         default=None,
         help="1-based vision-encoder layers (pi05 default: 6 12 14-18 20 24; wall_x: "
-        "middle-concentrated for the tower depth; none for act)",
+        "middle-concentrated for the tower depth; none for act; tiny_vla: 2)",
     )
     tp.add_argument(
         "--decoder-layers",
@@ -347,7 +426,7 @@ def build_parser() -> argparse.ArgumentParser:
         nargs="*",
         default=None,
         help="1-based action-decoder layers (pi05 default: 15-18; wall_x: 4 around 0.6 x "
-        "depth; act: all decoder layers)",
+        "depth; act: all decoder layers; tiny_vla: policy-transformer layers 2 3)",
     )
     tp.add_argument("--alpha", type=float, default=1.0, help="bias scale (paper: 1.0)")
     tp.add_argument(

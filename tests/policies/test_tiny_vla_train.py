@@ -146,3 +146,26 @@ def test_schedule_warms_up_then_decays_to_the_floor():
     assert f[0] == pytest.approx(0.1) and f[9] == pytest.approx(1.0)
     assert all(a >= b for a, b in zip(f[10:], f[11:], strict=False))  # noqa: RUF007
     assert lr_factor(100, 100, 10, 0.1) == pytest.approx(0.1)
+
+
+def test_cli_trains_tiny_vla_and_keeps_the_lerobot_mode(datasets, tmp_path, capsys):
+    from hint.cli import build_parser, main
+
+    out = tmp_path / "cli"
+    argv = ["train-policy", "--policy", "tiny_vla", "--dataset", str(datasets["attention"])]
+    argv += ["--variant", "attention", "--out", str(out), "--steps", "2", "--batch", "2"]
+    assert main(argv) == 0
+    assert "tiny_vla attention: 2 steps" in capsys.readouterr().out
+    m = json.loads((out / "metrics.json").read_text())
+    assert m["config"]["batch_size"] == 2 and m["prior_applied_calls"]["tiny_vla.policy.3"] == 2
+    assert (out / "checkpoints/last/pretrained_model/model.safetensors").is_file()
+    # the lerobot-train mode parses as before
+    args = build_parser().parse_args(["train-policy", "--alpha", "0.5", "--", "--policy.type=act"])
+    assert args.policy is None and args.lerobot_args == ["--", "--policy.type=act"]
+    capsys.readouterr()
+    assert main(["train-policy", "--steps", "3", "--", "--policy.type=act"]) == 2
+    assert "--steps need --policy tiny_vla" in capsys.readouterr().err
+    assert main([*argv, "--", "--policy.type=act"]) == 2
+    assert "no lerobot-train arguments" in capsys.readouterr().err
+    assert main(["train-policy", "--policy", "tiny_vla", "--dataset", str(out)]) == 2
+    assert "needs --variant --out" in capsys.readouterr().err
