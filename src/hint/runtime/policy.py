@@ -65,7 +65,7 @@ class ExpertPolicy:
         if self._expert is None:
             raise RuntimeError("ExpertPolicy.reset() must be called after env.reset()")
         step = self._expert.step()
-        return step.action if self.kind == "joint" else step.ee
+        return step.action if self.kind == "joint" else step.ee_action
 
 
 class LeRobotPolicy:
