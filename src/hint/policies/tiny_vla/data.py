@@ -108,7 +108,7 @@ def check_dataset_for(info: DatasetInfo, variant: str, grid: int) -> None:
     if HIGHLIGHTED[variant] and not info.highlighted:
         raise DatasetSchemaError(
             f"variant '{variant}' trains on highlighted images, '{src}' has raw ones; render "
-            f"them: hint data render {src} --out OUT"
+            f"them: hint data render --in {src} --out OUT"
             + (f" --grid {grid}" if WITH_PRIOR[variant] else " --highlight")
         )
     if not HIGHLIGHTED[variant] and info.highlighted:
@@ -121,7 +121,7 @@ def check_dataset_for(info: DatasetInfo, variant: str, grid: int) -> None:
         if info.prior_grid is None:
             raise DatasetSchemaError(
                 f"variant '{variant}' needs hint.prior.<view> columns, '{src}' has none; "
-                f"render them: hint data render SOURCE --out OUT --grid {grid}"
+                f"render them: hint data render --in SOURCE --out OUT --grid {grid}"
                 + ("" if HIGHLIGHTED[variant] else " --prior")
             )
         if info.prior_grid != grid:
