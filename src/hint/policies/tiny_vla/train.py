@@ -35,7 +35,7 @@ import json
 import math
 import os
 import time
-from dataclasses import asdict, dataclass, fields
+from dataclasses import asdict, dataclass
 from pathlib import Path
 
 import numpy as np
@@ -118,12 +118,6 @@ class TrainConfig:
 
     def to_json(self) -> dict:
         return json.loads(json.dumps(asdict(self)))
-
-    @classmethod
-    def from_json(cls, d: dict) -> TrainConfig:
-        known = {f.name for f in fields(cls)}
-        d = {k: (tuple(v) if isinstance(v, list) else v) for k, v in d.items() if k in known}
-        return cls(**d)
 
 
 # ------------------------------------------------------------------ pure schedule math
@@ -327,6 +321,8 @@ def train_tiny_vla(
     )
     gen = torch.Generator().manual_seed(tc.seed)
     start, history = _resume(out, policy, ema, opt, sched, gen)
+    if start > tc.steps:
+        raise ValueError(f"'{out}' is already at step {start} > --steps {tc.steps}")
     for g, base in zip(opt.param_groups, sched.base_lrs, strict=True):  # a longer run's schedule
         g["lr"] = base * lr_factor(start, tc.steps, tc.warmup_steps, tc.min_lr_ratio)
 
@@ -369,12 +365,11 @@ def train_tiny_vla(
             opt.zero_grad(set_to_none=True)
             loss.backward()
             gnorm = torch.nn.utils.clip_grad_norm_(policy.parameters(), tc.grad_clip)
+            lr = opt.param_groups[0]["lr"]
             opt.step()
             sched.step()
             ema_update(ema, policy, ema_decay_at(step, tc.ema_decay))
-            history.append(
-                (step + 1, float(loss.detach()), float(gnorm), opt.param_groups[0]["lr"])
-            )
+            history.append((step + 1, float(loss.detach()), float(gnorm), lr))
             bar.update(1)
             bar.set_postfix(loss=f"{history[-1][1]:.4f}")
             if (step + 1) % tc.save_every == 0 or step + 1 == tc.steps:
