@@ -94,6 +94,8 @@ def train_policy(lerobot_args: Sequence[str], opts: InjectionOptions | None = No
     """Run ``lerobot-train`` (same arguments) with the prior active; returns the injectors."""
     import lerobot.scripts.lerobot_train as lt
 
+    import hint.policies.tiny_vla  # noqa: F401  so --policy.type=tiny_vla parses too
+
     injectors: list[PolicyInjector] = []
     original_make_policy = lt.make_policy
     original_make_processors = lt.make_pre_post_processors
