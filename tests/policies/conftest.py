@@ -2,8 +2,7 @@
 
 import pytest
 import torch
-
-CAMERAS = ("global", "left_wrist", "right_wrist")
+from tiny_vla_helpers import small_config
 
 
 @pytest.fixture(autouse=True, scope="package")
@@ -12,34 +11,6 @@ def _one_thread():
     torch.set_num_threads(1)
     yield
     torch.set_num_threads(before)
-
-
-def small_config(**kw):
-    from lerobot.configs.types import FeatureType, PolicyFeature
-
-    from hint.policies.tiny_vla import TinyVLAConfig
-
-    feats = {
-        f"observation.images.{c}": PolicyFeature(FeatureType.VISUAL, (3, 96, 96)) for c in CAMERAS
-    }
-    feats["observation.state"] = PolicyFeature(FeatureType.STATE, (14,))
-    sizes = dict(dim_model=32, n_heads=2, dim_feedforward=64, stem_channels=8, chunk_size=4)
-    sizes.update(n_action_steps=2, device="cpu")
-    return TinyVLAConfig(
-        input_features=feats,
-        output_features={"action": PolicyFeature(FeatureType.ACTION, (14,))},
-        **(sizes | kw),
-    )
-
-
-def random_batch(cfg, b=2, seed=0, size=96):
-    g = torch.Generator().manual_seed(seed)
-    batch = {k: torch.rand(b, 3, size, size, generator=g) for k in cfg.image_features}
-    batch["observation.state"] = torch.randn(b, 14, generator=g)
-    batch["action"] = torch.randn(b, cfg.chunk_size, 14, generator=g)
-    batch["action_is_pad"] = torch.zeros(b, cfg.chunk_size, dtype=torch.bool)
-    batch["task"] = ["put the red cube in the bin", "spell CAT"][:b] * (b // 2 or 1)
-    return batch
 
 
 @pytest.fixture

@@ -3,8 +3,8 @@
 import numpy as np
 import pytest
 import torch
+from tiny_vla_helpers import CAMERAS, random_batch, small_config
 
-from conftest import CAMERAS, random_batch, small_config
 from hint.injection.adapters.tiny_vla import TinyVLAInjector
 from hint.injection.bias import InjectionLayoutError
 from hint.injection.train import InjectionOptions, attach
