@@ -400,7 +400,7 @@ def train_tiny_vla(
         "steps_per_s": round(done / train_s, 3) if done and train_s > 0 else None,
         "torch_threads": torch.get_num_threads(),
         "prior_applied_calls": applied,  # this invocation's biased attention calls per site
-        "checkpoint": str((last / "pretrained_model").resolve()) if last.exists() else None,
+        "checkpoint": str(last.absolute() / "pretrained_model") if last.exists() else None,
         "config": tc.to_json(),
     }
     (out / "metrics.json").write_text(json.dumps(metrics, indent=1))
