@@ -118,6 +118,16 @@ def test_resume_continues_from_the_saved_step_exactly(datasets, tmp_path, monkey
         )
 
 
+@pytest.mark.parametrize(("variant", "render"), [("base", "attention"), ("highlight", "hint")])
+def test_prior_free_variants_can_share_a_render_and_ignore_its_priors(
+    datasets, variant, render, tmp_path
+):
+    tc = TrainConfig(variant=variant, steps=2, **SMALL)
+    assert (
+        train_tiny_vla(datasets[render], tmp_path, tc, progress=False)["prior_applied_calls"] == {}
+    )
+
+
 def test_bad_inputs_are_named(datasets, tmp_path):
     with pytest.raises(ValueError, match="unknown variant"):
         TrainConfig(variant="both")
