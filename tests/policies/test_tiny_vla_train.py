@@ -179,3 +179,33 @@ def test_cli_trains_tiny_vla_and_keeps_the_lerobot_mode(datasets, tmp_path, caps
     assert "no lerobot-train arguments" in capsys.readouterr().err
     assert main(["train-policy", "--policy", "tiny_vla", "--dataset", str(out)]) == 2
     assert "needs --variant --out" in capsys.readouterr().err
+
+
+@pytest.mark.slow
+def test_lerobot_train_mode_also_trains_tiny_vla_with_the_prior(datasets, tmp_path):
+    """`hint train-policy -- --policy.type=tiny_vla ...`: LeRobot's own trainer, prior on."""
+    pytest.importorskip("accelerate")
+    from hint.cli import main
+    from hint.injection import train as train_mod
+    from hint.runtime.policy import LeRobotPolicy
+
+    seen, real = [], train_mod.train_policy
+    monkey = pytest.MonkeyPatch()
+    monkey.setattr(train_mod, "train_policy", lambda *a: seen.extend(real(*a)) or seen)
+    args = ["--policy.type=tiny_vla", "--policy.dim_model=32", "--policy.n_heads=2"]
+    args += ["--policy.dim_feedforward=64", "--policy.chunk_size=2", "--policy.n_action_steps=2"]
+    args += ["--policy.device=cpu", "--policy.push_to_hub=false", "--dataset.repo_id=local/hint"]
+    args += [f"--dataset.root={datasets['hint']}", "--dataset.video_backend=pyav"]
+    args += [f"--output_dir={tmp_path / 'run'}", "--steps=2", "--batch_size=2", "--num_workers=0"]
+    args += ["--wandb.enable=false", "--log_freq=1"]
+    try:
+        assert main(["train-policy", "--", *args]) == 0
+    finally:
+        monkey.undo()
+    assert seen[0].applied == {
+        "tiny_vla.vision.2": 1,
+        "tiny_vla.policy.2": 1,
+        "tiny_vla.policy.3": 1,
+    }
+    folder = tmp_path / "run/checkpoints/last/pretrained_model"
+    LeRobotPolicy.from_pretrained(str(folder)).close()
