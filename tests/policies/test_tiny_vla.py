@@ -230,6 +230,7 @@ def test_save_pretrained_then_hint_loads_it_and_acts(tiny_policy, tmp_path):
 
     loaded = LeRobotPolicy.from_pretrained(str(folder))
     assert isinstance(loaded.policy, TinyVLAPolicy) and isinstance(loaded.injector, TinyVLAInjector)
+    assert loaded.action_space == "joint"  # from the saved config, for `hint eval`
     sd = tiny_policy.state_dict()
     assert all(torch.equal(v, sd[k]) for k, v in loaded.policy.state_dict().items())
     rng = np.random.default_rng(0)

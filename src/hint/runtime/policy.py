@@ -81,6 +81,9 @@ class LeRobotPolicy:
         if injector is not None:
             self._stack.enter_context(injector)  # hooks installed once, for the whole run
         self.image_keys = tuple(policy.config.image_features)
+        # what the policy's actions are, when its config says (tiny_vla: "joint" or "ee");
+        # None for LeRobot policies that do not record it
+        self.action_space = getattr(policy.config, "action_space", None)
 
     @classmethod
     def from_pretrained(cls, path: str, device: str = "cpu", attention: bool = True, **kw):
