@@ -257,3 +257,9 @@ def test_save_pretrained_then_hint_loads_it_and_acts(tiny_policy, tmp_path):
     assert loaded.injector.applied and not np.array_equal(biased, action)
     loaded.close()
     assert no_hooks(loaded.policy)
+    # `hint eval` refuses to drive the env in another action space than the policy's
+    from hint.eval.runner import EvalConfig, make_policy
+
+    with pytest.raises(ValueError, match="outputs joint actions"):
+        make_policy(EvalConfig(task="sorting", policy=str(folder), action_space="ee"), env=None)
+    make_policy(EvalConfig(task="sorting", policy=str(folder)), env=None).close()

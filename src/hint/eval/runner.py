@@ -104,7 +104,14 @@ def make_policy(cfg: EvalConfig, env):
             "folder (…/checkpoints/last/pretrained_model) or 'module:factory'."
         )
     attention = cfg.hint and "no_attention" not in cfg.ablations
-    return LeRobotPolicy.from_pretrained(str(path), device=cfg.device, attention=attention)
+    policy = LeRobotPolicy.from_pretrained(str(path), device=cfg.device, attention=attention)
+    if policy.action_space not in (None, cfg.action_space):
+        policy.close()
+        raise ValueError(
+            f"the policy at {path} outputs {policy.action_space} actions (its config.json); "
+            f"run with --action-space {policy.action_space}"
+        )
+    return policy
 
 
 class _Resolver:
