@@ -65,7 +65,7 @@ class ExpertPolicy:
         if self._expert is None:
             raise RuntimeError("ExpertPolicy.reset() must be called after env.reset()")
         step = self._expert.step()
-        return step.action if self.kind == "joint" else step.ee
+        return step.action if self.kind == "joint" else step.ee_action
 
 
 class LeRobotPolicy:
@@ -81,12 +81,17 @@ class LeRobotPolicy:
         if injector is not None:
             self._stack.enter_context(injector)  # hooks installed once, for the whole run
         self.image_keys = tuple(policy.config.image_features)
+        # what the policy's actions are, when its config says (tiny_vla: "joint" or "ee");
+        # None for LeRobot policies that do not record it
+        self.action_space = getattr(policy.config, "action_space", None)
 
     @classmethod
     def from_pretrained(cls, path: str, device: str = "cpu", attention: bool = True, **kw):
         """Load a ``lerobot-train`` checkpoint folder (``.../pretrained_model``)."""
         from lerobot.configs.policies import PreTrainedConfig
         from lerobot.policies.factory import get_policy_class, make_pre_post_processors
+
+        import hint.policies.tiny_vla  # noqa: F401  registers the "tiny_vla" config type
 
         try:
             cfg = PreTrainedConfig.from_pretrained(path)

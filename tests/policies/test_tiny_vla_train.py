@@ -1,0 +1,211 @@
+"""tiny_vla training on small real LeRobot datasets with HINT ground truth, every variant."""
+
+import json
+import sys
+from pathlib import Path
+
+import numpy as np
+import pytest
+import torch
+
+from hint.data.render import RenderOptions, render_dataset
+from hint.data.schema import DatasetSchemaError
+from hint.policies.tiny_vla.train import TrainConfig, lr_factor, train_tiny_vla
+
+sys.path.insert(0, str(Path(__file__).parents[1] / "data"))
+from test_render import write_gt_dataset
+
+# a small policy: 48 px views, 6 px patches -> the 8x8 grid of the default policy
+SMALL = dict(
+    image_size=48,
+    patch_size=6,
+    chunk_size=4,
+    n_action_steps=2,
+    dim_model=32,
+    n_heads=2,
+    dim_feedforward=64,
+    stem_channels=8,
+    n_vision_layers=2,
+    n_policy_layers=2,
+    policy_layers=(2,),
+    batch_size=8,
+    warmup_steps=2,
+    save_every=1000,
+)
+
+
+@pytest.fixture(scope="module")
+def datasets(tmp_path_factory):
+    root = tmp_path_factory.mktemp("tinyvla")
+    raw = write_gt_dataset(root / "raw")
+    out = {"base": raw}
+    for name, opts in {
+        "highlight": RenderOptions(highlight=True, prior=False, grid=8),
+        "attention": RenderOptions(highlight=False, prior=True, grid=8),
+        "hint": RenderOptions(highlight=True, prior=True, grid=8),
+    }.items():
+        out[name] = render_dataset(raw, root / name, opts, progress=False)
+    return out
+
+
+@pytest.mark.parametrize("variant", ["base", "highlight", "attention", "hint"])
+def test_each_variant_overfits_one_batch_and_saves_a_loadable_policy(datasets, variant, tmp_path):
+    from hint.runtime.policy import LeRobotPolicy
+
+    tc = TrainConfig(variant=variant, steps=40, overfit=True, lr=1e-2, **SMALL)
+    m = train_tiny_vla(datasets[variant], tmp_path / "run", tc, progress=False)
+    hist = torch.load(
+        tmp_path / "run/checkpoints/last/training_state/optimizer.pt", weights_only=True
+    )["history"]
+    losses = [h[1] for h in hist]
+    assert len(losses) == 40 and np.isfinite(losses).all()
+    assert np.mean(losses[-5:]) < 0.75 * np.mean(losses[:5])  # it fits the batch
+    if variant in ("attention", "hint"):
+        assert m["prior_applied_calls"]["tiny_vla.vision.2"] > 0
+        assert m["prior_applied_calls"]["tiny_vla.policy.2"] > 0
+    else:
+        assert m["prior_applied_calls"] == {}
+    run = tmp_path / "run"
+    assert (run / "loss.png").stat().st_size > 1000
+    assert json.loads((run / "metrics.json").read_text())["variant"] == variant
+    folder = run / "checkpoints" / "last" / "pretrained_model"
+    assert {"config.json", "model.safetensors", "train_config.json"} <= {
+        p.name for p in folder.iterdir()
+    }
+    loaded = LeRobotPolicy.from_pretrained(str(folder))
+    assert loaded.policy.config.grid == 8 and loaded.injector is not None
+    loaded.close()
+
+
+def _history(run):
+    path = run / "checkpoints/last/training_state/optimizer.pt"
+    return torch.load(path, weights_only=True)["history"]
+
+
+def test_resume_continues_from_the_saved_step_exactly(datasets, tmp_path, monkeypatch):
+    from hint.policies.tiny_vla import train as train_mod
+
+    tc = TrainConfig(variant="hint", steps=6, **(SMALL | {"save_every": 3}))
+    full = train_tiny_vla(datasets["hint"], tmp_path / "full", tc, progress=False)
+    real = train_mod._save_checkpoint
+
+    def save_then_crash(out, step, *args):
+        real(out, step, *args)
+        raise KeyboardInterrupt  # killed right after the first checkpoint
+
+    part = tmp_path / "part"
+    monkeypatch.setattr(train_mod, "_save_checkpoint", save_then_crash)
+    with pytest.raises(KeyboardInterrupt):
+        train_tiny_vla(datasets["hint"], part, tc, progress=False)
+    monkeypatch.setattr(train_mod, "_save_checkpoint", real)
+    assert [h[0] for h in _history(part)] == [1, 2, 3]
+    again = train_tiny_vla(datasets["hint"], part, tc, progress=False)
+    assert again["resumed_from"] == 3 and again["steps"] == 6
+    assert sorted(p.name for p in (part / "checkpoints").iterdir()) == ["000003", "000006", "last"]
+    assert [h[0] for h in _history(part)] == [1, 2, 3, 4, 5, 6]
+    # same batches, weights, optimiser and schedule: the same run as without the crash
+    np.testing.assert_allclose(
+        [h[1] for h in _history(part)], [h[1] for h in _history(tmp_path / "full")], rtol=1e-6
+    )
+    assert full["final_loss"] == pytest.approx(again["final_loss"], rel=1e-6)
+    longer = train_tiny_vla(
+        datasets["hint"], part, TrainConfig(**(tc.to_json() | {"steps": 8})), progress=False
+    )
+    assert longer["resumed_from"] == 6 and len(_history(part)) == 8
+    with pytest.raises(ValueError, match="other options"):
+        train_tiny_vla(
+            datasets["hint"], part, TrainConfig(**(tc.to_json() | {"lr": 1e-3})), progress=False
+        )
+
+
+@pytest.mark.parametrize(("variant", "render"), [("base", "attention"), ("highlight", "hint")])
+def test_prior_free_variants_can_share_a_render_and_ignore_its_priors(
+    datasets, variant, render, tmp_path
+):
+    tc = TrainConfig(variant=variant, steps=2, **SMALL)
+    assert (
+        train_tiny_vla(datasets[render], tmp_path, tc, progress=False)["prior_applied_calls"] == {}
+    )
+
+
+def test_bad_inputs_are_named(datasets, tmp_path):
+    with pytest.raises(ValueError, match="unknown variant"):
+        TrainConfig(variant="both")
+    with pytest.raises(DatasetSchemaError, match=r"needs hint\.prior"):
+        train_tiny_vla(datasets["base"], tmp_path / "a", TrainConfig(variant="attention", **SMALL))
+    with pytest.raises(DatasetSchemaError, match="highlighted"):
+        train_tiny_vla(datasets["hint"], tmp_path / "b", TrainConfig(variant="attention", **SMALL))
+    with pytest.raises(DatasetSchemaError, match="raw ones"):
+        train_tiny_vla(datasets["attention"], tmp_path / "c", TrainConfig(variant="hint", **SMALL))
+    with pytest.raises(DatasetSchemaError, match="grid is 4x4"):
+        train_tiny_vla(
+            datasets["attention"],
+            tmp_path / "d",
+            TrainConfig(variant="attention", **(SMALL | {"patch_size": 12})),
+        )
+    with pytest.raises(ValueError, match="stores joint actions"):
+        train_tiny_vla(
+            datasets["base"],
+            tmp_path / "e",
+            TrainConfig(variant="base", action_space="ee", **SMALL),
+        )
+
+
+def test_schedule_warms_up_then_decays_to_the_floor():
+    f = [lr_factor(s, 100, 10, 0.1) for s in range(100)]
+    assert f[0] == pytest.approx(0.1) and f[9] == pytest.approx(1.0)
+    assert all(a >= b for a, b in zip(f[10:], f[11:], strict=False))  # noqa: RUF007
+    assert lr_factor(100, 100, 10, 0.1) == pytest.approx(0.1)
+
+
+def test_cli_trains_tiny_vla_and_keeps_the_lerobot_mode(datasets, tmp_path, capsys):
+    from hint.cli import build_parser, main
+
+    out = tmp_path / "cli"
+    argv = ["train-policy", "--policy", "tiny_vla", "--dataset", str(datasets["attention"])]
+    argv += ["--variant", "attention", "--out", str(out), "--steps", "2", "--batch", "2"]
+    assert main(argv) == 0
+    assert "tiny_vla attention: 2 steps" in capsys.readouterr().out
+    m = json.loads((out / "metrics.json").read_text())
+    assert m["config"]["batch_size"] == 2 and m["prior_applied_calls"]["tiny_vla.policy.3"] == 2
+    assert (out / "checkpoints/last/pretrained_model/model.safetensors").is_file()
+    # the lerobot-train mode parses as before
+    args = build_parser().parse_args(["train-policy", "--alpha", "0.5", "--", "--policy.type=act"])
+    assert args.policy is None and args.lerobot_args == ["--", "--policy.type=act"]
+    capsys.readouterr()
+    assert main(["train-policy", "--steps", "3", "--", "--policy.type=act"]) == 2
+    assert "--steps need --policy tiny_vla" in capsys.readouterr().err
+    assert main([*argv, "--", "--policy.type=act"]) == 2
+    assert "no lerobot-train arguments" in capsys.readouterr().err
+    assert main(["train-policy", "--policy", "tiny_vla", "--dataset", str(out)]) == 2
+    assert "needs --variant --out" in capsys.readouterr().err
+
+
+@pytest.mark.slow
+def test_lerobot_train_mode_also_trains_tiny_vla_with_the_prior(datasets, tmp_path):
+    """`hint train-policy -- --policy.type=tiny_vla ...`: LeRobot's own trainer, prior on."""
+    pytest.importorskip("accelerate")
+    from hint.cli import main
+    from hint.injection import train as train_mod
+    from hint.runtime.policy import LeRobotPolicy
+
+    seen, real = [], train_mod.train_policy
+    monkey = pytest.MonkeyPatch()
+    monkey.setattr(train_mod, "train_policy", lambda *a: seen.extend(real(*a)) or seen)
+    args = ["--policy.type=tiny_vla", "--policy.dim_model=32", "--policy.n_heads=2"]
+    args += ["--policy.dim_feedforward=64", "--policy.chunk_size=2", "--policy.n_action_steps=2"]
+    args += ["--policy.device=cpu", "--policy.push_to_hub=false", "--dataset.repo_id=local/hint"]
+    args += [f"--dataset.root={datasets['hint']}", "--dataset.video_backend=pyav"]
+    args += [f"--output_dir={tmp_path / 'run'}", "--steps=2", "--batch_size=2", "--num_workers=0"]
+    args += ["--wandb.enable=false", "--log_freq=1"]
+    try:
+        assert main(["train-policy", "--", *args]) == 0
+    finally:
+        monkey.undo()
+    assert seen[0].applied == {
+        "tiny_vla.vision.2": 1,
+        "tiny_vla.policy.2": 1,
+        "tiny_vla.policy.3": 1,
+    }
+    folder = tmp_path / "run/checkpoints/last/pretrained_model"
+    LeRobotPolicy.from_pretrained(str(folder)).close()
