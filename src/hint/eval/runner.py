@@ -2,9 +2,10 @@
 
 Each episode runs in its own worker process when ``workers > 1`` (spawned, so
 MuJoCo's GL context and torch threads start clean) and writes
-``trials/<cell>/<method>/<seed>.json`` as soon as it ends: a rerun skips finished
-episodes (and retries crashed ones), and an episode whose worker crashes (an exception, or the process
-dying) is recorded as failed with its error while the others complete.
+``trials/<cell>/<method>/<seed>.json`` as soon as it ends: a rerun skips
+finished episodes (and retries crashed ones), and an episode whose worker
+crashes (an exception, or the process dying) is recorded as failed with its
+error while the others complete.
 """
 
 from __future__ import annotations
