@@ -41,6 +41,17 @@ def _disk(size, cy, cx, r):
     return (yy - cy) ** 2 + (xx - cx) ** 2 <= r * r
 
 
+def two_view_priors(inj, seed: int = 0) -> dict[str, np.ndarray]:
+    """A step's priors as in deployment: two routed views, ~20 target patches each."""
+    rng = np.random.default_rng(seed)
+    priors = {}
+    for key in inj.camera_keys[:2]:
+        p = np.zeros(inj.tokens_per_view, np.float32)
+        p[rng.choice(inj.tokens_per_view, min(20, inj.tokens_per_view), replace=False)] = 1
+        priors[key] = p
+    return priors
+
+
 def bench_frame(calls: int) -> list[tuple[str, float, float]]:
     rng = np.random.default_rng(0)
     imgs = [rng.integers(0, 256, (224, 224, 3), dtype=np.uint8) for _ in range(3)]
@@ -142,12 +153,7 @@ def bench_bias(calls: int) -> list[tuple[str, float, float, float]]:
         ),
     ]
     for name, _policy, inj, batch, fn in cases:
-        rng = np.random.default_rng(0)
-        priors = {}
-        for key in inj.camera_keys[:2]:  # two routed views, ~20 target patches each
-            p = np.zeros(inj.tokens_per_view, np.float32)
-            p[rng.choice(inj.tokens_per_view, min(20, inj.tokens_per_view), replace=False)] = 1
-            priors[key] = p
+        priors = two_view_priors(inj)
         plain, biased, cpu_plain, cpu_biased = [], [], [], []
         with inj:
             for i in range(calls + 5):

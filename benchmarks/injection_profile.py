@@ -17,10 +17,10 @@ import sys
 import time
 from pathlib import Path
 
-import numpy as np
 import torch
 from torch.profiler import ProfilerActivity, profile
 
+from injection import two_view_priors
 from readme_table import cpu_name, write_section
 
 sys.path.insert(0, str(Path(__file__).resolve().parents[1] / "tests" / "injection"))
@@ -50,12 +50,7 @@ def main() -> None:
     batch = pi05_batch(pi05, batch_size=1)
     batch.pop("action")
     inj = PI05Injector(pi05)
-    rng = np.random.default_rng(0)
-    priors = {}
-    for key in inj.camera_keys[:2]:
-        p = np.zeros(inj.tokens_per_view, np.float32)
-        p[rng.choice(inj.tokens_per_view, 20, replace=False)] = 1
-        priors[key] = p
+    priors = two_view_priors(inj)
 
     def biased():
         with inj.step(priors):

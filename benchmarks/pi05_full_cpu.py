@@ -21,8 +21,9 @@ from pathlib import Path
 import numpy as np
 import torch
 
+from injection import two_view_priors
 from readme_table import cpu_name, write_section
-from runtime_latency import PAPER_MS, router_ms, semantics_ms
+from runtime_latency import paper_table, router_ms, semantics_ms
 
 ROOT = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(ROOT / "tests" / "injection"))
@@ -71,12 +72,7 @@ def main() -> None:
     from hint.injection.adapters.pi05 import PI05Injector
 
     inj = PI05Injector(policy)  # the paper's layers: SigLIP 6,12,14-18,20,24; Gemma 15-18
-    rng = np.random.default_rng(0)
-    priors = {}
-    for key in inj.camera_keys[:2]:  # two routed views, ~20 target patches each
-        p = np.zeros(inj.tokens_per_view, np.float32)
-        p[rng.choice(inj.tokens_per_view, 20, replace=False)] = 1
-        priors[key] = p
+    priors = two_view_priors(inj)
     times, biased = [], []
     with torch.inference_mode(), inj:
         for i in range(args.calls + 1):
@@ -97,24 +93,6 @@ def main() -> None:
     sem = semantics_ms()
     dino, sam2 = sem.get("dino", float("nan")), sem.get("sam2", float("nan"))
     load = ", ".join(f"{x:.1f}" for x in os.getloadavg())
-    rows = [
-        ("policy step (pi0.5, full size)", pol, PAPER_MS["policy"]),
-        ("router", rt, PAPER_MS["router"]),
-        ("tracker (SAM2.1 Hiera-S)", sam2, PAPER_MS["sam2"]),
-        ("grounder (Grounding DINO Swin-T)", dino, PAPER_MS["dino"]),
-        (
-            "reasoning frame",
-            pol + rt + dino,
-            PAPER_MS["policy"] + PAPER_MS["router"] + PAPER_MS["dino"],
-        ),
-        (
-            "tracking frame",
-            pol + rt + sam2,
-            PAPER_MS["policy"] + PAPER_MS["router"] + PAPER_MS["sam2"],
-        ),
-        ("auxiliary overhead, reasoning frame", rt + dino, PAPER_MS["router"] + PAPER_MS["dino"]),
-        ("auxiliary overhead, tracking frame", rt + sam2, PAPER_MS["router"] + PAPER_MS["sam2"]),
-    ]
     lines = [
         f"Machine: {cpu_name()}, `nproc` = {os.cpu_count()}, torch {torch.__version__}, "
         f"{args.threads} threads, load average {load} at the end, {time.strftime('%Y-%m-%d')}. "
@@ -124,13 +102,8 @@ def main() -> None:
         f"prior at the paper's layers, interleaved: {', '.join(f'{t / 1e3:.1f}' for t in biased)} s, "
         f"**bias overhead {pol_biased / pol:.3f}x** (goal <= 1.03).",
         "",
-        "| module / frame | CPU ms | x policy step | paper ms (RTX 3090) | x policy step |",
-        "|---|---|---|---|---|",
+        *paper_table("policy step (pi0.5, full size)", pol, rt, sam2, dino),
     ]
-    for name, cpu, paper in rows:
-        lines.append(
-            f"| {name} | {cpu:.0f} | {cpu / pol:.3f} | {paper} | {paper / PAPER_MS['policy']:.2f} |"
-        )
     table = "\n".join(lines)
     print(table)
     if not args.no_write:

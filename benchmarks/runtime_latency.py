@@ -180,6 +180,39 @@ def router_ms(calls: int) -> float:
     return float(np.median(times))
 
 
+def paper_table(policy_name: str, pol: float, rt: float, sam2: float, dino: float) -> list[str]:
+    """The paper's latency accounting (supplement) with this machine's modules, as markdown
+    rows: per module and per frame path, in ms and as ratios to each side's policy step."""
+    paper = PAPER_MS
+    rows = [
+        (policy_name, pol, paper["policy"]),
+        ("router", rt, paper["router"]),
+        ("tracker (SAM2.1 Hiera-S)", sam2, paper["sam2"]),
+        ("grounder (Grounding DINO Swin-T)", dino, paper["dino"]),
+        (
+            "reasoning frame (policy + router + grounder)",
+            pol + rt + dino,
+            paper["policy"] + paper["router"] + paper["dino"],
+        ),
+        (
+            "tracking frame (policy + router + tracker)",
+            pol + rt + sam2,
+            paper["policy"] + paper["router"] + paper["sam2"],
+        ),
+        ("auxiliary overhead, reasoning frame", rt + dino, paper["router"] + paper["dino"]),
+        ("auxiliary overhead, tracking frame", rt + sam2, paper["router"] + paper["sam2"]),
+    ]
+    out = [
+        "| module / frame | CPU ms | x policy step | paper ms (RTX 3090, pi0.5) | x policy step |",
+        "|---|---|---|---|---|",
+    ]
+    for name, cpu, ref in rows:
+        out.append(
+            f"| {name} | {cpu:.0f} | {cpu / pol:.3f} | {ref} | {ref / paper['policy']:.2f} |"
+        )
+    return out
+
+
 def semantics_ms() -> dict[str, float]:
     """Grounding DINO / SAM2 medians from the SEMANTICS table of benchmarks/README.md."""
     text = README.read_text()
@@ -256,28 +289,6 @@ def main() -> None:
     sem = semantics_ms()
     pol_ms = pct(policy, 50)
     dino, sam2 = sem.get("dino", float("nan")), sem.get("sam2", float("nan"))
-    rows = [
-        ("policy step", pol_ms, PAPER_MS["policy"]),
-        ("router", rt_ms, PAPER_MS["router"]),
-        ("tracker (SAM2.1 Hiera-S)", sam2, PAPER_MS["sam2"]),
-        ("grounder (Grounding DINO Swin-T)", dino, PAPER_MS["dino"]),
-        (
-            "reasoning frame (policy + router + grounder)",
-            pol_ms + rt_ms + dino,
-            PAPER_MS["policy"] + PAPER_MS["router"] + PAPER_MS["dino"],
-        ),
-        (
-            "tracking frame (policy + router + tracker)",
-            pol_ms + rt_ms + sam2,
-            PAPER_MS["policy"] + PAPER_MS["router"] + PAPER_MS["sam2"],
-        ),
-        (
-            "auxiliary overhead, reasoning frame",
-            rt_ms + dino,
-            PAPER_MS["router"] + PAPER_MS["dino"],
-        ),
-        ("auxiliary overhead, tracking frame", rt_ms + sam2, PAPER_MS["router"] + PAPER_MS["sam2"]),
-    ]
     lines += [
         "",
         "The paper's latency accounting with this CPU's modules (policy = ACT at default size, "
@@ -285,14 +296,8 @@ def main() -> None:
         f"separately ({args.pairs} calls); SAM2 and DINO from the SEMANTICS table "
         "above, random weights):",
         "",
-        "| module / frame | CPU ms | x policy step | paper ms (RTX 3090, pi0.5) | x policy step |",
-        "|---|---|---|---|---|",
+        *paper_table("policy step", pol_ms, rt_ms, sam2, dino),
     ]
-    for name, cpu, paper in rows:
-        lines.append(
-            f"| {name} | {cpu:.0f} | {cpu / pol_ms:.2f} | {paper} | "
-            f"{paper / PAPER_MS['policy']:.2f} |"
-        )
     table = "\n".join(lines)
     print(table)
     if not args.no_write:
