@@ -61,3 +61,11 @@ def test_hint_eval_with_and_without_hint_into_one_report(tmp_path, capsys):
 def test_hint_eval_rejects_contradictory_flags(tmp_path, capsys):
     code = main(["eval", "--no-hint", "--ablation", "no_highlight", "--out", str(tmp_path)])
     assert code == 2 and "--ablation needs HINT" in capsys.readouterr().err
+
+
+def test_action_space_comes_from_the_checkpoint(tmp_path):
+    from hint.eval.cli import policy_action_space
+
+    (tmp_path / "config.json").write_text(json.dumps({"type": "tiny_vla", "action_space": "ee"}))
+    assert policy_action_space(str(tmp_path)) == "ee"
+    assert policy_action_space("expert") == "joint"

@@ -67,7 +67,12 @@ def add_eval_parser(sub) -> None:
     p.add_argument("--grounder", default=None, help="Grounding DINO folder or hub id")
     p.add_argument("--tracker", default=None, help="SAM2 folder or hub id")
     p.add_argument("--async-reasoning", action="store_true", help="ground off the control loop")
-    p.add_argument("--action-space", choices=("joint", "ee"), default="joint")
+    p.add_argument(
+        "--action-space",
+        choices=("joint", "ee"),
+        default=None,
+        help="what the policy outputs (default: the checkpoint's config says, else joint)",
+    )
     p.add_argument("--image-size", type=int, default=224)
     p.add_argument("--max-steps", type=int, default=None)
     p.add_argument("--workers", type=int, default=1, help="episodes in parallel processes")
@@ -92,6 +97,16 @@ def _meta(args, wall_s: float) -> dict:
         "date": time.strftime("%Y-%m-%d %H:%M UTC", time.gmtime()),
         "wall_s": round(wall_s, 1),
     }
+
+
+def policy_action_space(policy: str) -> str:
+    """'ee' or 'joint' from a checkpoint folder's config.json (``action_space``), else joint."""
+    config = Path(policy) / "config.json"
+    if config.is_file():
+        value = json.loads(config.read_text()).get("action_space")
+        if value in ("joint", "ee"):
+            return value
+    return "joint"
 
 
 def load_trials(out: Path):
@@ -129,7 +144,7 @@ def cmd_eval(args) -> int:
         grounder_path=args.grounder,
         tracker_path=args.tracker,
         async_reasoning=args.async_reasoning,
-        action_space=args.action_space,
+        action_space=args.action_space or policy_action_space(args.policy),
         image_size=args.image_size,
         max_steps=args.max_steps,
         device=args.device,
