@@ -394,8 +394,13 @@ def _worker(cfg_dict: dict, seed: int, out: str, path: str) -> None:
     try:
         rec = run_trial(cfg, seed, out)
     except Exception as e:  # reported as a failed trial, not lost
-        rec = _failed(cfg, seed, f"{type(e).__name__}: {e}\n{traceback.format_exc(limit=8)}")
+        rec = _failed(cfg, seed, _describe(e))
     _write(Path(path), rec)
+
+
+def _describe(err: Exception) -> str:
+    """The error line, then the traceback (the report fences it)."""
+    return f"{type(err).__name__}: {err}\n{traceback.format_exc(limit=8)}"
 
 
 def _write(path: Path, rec: TrialRecord) -> None:
@@ -446,9 +451,7 @@ def run_eval(
             try:
                 rec = run_trial(cfg, seed, out, progress=progress)
             except Exception as e:
-                rec = _failed(
-                    cfg, seed, f"{type(e).__name__}: {e}\n{traceback.format_exc(limit=8)}"
-                )
+                rec = _failed(cfg, seed, _describe(e))
             _write(_trial_path(out, cfg, seed), rec)
             records[seed] = rec
             if on_trial:

@@ -58,31 +58,36 @@ class StepClock:
         return dict(self.ms)
 
 
-class TimedGrounder:
-    """Charges a grounder's calls to ``grounder`` on a clock (forwards everything else)."""
+class _Timed:
+    """Forwards everything to ``inner``; subclasses time the model calls on ``clock``."""
 
-    def __init__(self, inner, clock: StepClock, key: str = "grounder"):
+    def __init__(self, inner, clock: StepClock, key: str):
         self.inner, self.clock, self.key = inner, clock, key
 
     @property
     def privileged(self) -> bool:
         return bool(getattr(self.inner, "privileged", False))
-
-    def ground(self, image, view, commitment):
-        with self.clock.time(self.key):
-            return self.inner.ground(image, view, commitment)
 
     def __getattr__(self, name):  # forget / clear / backend specifics
         return getattr(self.inner, name)
 
 
-class TimedTracker:
-    def __init__(self, inner, clock: StepClock, key: str = "tracker"):
-        self.inner, self.clock, self.key = inner, clock, key
+class TimedGrounder(_Timed):
+    """Charges a grounder's calls to ``grounder`` on a clock."""
 
-    @property
-    def privileged(self) -> bool:
-        return bool(getattr(self.inner, "privileged", False))
+    def __init__(self, inner, clock: StepClock, key: str = "grounder"):
+        super().__init__(inner, clock, key)
+
+    def ground(self, image, view, commitment):
+        with self.clock.time(self.key):
+            return self.inner.ground(image, view, commitment)
+
+
+class TimedTracker(_Timed):
+    """Charges a tracker's start/update calls to ``tracker`` on a clock."""
+
+    def __init__(self, inner, clock: StepClock, key: str = "tracker"):
+        super().__init__(inner, clock, key)
 
     def start(self, view, image, box, target):
         with self.clock.time(self.key):
@@ -94,6 +99,3 @@ class TimedTracker:
 
     def forget(self, view) -> None:
         self.inner.forget(view)
-
-    def __getattr__(self, name):
-        return getattr(self.inner, name)

@@ -46,10 +46,12 @@ def mask_to_box(mask: np.ndarray) -> Box | None:
     return Box.from_mask(mask)
 
 
-def _load_error(backend: str, source: str, hint: str, err: Exception) -> GrounderUnavailable:
-    return GrounderUnavailable(
+def load_error_message(backend: str, source: str, hub_id: str, err: Exception) -> str:
+    """What to say when a model-backed backend cannot load its weights (grounders, trackers)."""
+    return (
         f"{backend}: cannot load weights from {source!r} ({type(err).__name__}: {err}). "
-        f"{hint} (no network here: pass a local directory with the weights)."
+        f"Download {hub_id} (e.g. `hf download {hub_id} --local-dir DIR`) "
+        "(no network here: pass a local directory with the weights)."
     )
 
 
@@ -203,11 +205,8 @@ class GroundingDinoGrounder:
             processor = AutoProcessor.from_pretrained(path_or_id)
             model = GroundingDinoForObjectDetection.from_pretrained(path_or_id)
         except (OSError, ValueError) as e:
-            raise _load_error(
-                "GroundingDinoGrounder",
-                path_or_id,
-                f"Download {DINO_HUB_ID} (e.g. `hf download {DINO_HUB_ID} --local-dir DIR`)",
-                e,
+            raise GrounderUnavailable(
+                load_error_message("GroundingDinoGrounder", path_or_id, DINO_HUB_ID, e)
             ) from e
         return cls(model, processor, config)
 

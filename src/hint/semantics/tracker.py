@@ -29,6 +29,7 @@ from hint.semantics.grounder import (
     GroundingError,
     OracleGrounder,
     SegmentationSource,
+    load_error_message,
     mask_to_box,
 )
 from hint.types import Box, Commitment, TargetSource, TargetState, View
@@ -371,11 +372,7 @@ class Sam2Tracker:
             processor = Sam2VideoProcessor.from_pretrained(path_or_id)
             model = Sam2VideoModel.from_pretrained(path_or_id)
         except (OSError, ValueError) as e:
-            raise TrackerError(
-                f"Sam2Tracker: cannot load weights from {path_or_id!r} ({type(e).__name__}: {e}). "
-                f"Download {SAM2_HUB_ID} (e.g. `hf download {SAM2_HUB_ID} --local-dir DIR`) and "
-                "pass that directory (no network here)."
-            ) from e
+            raise TrackerError(load_error_message("Sam2Tracker", path_or_id, SAM2_HUB_ID, e)) from e
         return cls(model, processor, config)
 
     def _pixels(self, image: np.ndarray):
