@@ -389,7 +389,13 @@ def build_parser() -> argparse.ArgumentParser:
         formatter_class=argparse.RawDescriptionHelpFormatter,
     )
     tp.add_argument("--policy", default=None, help="tiny_vla: train hint's reference policy")
-    tp.add_argument("--dataset", default=None, help="tiny_vla: the LeRobotDataset folder")
+    tp.add_argument(
+        "--dataset",
+        nargs="+",
+        default=None,
+        help="tiny_vla: the LeRobotDataset folder(s); several are pooled (same views, actions "
+        "and render options; normalisation stats are merged)",
+    )
     tp.add_argument(
         "--variant",
         default=None,

@@ -209,3 +209,30 @@ def test_lerobot_train_mode_also_trains_tiny_vla_with_the_prior(datasets, tmp_pa
     }
     folder = tmp_path / "run/checkpoints/last/pretrained_model"
     LeRobotPolicy.from_pretrained(str(folder)).close()
+
+
+def test_several_datasets_are_pooled_without_crossing_their_episodes(datasets, tmp_path):
+    from hint.policies.tiny_vla.data import ConcatFrames, build_cache, inspect_dataset
+
+    info = inspect_dataset(datasets["hint"])
+    one = build_cache(info, tmp_path / "c0", 48, progress=False)
+    two = ConcatFrames([one, build_cache(info, tmp_path / "c1", 48, progress=False)])
+    n = len(one)
+    assert len(two) == 2 * n
+    # the last frame of the first copy and the first of the second: each pads in its own copy
+    batch, priors = two.batch(np.array([n + 0, n - 1]), chunk=4, with_prior=True)
+    ref_end, _ = one.batch(np.array([n - 1]), chunk=4, with_prior=True)
+    ref_start, ref_p = one.batch(np.array([0]), chunk=4, with_prior=True)
+    assert batch["action_is_pad"][0].tolist() == ref_end["action_is_pad"][0].tolist()
+    torch.testing.assert_close(batch["action"][1], ref_start["action"][0])
+    cam = one.cameras[0]
+    torch.testing.assert_close(priors[cam][1], ref_p[cam][0])
+    assert batch["task"] == [*ref_end["task"], *ref_start["task"]]
+
+    tc = TrainConfig(variant="hint", steps=2, **SMALL)
+    m = train_tiny_vla([datasets["hint"], datasets["hint"]], tmp_path / "run", tc, progress=False)
+    assert m["frames"] == 2 * info.frames and len(m["dataset"]) == 2
+    with pytest.raises(DatasetSchemaError, match="differ in highlighted"):
+        train_tiny_vla(
+            [datasets["attention"], datasets["hint"]], tmp_path / "x", tc, progress=False
+        )

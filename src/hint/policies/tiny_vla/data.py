@@ -185,6 +185,58 @@ class FrameCache:
         return batch, priors
 
 
+class ConcatFrames:
+    """Several datasets' frame caches read as one (frames numbered cache after cache).
+
+    Chunks never cross a dataset boundary: each cache pads its own episode ends.
+    """
+
+    def __init__(self, caches: list[FrameCache]):
+        if not caches:
+            raise ValueError("ConcatFrames needs at least one cache")
+        cams = {c.cameras for c in caches}
+        if len(cams) != 1:
+            raise DatasetSchemaError(f"the datasets have different cameras: {sorted(cams)}")
+        self.caches = caches
+        self.cameras = caches[0].cameras
+        self.tasks = sorted({t for c in caches for t in c.tasks})
+        self.offsets = np.cumsum([0, *(len(c) for c in caches)])
+
+    def __len__(self) -> int:
+        return int(self.offsets[-1])
+
+    def batch(self, idx: np.ndarray, chunk: int, with_prior: bool) -> tuple[dict, dict]:
+        idx = np.sort(np.asarray(idx, dtype=np.int64))
+        which = np.searchsorted(self.offsets, idx, side="right") - 1
+        parts = [
+            self.caches[k].batch(idx[which == k] - self.offsets[k], chunk, with_prior)
+            for k in np.unique(which)
+        ]
+        if len(parts) == 1:
+            return parts[0]
+        batch = {}
+        for key, first in parts[0][0].items():
+            vals = [p[0][key] for p in parts]
+            batch[key] = (
+                [t for v in vals for t in v] if isinstance(first, list) else torch.cat(vals)
+            )
+        priors = {c: torch.cat([p[1][c] for p in parts]) for c in parts[0][1]}
+        return batch, priors
+
+
+def check_compatible(infos: list[DatasetInfo]) -> None:
+    """Several training datasets must hold the same views, actions, images and priors."""
+    first = infos[0]
+    for info in infos[1:]:
+        for field in ("cameras", "action_space", "highlighted", "prior_grid", "letterbox"):
+            a, b = getattr(first, field), getattr(info, field)
+            if a != b:
+                raise DatasetSchemaError(
+                    f"datasets '{first.root}' and '{info.root}' differ in {field} ({a} vs {b}); "
+                    "train on datasets collected and rendered the same way"
+                )
+
+
 def _cache_key(info: DatasetInfo, size: int) -> dict:
     return {
         "version": CACHE_VERSION,

@@ -44,8 +44,10 @@ from tqdm.auto import tqdm
 
 from hint.policies.tiny_vla.data import (
     WITH_PRIOR,
+    ConcatFrames,
     DatasetInfo,
     build_cache,
+    check_compatible,
     check_dataset_for,
     check_variant,
     inspect_dataset,
@@ -168,18 +170,31 @@ def policy_config(info: DatasetInfo, tc: TrainConfig, ds_features: dict):
     )
 
 
-def dataset_stats(root: Path, keys) -> dict:
-    """The dataset's normalisation stats (meta/stats.json) for ``keys``, as tensors."""
+def dataset_stats(roots, keys) -> dict:
+    """Normalisation stats for ``keys`` (meta/stats.json), pooled over the datasets."""
+    from lerobot.datasets.compute_stats import aggregate_stats
+
     from hint.data.schema import open_dataset
 
-    stats = open_dataset(root).meta.stats
-    missing = [k for k in keys if k not in stats]
-    if missing:
-        raise ValueError(f"'{root}' has no stats for {missing} (meta/stats.json)")
+    roots = [roots] if isinstance(roots, (str, Path)) else list(roots)
+    per = []
+    for root in roots:
+        stats = open_dataset(root).meta.stats
+        missing = [k for k in keys if k not in stats]
+        if missing:
+            raise ValueError(f"'{root}' has no stats for {missing} (meta/stats.json)")
+        per.append({k: {s: np.asarray(v) for s, v in stats[k].items()} for k in keys})
+    pooled = per[0] if len(per) == 1 else aggregate_stats(per)
     return {
-        k: {s: torch.as_tensor(np.asarray(v), dtype=torch.float32) for s, v in stats[k].items()}
+        k: {s: torch.as_tensor(np.asarray(v), dtype=torch.float32) for s, v in pooled[k].items()}
         for k in keys
     }
+
+
+def dataset_field(datasets: list[Path]) -> str | list[str]:
+    """How train_config.json / metrics.json name the training data (one path or a list)."""
+    paths = [str(d.resolve()) for d in datasets]
+    return paths[0] if len(paths) == 1 else paths
 
 
 def _save_checkpoint(out: Path, step: int, policy, ema, pre, post, opt, sched, gen, history, tc):
@@ -234,14 +249,14 @@ def _resume(out: Path, policy, ema, opt, sched, gen):
     return int(state["step"]), list(state["history"])
 
 
-def _check_resumable(out: Path, tc: TrainConfig, dataset: Path) -> None:
+def _check_resumable(out: Path, tc: TrainConfig, datasets: list[Path]) -> None:
     path = out / "train_config.json"
     if not path.is_file():
         if (out / "checkpoints").exists():
             raise FileExistsError(f"'{out}' has checkpoints but no train_config.json")
         return
     saved = json.loads(path.read_text())
-    want = {"dataset": str(dataset.resolve()), **tc.to_json()}
+    want = {"dataset": dataset_field(datasets), **tc.to_json()}
     diff = sorted(k for k in want if k not in ("steps", "save_every") and saved.get(k) != want[k])
     if diff:
         raise ValueError(
@@ -277,43 +292,60 @@ def plot_losses(history: list, path: Path, title: str) -> None:
 
 
 def train_tiny_vla(
-    dataset: str | Path,
+    dataset: str | Path | list,
     out: str | Path,
     tc: TrainConfig | None = None,
     cache: str | Path | None = None,
     progress: bool = True,
 ) -> dict:
-    """Train (or resume) one variant; returns the metrics written to ``OUT/metrics.json``."""
+    """Train (or resume) one variant on one dataset or several pooled; returns the metrics
+    written to ``OUT/metrics.json``."""
     from lerobot.policies.factory import make_pre_post_processors
 
     from hint.injection.adapters.tiny_vla import TinyVLAInjector
     from hint.policies.tiny_vla import TinyVLAPolicy
 
     tc = tc or TrainConfig()
-    dataset, out = Path(dataset), Path(out)
-    info = inspect_dataset(dataset)
-    check_dataset_for(info, tc.variant, tc.grid)
+    datasets = [Path(d) for d in ([dataset] if isinstance(dataset, (str, Path)) else dataset)]
+    if not datasets:
+        raise ValueError("give at least one --dataset")
+    out = Path(out)
+    infos = [inspect_dataset(d) for d in datasets]
+    check_compatible(infos)
+    info = infos[0]
+    for i in infos:
+        check_dataset_for(i, tc.variant, tc.grid)
     if tc.action_space is not None and tc.action_space != info.action_space:
         raise ValueError(
-            f"--action-space {tc.action_space}, but '{dataset}' stores {info.action_space} actions "
-            f"(collect with `hint bench collect --action-space {tc.action_space}`)"
+            f"--action-space {tc.action_space}, but '{info.root}' stores {info.action_space} "
+            f"actions (collect with `hint bench collect --action-space {tc.action_space}`)"
         )
-    _check_resumable(out, tc, dataset)
+    _check_resumable(out, tc, datasets)
     out.mkdir(parents=True, exist_ok=True)
     (out / "train_config.json").write_text(
-        json.dumps({"dataset": str(dataset.resolve()), **tc.to_json()}, indent=1)
+        json.dumps({"dataset": dataset_field(datasets), **tc.to_json()}, indent=1)
     )
 
     t0 = time.perf_counter()
-    frames = build_cache(info, cache or out / "cache", tc.image_size, progress=progress)
+    cache_root = Path(cache or out / "cache")
+    caches = [
+        build_cache(
+            i,
+            cache_root if len(infos) == 1 else cache_root / f"{k}",
+            tc.image_size,
+            progress=progress,
+        )
+        for k, i in enumerate(infos)
+    ]
+    frames = caches[0] if len(caches) == 1 else ConcatFrames(caches)
     cache_s = time.perf_counter() - t0
 
-    feats = json.loads((dataset / "meta" / "info.json").read_text())["features"]
+    feats = json.loads((info.root / "meta" / "info.json").read_text())["features"]
     torch.manual_seed(tc.seed)
     cfg = policy_config(info, tc, feats)
     policy = TinyVLAPolicy(cfg).train()
     ema = copy.deepcopy(policy).eval().requires_grad_(False)
-    stats = dataset_stats(dataset, [*info.cameras, "observation.state", "action"])
+    stats = dataset_stats(datasets, [*info.cameras, "observation.state", "action"])
     pre, post = make_pre_post_processors(cfg, dataset_stats=stats)
     opt = torch.optim.AdamW(policy.parameters(), lr=tc.lr, weight_decay=tc.weight_decay)
     sched = torch.optim.lr_scheduler.LambdaLR(
@@ -384,9 +416,9 @@ def train_tiny_vla(
     tail = losses[-max(1, min(50, len(losses) // 10)) :]
     metrics = {
         "variant": tc.variant,
-        "dataset": str(dataset.resolve()),
-        "frames": info.frames,
-        "episodes": info.episodes,
+        "dataset": dataset_field(datasets),
+        "frames": sum(i.frames for i in infos),
+        "episodes": sum(i.episodes for i in infos),
         "tasks": frames.tasks,
         "action_space": info.action_space,
         "parameters": sum(p.numel() for p in policy.parameters()),
@@ -405,6 +437,7 @@ def train_tiny_vla(
     }
     (out / "metrics.json").write_text(json.dumps(metrics, indent=1))
     if history:
-        plot_losses(history, out / "loss.png", f"tiny_vla {tc.variant} on {dataset.name}")
+        names = " + ".join(d.name for d in datasets)
+        plot_losses(history, out / "loss.png", f"tiny_vla {tc.variant} on {names}")
     metrics["wrote_checkpoint"] = ckpt is not None
     return metrics
