@@ -119,3 +119,73 @@ def add_bench_parser(sub) -> None:
     chk.add_argument("--seed", type=int, default=0, help="first seed (default: 0)")
     chk.add_argument("--out", help="write the per-seed report as JSON here")
     chk.set_defaults(func=cmd_check_expert)
+
+    rep = bsub.add_parser(
+        "reproduce",
+        help="the HINT-Bench experiment (base vs +HINT tiny_vla), in resumable stages",
+        formatter_class=argparse.RawDescriptionHelpFormatter,
+        description="Collects the demonstrations, renders them, trains the base and HINT "
+        "tiny_vla policies and the Pattern Router, evaluates every cell (sorting easy / mixed "
+        "/ OOD, spelling ID / OOD with the OOD ablation, peg ID / OOD) and writes "
+        "docs/results.md. Each stage is a list of ordinary `hint` commands; finished ones are "
+        "recorded in OUT/log/done/ and skipped, interrupted ones resume, so the stages can be "
+        "run in separate sessions.",
+        epilog="examples:\n"
+        "  hint bench reproduce --out runs/repro --task sorting --dry-run   # list the commands\n"
+        "  hint bench reproduce --out runs/repro --task sorting --stage collect render --jobs 2\n"
+        "  hint bench reproduce --out runs/repro --task sorting --stage train --jobs 2\n"
+        "  hint bench reproduce --out runs/repro --stage router eval report --jobs 2\n",
+    )
+    rep.add_argument("--out", required=True, help="experiment folder (data/, runs/, eval/, log/)")
+    rep.add_argument(
+        "--stage",
+        nargs="+",
+        default=None,
+        help="stages to run, in order (default: all): collect render train router eval report",
+    )
+    rep.add_argument(
+        "--task",
+        nargs="+",
+        default=None,
+        help="tasks (default: sorting spelling peg); the router belongs to sorting's data",
+    )
+    rep.add_argument(
+        "--jobs",
+        type=int,
+        default=1,
+        help="parallel single-threaded collect/render/train commands; eval workers (default 1)",
+    )
+    rep.add_argument(
+        "--results",
+        default="docs/results.md",
+        help="where --stage report writes (default: docs/results.md)",
+    )
+    rep.add_argument(
+        "--steps", type=int, default=None, help="override the training steps (default 3000)"
+    )
+    rep.add_argument("--dry-run", action="store_true", help="print the commands, run nothing")
+    rep.set_defaults(func=cmd_reproduce)
+
+
+def cmd_reproduce(args) -> int:
+    from hint.bench.reproduce import EXPERIMENT, STAGES, ReproduceArgs, reproduce
+
+    stages = tuple(args.stage or STAGES)
+    bad = [s for s in stages if s not in STAGES]
+    if bad:
+        raise ValueError(f"unknown stage(s) {bad}; choose from {' '.join(STAGES)}")
+    tasks = tuple(args.task or [p.task for p in EXPERIMENT.tasks])
+    for t in tasks:
+        EXPERIMENT.plan(t)  # a clear error for an unknown task
+    reproduce(
+        ReproduceArgs(
+            out=Path(args.out),
+            stages=stages,
+            tasks=tasks,
+            jobs=args.jobs,
+            results=Path(args.results),
+            steps=args.steps,
+            dry_run=args.dry_run,
+        )
+    )
+    return 0

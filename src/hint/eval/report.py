@@ -362,52 +362,12 @@ def _rate(x: float | None) -> str:
     return "--" if x is None or (isinstance(x, float) and math.isnan(x)) else f"{100 * x:.1f}%"
 
 
-def render_markdown(
-    records: Sequence[TrialRecord],
-    tables: dict,
-    meta: Mapping,
-    figures: Mapping[str, list[str]],
-    video_links: Mapping[str, str] | None = None,
-) -> str:
+def outcome_tables_markdown(tables: dict) -> list[str]:
+    """The IS / Sub.SR / Full SR table, the event table and the first-cause table (lines)."""
     methods, cells = tables["methods"], tables["cells"]
     by = {(row["method"], row["cell"]): row for row in tables["cells_table"]}
-    out = ["# HINT evaluation report", ""]
-    if meta:
-        out += [f"- **{k}**: {v}" for k, v in meta.items()]
-        out.append("")
-    privileged = any((row["perception"] or {}).get("privileged") for row in tables["cells_table"])
-    if privileged:
-        out += [
-            "> **Privileged (oracle) perception**: some runs below used ground-truth grounding/"
-            "tracking from the simulator, not a real grounder/tracker. Their numbers bound what "
-            "perfect perception gives; they are not perception results.",
-            "",
-        ]
     n_crash = len(tables["crashed"])
-    out += [
-        f"{len(records)} trials, {n_crash} crashed. IS / Sub.SR are pooled over the decisions "
-        "and subtasks of all trials of a cell (credited/opportunities), Full SR over trials. "
-        "Brackets: two-sided 95% Wilson score intervals (for IS / Sub.SR on the pooled counts, "
-        "half credits summed; see docs/eval.md). Crashed episodes count as failed trials and as "
-        "zero credit.",
-        "",
-    ]
-
-    no_plan = sum(g["outcomes"]["crashed_without_plan"] for g in tables["cells_table"])
-    if no_plan:
-        out += [
-            f"> {no_plan} crashed trials have no plan (and their variant could not be rebuilt): "
-            "they count in Full SR but not in the IS / Sub.SR denominators.",
-            "",
-        ]
-    if tables.get("unresolved_commitments"):
-        out += [
-            f"> {len(tables['unresolved_commitments'])} trials' commitment phrases could not be "
-            "resolved to scene entities (HINT-Bench variant or phrase resolver unavailable); "
-            "their targets were compared to the plan by name only.",
-            "",
-        ]
-
+    out = []
     # main table: rows = method, columns = cell x metric
     out += ["## IS / Sub.SR / Full SR (%, 95% Wilson CI)", ""]
     header = ["method"] + [f"{c} {m}" for c in cells for m in ("IS", "Sub.SR", "Full SR")]
@@ -455,6 +415,54 @@ def render_markdown(
         row += ["--" if f[c] is None else f[c] for c in FAILURE_CAUSES]
         rows.append(row + ([f["crashed"]] if crash_col else []))
     out += [_table(header, rows, "ll" + "r" * (len(header) - 2)), ""]
+    return out
+
+
+def render_markdown(
+    records: Sequence[TrialRecord],
+    tables: dict,
+    meta: Mapping,
+    figures: Mapping[str, list[str]],
+    video_links: Mapping[str, str] | None = None,
+) -> str:
+    out = ["# HINT evaluation report", ""]
+    if meta:
+        out += [f"- **{k}**: {v}" for k, v in meta.items()]
+        out.append("")
+    privileged = any((row["perception"] or {}).get("privileged") for row in tables["cells_table"])
+    if privileged:
+        out += [
+            "> **Privileged (oracle) perception**: some runs below used ground-truth grounding/"
+            "tracking from the simulator, not a real grounder/tracker. Their numbers bound what "
+            "perfect perception gives; they are not perception results.",
+            "",
+        ]
+    n_crash = len(tables["crashed"])
+    out += [
+        f"{len(records)} trials, {n_crash} crashed. IS / Sub.SR are pooled over the decisions "
+        "and subtasks of all trials of a cell (credited/opportunities), Full SR over trials. "
+        "Brackets: two-sided 95% Wilson score intervals (for IS / Sub.SR on the pooled counts, "
+        "half credits summed; see docs/eval.md). Crashed episodes count as failed trials and as "
+        "zero credit.",
+        "",
+    ]
+
+    no_plan = sum(g["outcomes"]["crashed_without_plan"] for g in tables["cells_table"])
+    if no_plan:
+        out += [
+            f"> {no_plan} crashed trials have no plan (and their variant could not be rebuilt): "
+            "they count in Full SR but not in the IS / Sub.SR denominators.",
+            "",
+        ]
+    if tables.get("unresolved_commitments"):
+        out += [
+            f"> {len(tables['unresolved_commitments'])} trials' commitment phrases could not be "
+            "resolved to scene entities (HINT-Bench variant or phrase resolver unavailable); "
+            "their targets were compared to the plan by name only.",
+            "",
+        ]
+
+    out += outcome_tables_markdown(tables)
 
     routed = [g for g in tables["cells_table"] if g["routing"]]
     if routed:

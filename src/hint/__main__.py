@@ -1,0 +1,7 @@
+"""``python -m hint ...`` is the ``hint`` command."""
+
+import sys
+
+from hint.cli import main
+
+sys.exit(main())

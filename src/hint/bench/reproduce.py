@@ -1,0 +1,365 @@
+"""``hint bench reproduce``: the HINT-Bench experiment, in resumable stages.
+
+The experiment is a list of ordinary ``hint`` commands (collect, render, train,
+router, eval), run as subprocesses so that what ``docs/results.md`` lists is
+exactly what ran. Every command is itself resumable (collect, render and
+training continue where they stopped; eval skips finished episodes), and a
+command that finished is recorded in ``OUT/log/done/`` and not run again, so
+the experiment can be spread over several sessions: run a stage, stop, run the
+next. ``--stage report`` turns whatever has been evaluated so far into
+``docs/results.md``.
+
+Protocol (the paper's backbone-matched setup): per task, the base and HINT
+tiny_vla policies train on the same demonstrations (two renders of the same
+collected episodes: ``--prior`` for base, highlight + prior for HINT, so
+both see re-encoded frames), with the same architecture, optimiser, schedule,
+seed and step budget. Only the images (raw vs highlighted) and whether the
+prior is applied differ.
+"""
+
+from __future__ import annotations
+
+import json
+import os
+import shlex
+import subprocess
+import sys
+import time
+from collections.abc import Sequence
+from concurrent.futures import ThreadPoolExecutor
+from dataclasses import dataclass, field
+from pathlib import Path
+
+STAGES = ("collect", "render", "train", "router", "eval", "report")
+
+
+@dataclass(frozen=True)
+class DataSpec:
+    """One demonstration set: ``episodes`` expert episodes from seed ``seed`` on."""
+
+    split: str
+    setting: str | None
+    episodes: int
+    seed: int
+
+    def name(self, task: str) -> str:
+        return "_".join(x for x in (task, self.split, self.setting) if x)
+
+
+@dataclass(frozen=True)
+class Cell:
+    split: str
+    setting: str | None
+    trials: int
+
+
+@dataclass(frozen=True)
+class Ablation:
+    """A HINT row with one injection path removed, trained as its own variant."""
+
+    variant: str  # tiny_vla variant trained for it
+    flag: str  # hint eval --ablation
+    cell: Cell
+
+
+@dataclass(frozen=True)
+class TaskPlan:
+    task: str
+    data: tuple[DataSpec, ...]
+    cells: tuple[Cell, ...]
+    max_steps: int  # closed-loop episode cap (about 2x the expert's mean length)
+    ablations: tuple[Ablation, ...] = ()
+
+
+@dataclass(frozen=True)
+class Experiment:
+    tasks: tuple[TaskPlan, ...]
+    router_data: tuple[str, str | None] = ("sorting", "easy")  # (task, setting) of its dataset
+    image_size: int = 96  # tiny_vla's input; the prior grid is image_size / 12
+    grid: int = 8
+    action_space: str = "ee"
+    train_steps: int = 3000
+    batch: int = 32
+    router_epochs: int = 4
+    router_batch: int = 32
+    router_lr: float = 1e-3
+    eval_seed: int = 10_000  # eval scenes are never training scenes (those start at 0 / 1000)
+    variants: tuple[str, ...] = ("base", "hint")
+
+    def plan(self, task: str) -> TaskPlan:
+        for p in self.tasks:
+            if p.task == task:
+                return p
+        raise ValueError(f"no task {task!r} in the experiment ({[p.task for p in self.tasks]})")
+
+
+# The paper: 50 sorting, 80 spelling, 150 peg demonstrations; 20 ID / 10 OOD trials;
+# the semantic-interface ablation on OOD spelling. Sorting demonstrations come from
+# both ID settings (half easy: fixed fruit->blue mapping; half mixed: the instruction
+# sets the mapping, swapped in about half the episodes), so the data holds both the
+# visual shortcut and episodes where only the instruction (or HINT's highlight)
+# tells the right receptacle.
+EXPERIMENT = Experiment(
+    tasks=(
+        TaskPlan(
+            "sorting",
+            data=(DataSpec("id", "easy", 25, 0), DataSpec("id", "mixed", 25, 1000)),
+            cells=(Cell("id", "easy", 20), Cell("id", "mixed", 20), Cell("ood", "mixed", 10)),
+            max_steps=500,
+        ),
+        TaskPlan(
+            "spelling",
+            data=(DataSpec("id", None, 80, 0),),
+            cells=(Cell("id", None, 20), Cell("ood", None, 10)),
+            max_steps=400,
+            ablations=(
+                Ablation("attention", "no_highlight", Cell("ood", None, 10)),
+                Ablation("highlight", "no_attention", Cell("ood", None, 10)),
+            ),
+        ),
+        TaskPlan(
+            "peg",
+            data=(DataSpec("id", None, 150, 0),),
+            cells=(Cell("id", None, 20), Cell("ood", None, 10)),
+            max_steps=320,
+        ),
+    )
+)
+
+
+@dataclass(frozen=True)
+class Command:
+    key: str  # unique; names the done marker
+    stage: str
+    task: str
+    argv: tuple[str, ...]  # after `hint`
+    threads: int | None = None  # torch threads (OMP_NUM_THREADS) for the subprocess
+
+    @property
+    def line(self) -> str:
+        return "hint " + " ".join(shlex.quote(a) for a in self.argv)
+
+
+@dataclass
+class Paths:
+    out: Path
+
+    def data(self, name: str, render: str | None = None) -> Path:
+        return self.out / "data" / (name if render is None else f"{name}.{render}")
+
+    def run(self, name: str) -> Path:
+        return self.out / "runs" / name
+
+    def policy(self, task: str, variant: str) -> Path:
+        return self.run(f"{task}_{variant}") / "checkpoints" / "last" / "pretrained_model"
+
+    @property
+    def router(self) -> Path:
+        return self.run("router") / "checkpoint"
+
+    def eval(self, task: str) -> Path:
+        return self.out / "eval" / task
+
+    @property
+    def log(self) -> Path:
+        return self.out / "log"
+
+
+# --------------------------------------------------------------------- commands
+
+
+def _render_of(variant: str) -> str:
+    """Which render a variant trains on (the prior-free ones ignore the prior columns)."""
+    return "hint" if variant in ("hint", "highlight") else "prior"
+
+
+def task_variants(exp: Experiment, plan: TaskPlan) -> list[str]:
+    return [*exp.variants, *(a.variant for a in plan.ablations if a.variant not in exp.variants)]
+
+
+def commands(
+    exp: Experiment, out: Path, tasks: Sequence[str], jobs: int = 1, steps: int | None = None
+) -> list[Command]:
+    """Every command of the experiment for ``tasks``, in stage order."""
+    p = Paths(Path(out))
+    cmds: list[Command] = []
+    size = str(exp.image_size)
+    for task in tasks:
+        plan = exp.plan(task)
+        for d in plan.data:
+            name = d.name(task)
+            argv = ["bench", "collect", "--task", task, "--split", d.split]
+            argv += ["--setting", d.setting] if d.setting else []
+            argv += ["--episodes", str(d.episodes), "--seed", str(d.seed), "--image-size", size]
+            argv += ["--action-space", exp.action_space, "--out", str(p.data(name))]
+            cmds.append(Command(f"collect-{name}", "collect", task, tuple(argv), threads=1))
+        for d in plan.data:
+            name = d.name(task)
+            for render, flags in (("prior", ["--prior"]), ("hint", [])):
+                argv = ["data", "render", "--in", str(p.data(name))]
+                argv += ["--out", str(p.data(name, render)), *flags, "--grid", str(exp.grid)]
+                cmds.append(Command(f"render-{name}.{render}", "render", task, tuple(argv), 1))
+        for variant in task_variants(exp, plan):
+            sets = [str(p.data(d.name(task), _render_of(variant))) for d in plan.data]
+            argv = ["train-policy", "--policy", "tiny_vla", "--variant", variant]
+            argv += ["--dataset", *sets, "--out", str(p.run(f"{task}_{variant}"))]
+            argv += ["--steps", str(steps or exp.train_steps), "--batch", str(exp.batch)]
+            argv += ["--action-space", exp.action_space, "--threads", "1"]
+            cmds.append(Command(f"train-{task}_{variant}", "train", task, tuple(argv), 1))
+    r_task, r_setting = exp.router_data
+    if r_task in tasks:
+        plan = exp.plan(r_task)
+        spec = next(d for d in plan.data if d.setting == r_setting)
+        argv = ["router", "train", "--dataset", str(p.data(spec.name(r_task)))]
+        argv += ["--out", str(p.run("router")), "--epochs", str(exp.router_epochs)]
+        argv += ["--warmup-epochs", "1", "--batch-size", str(exp.router_batch)]
+        argv += ["--lr", str(exp.router_lr), "--min-lr", "1e-5"]
+        cmds.append(Command("router", "router", r_task, tuple(argv), threads=max(1, jobs)))
+    for task in tasks:
+        plan = exp.plan(task)
+        rows = [(c, v, None) for c in plan.cells for v in exp.variants]
+        rows += [(a.cell, a.variant, a.flag) for a in plan.ablations]
+        for cell, variant, flag in rows:
+            argv = ["eval", "--task", task, "--split", cell.split]
+            argv += ["--setting", cell.setting] if cell.setting else []
+            argv += ["--episodes", str(cell.trials), "--seed", str(exp.eval_seed)]
+            argv += ["--policy", str(p.policy(task, variant))]
+            argv += ["--no-hint"] if variant == "base" else []
+            argv += ["--ablation", flag] if flag else []
+            argv += ["--router", str(p.router), "--image-size", size]
+            argv += ["--max-steps", str(plan.max_steps), "--workers", str(max(1, jobs))]
+            argv += ["--out", str(p.eval(task))]
+            cell_name = "_".join(x for x in (task, cell.split, cell.setting) if x)
+            method = "base" if variant == "base" else "hint" + (f"-{flag}" if flag else "")
+            cmds.append(Command(f"eval-{cell_name}-{method}", "eval", task, tuple(argv)))
+    return cmds
+
+
+# --------------------------------------------------------------------- running
+
+
+def _done_path(log: Path, cmd: Command) -> Path:
+    return log / "done" / f"{cmd.key}.json"
+
+
+def run_command(cmd: Command, log: Path, hint_exe: Sequence[str]) -> dict:
+    """Run one command (its output to ``log/<key>.log``); returns its record."""
+    log.mkdir(parents=True, exist_ok=True)
+    env = dict(os.environ)
+    env.setdefault("MUJOCO_GL", "egl")
+    env.setdefault("HF_HUB_OFFLINE", "1")
+    if cmd.threads:
+        env["OMP_NUM_THREADS"] = str(cmd.threads)
+    t0 = time.time()
+    with open(log / f"{cmd.key}.log", "a") as fh:
+        fh.write(f"\n$ {cmd.line}\n")
+        fh.flush()
+        rc = subprocess.call([*hint_exe, *cmd.argv], stdout=fh, stderr=subprocess.STDOUT, env=env)
+    rec = {
+        "key": cmd.key,
+        "stage": cmd.stage,
+        "task": cmd.task,
+        "command": cmd.line,
+        "started": time.strftime("%Y-%m-%d %H:%M:%S", time.gmtime(t0)),
+        "wall_s": round(time.time() - t0, 1),
+        "rc": rc,
+    }
+    with open(log / "commands.jsonl", "a") as fh:
+        fh.write(json.dumps(rec) + "\n")
+    if rc == 0:
+        done = _done_path(log, cmd)
+        done.parent.mkdir(parents=True, exist_ok=True)
+        done.write_text(json.dumps(rec, indent=1))
+    return rec
+
+
+def run_stage(
+    cmds: Sequence[Command],
+    out: Path,
+    jobs: int = 1,
+    hint_exe: Sequence[str] | None = None,
+    echo=print,
+) -> list[dict]:
+    """Run the commands not yet done; ``jobs`` at a time for collect/render/train (each
+    single-threaded), one at a time otherwise (router and eval use ``jobs`` themselves)."""
+    log = Paths(Path(out)).log
+    exe = list(hint_exe or [sys.executable, "-m", "hint"])
+    todo = [c for c in cmds if not _done_path(log, c).is_file()]
+    for c in cmds:
+        if c not in todo:
+            echo(f"  done already: {c.key}")
+    if not todo:
+        return []
+    parallel = jobs > 1 and all(c.stage in ("collect", "render", "train") for c in todo)
+    results = []
+
+    def one(c: Command) -> dict:
+        echo(f"  run: {c.line}   (log: {log / (c.key + '.log')})")
+        rec = run_command(c, log, exe)
+        status = "ok" if rec["rc"] == 0 else f"FAILED (exit {rec['rc']})"
+        echo(f"  {status}: {c.key} in {rec['wall_s']:.0f} s")
+        return rec
+
+    if parallel:
+        with ThreadPoolExecutor(jobs) as pool:
+            results = list(pool.map(one, todo))
+    else:
+        for c in todo:
+            results.append(one(c))
+            if results[-1]["rc"] != 0:
+                break
+    failed = [r for r in results if r["rc"] != 0]
+    if failed:
+        raise RuntimeError(
+            "failed: "
+            + ", ".join(f"{r['key']} (see {log / (r['key'] + '.log')})" for r in failed)
+            + "; fix the cause and rerun the same command (finished work is kept)"
+        )
+    return results
+
+
+def read_log(out: Path) -> list[dict]:
+    """The last successful record of every command (commands.jsonl)."""
+    path = Paths(Path(out)).log / "commands.jsonl"
+    if not path.is_file():
+        return []
+    last: dict[str, dict] = {}
+    for line in path.read_text().splitlines():
+        if line.strip():
+            rec = json.loads(line)
+            if rec["rc"] == 0:
+                last[rec["key"]] = rec
+    return list(last.values())
+
+
+@dataclass
+class ReproduceArgs:
+    out: Path
+    stages: tuple[str, ...] = STAGES
+    tasks: tuple[str, ...] = ("sorting", "spelling", "peg")
+    jobs: int = 1
+    results: Path = Path("docs/results.md")
+    steps: int | None = None
+    dry_run: bool = False
+    extra: dict = field(default_factory=dict)
+
+
+def reproduce(args: ReproduceArgs, exp: Experiment = EXPERIMENT, echo=print) -> Path | None:
+    cmds = commands(exp, args.out, args.tasks, args.jobs, args.steps)
+    for stage in args.stages:
+        if stage == "report":
+            continue
+        todo = [c for c in cmds if c.stage == stage]
+        echo(f"[{stage}] {len(todo)} commands")
+        if args.dry_run:
+            for c in todo:
+                echo("  " + c.line)
+            continue
+        run_stage(todo, args.out, args.jobs, echo=echo)
+    if "report" in args.stages and not args.dry_run:
+        from hint.bench.results import write_results
+
+        path = write_results(exp, args.out, args.results, args.tasks)
+        echo(f"[report] wrote {path}")
+        return path
+    return None

@@ -1,0 +1,182 @@
+"""`hint bench reproduce`: the experiment's commands, the resumable stage runner and
+the generated results file."""
+
+import sys
+from pathlib import Path
+
+import pytest
+
+from hint.bench.reproduce import (
+    EXPERIMENT,
+    Command,
+    ReproduceArgs,
+    commands,
+    read_log,
+    reproduce,
+    run_stage,
+)
+from hint.bench.results import target_rows, write_results
+from hint.cli import main
+
+sys.path.insert(0, str(Path(__file__).parents[1] / "eval"))
+from eval_records import record
+
+
+def _arg(argv, flag):
+    return argv[argv.index(flag) + 1]
+
+
+def _args_after(argv, flag):
+    i = argv.index(flag) + 1
+    out = []
+    while i < len(argv) and not argv[i].startswith("--"):
+        out.append(argv[i])
+        i += 1
+    return out
+
+
+def test_base_and_hint_train_on_the_same_episodes_with_the_same_budget(tmp_path):
+    cmds = commands(EXPERIMENT, tmp_path, ["sorting", "spelling", "peg"], jobs=2)
+    train = {c.key: c.argv for c in cmds if c.stage == "train"}
+    assert set(train) == {
+        "train-sorting_base",
+        "train-sorting_hint",
+        "train-spelling_base",
+        "train-spelling_hint",
+        "train-spelling_attention",
+        "train-spelling_highlight",
+        "train-peg_base",
+        "train-peg_hint",
+    }
+    base, hint = train["train-sorting_base"], train["train-sorting_hint"]
+    strip = [Path(d).name.rsplit(".", 1) for d in _args_after(base, "--dataset")]
+    assert strip == [["sorting_id_easy", "prior"], ["sorting_id_mixed", "prior"]]
+    strip = [Path(d).name.rsplit(".", 1) for d in _args_after(hint, "--dataset")]
+    assert strip == [["sorting_id_easy", "hint"], ["sorting_id_mixed", "hint"]]
+    for flag in ("--steps", "--batch", "--action-space", "--threads"):
+        assert _arg(base, flag) == _arg(hint, flag)
+    # every render a training run reads is produced by the render stage, from a collected set
+    rendered = {_arg(c.argv, "--out") for c in cmds if c.stage == "render"}
+    collected = {_arg(c.argv, "--out") for c in cmds if c.stage == "collect"}
+    for argv in train.values():
+        assert set(_args_after(argv, "--dataset")) <= rendered
+    for c in cmds:
+        if c.stage == "render":
+            assert _arg(c.argv, "--in") in collected
+
+
+def test_eval_cells_seeds_and_ablations_follow_the_issue(tmp_path):
+    cmds = commands(EXPERIMENT, tmp_path, ["sorting", "spelling", "peg"])
+    evals = [c for c in cmds if c.stage == "eval"]
+    cells = {
+        (_arg(c.argv, "--task"), _arg(c.argv, "--split"), int(_arg(c.argv, "--episodes")))
+        for c in evals
+    }
+    assert ("sorting", "id", 20) in cells and ("sorting", "ood", 10) in cells
+    assert ("spelling", "ood", 10) in cells and ("peg", "id", 20) in cells
+    sorting_settings = {
+        (_arg(c.argv, "--split"), _arg(c.argv, "--setting"))
+        for c in evals
+        if _arg(c.argv, "--task") == "sorting"
+    }
+    assert sorting_settings == {("id", "easy"), ("id", "mixed"), ("ood", "mixed")}
+    base = [c for c in evals if "--no-hint" in c.argv]
+    assert all(c.argv[c.argv.index("--policy") + 1].count("_base/") for c in base)
+    ablations = {
+        (_arg(c.argv, "--ablation"), Path(_arg(c.argv, "--policy")).parts[-4])
+        for c in evals
+        if "--ablation" in c.argv
+    }
+    assert ablations == {
+        ("no_highlight", "spelling_attention"),
+        ("no_attention", "spelling_highlight"),
+    }
+    # evaluation scenes are not training scenes
+    first = min(int(_arg(c.argv, "--seed")) for c in evals)
+    for c in cmds:
+        if c.stage == "collect":
+            seed, n = int(_arg(c.argv, "--seed")), int(_arg(c.argv, "--episodes"))
+            assert seed + n <= first
+    assert len({c.key for c in cmds}) == len(cmds)
+
+
+def _script(tmp_path, body: str) -> list[str]:
+    path = tmp_path / "fake_hint.py"
+    path.write_text(body)
+    return [sys.executable, str(path)]
+
+
+def test_the_stage_runner_skips_finished_commands_and_names_a_failure(tmp_path):
+    # a stand-in for the `hint` executable: it appends its argv to a file and fails on "bad"
+    exe = _script(
+        tmp_path,
+        "import sys, pathlib\n"
+        f"pathlib.Path({str(tmp_path / 'calls.txt')!r}).open('a').write(' '.join(sys.argv[1:]) + '\\n')\n"
+        "sys.exit(3 if 'bad' in sys.argv else 0)\n",
+    )
+    out = tmp_path / "exp"
+    cmds = [Command(f"c{i}", "train", "sorting", ("x", str(i)), threads=1) for i in range(3)]
+    run_stage(cmds, out, jobs=2, hint_exe=exe, echo=lambda *_: None)
+    assert sorted((tmp_path / "calls.txt").read_text().split("\n")[:-1]) == ["x 0", "x 1", "x 2"]
+    run_stage(cmds, out, jobs=2, hint_exe=exe, echo=lambda *_: None)  # all done: nothing runs
+    assert len((tmp_path / "calls.txt").read_text().splitlines()) == 3
+    assert {r["key"] for r in read_log(out)} == {"c0", "c1", "c2"}
+    bad = Command("b", "eval", "sorting", ("bad",))
+    with pytest.raises(RuntimeError, match=r"failed: b \(see .*b\.log\).*rerun"):
+        run_stage([bad], out, hint_exe=exe, echo=lambda *_: None)
+    assert "$ hint bad" in (out / "log" / "b.log").read_text()
+    assert not (out / "log" / "done" / "b.json").exists()
+
+
+def _results_folder(tmp_path, base_mixed, hint_mixed):
+    """An eval folder as `hint eval` leaves it: results.json written by write_report."""
+    from hint.eval.report import write_report
+
+    recs = []
+    for method, decisions in (("base", base_mixed), ("hint", hint_mixed)):
+        for seed, d in enumerate(decisions):
+            credits = [float(d[0] and d[1]), float(d[2] and d[3])]
+            recs.append(
+                record(method=method, seed=seed, setting="mixed", decisions=d, credits=credits)
+            )
+        easy = [1, 1, 1, 1]
+        recs.append(record(method=method, seed=9, setting="easy", decisions=easy))
+    out = tmp_path / "exp"
+    write_report(recs, out / "eval" / "sorting", plots=False)
+    return out
+
+
+def test_results_file_reports_the_cells_and_checks_the_targets(tmp_path):
+    out = _results_folder(
+        tmp_path,
+        base_mixed=[[1, 1, 1, 1], [0, 0, 0, 0], [1, 1, 0, 0], [0, 0, 1, 1]],  # 50%
+        hint_mixed=[[1, 1, 1, 1], [1, 1, 1, 1], [1, 1, 1, 1], [1, 1, 0, 0]],  # 87.5%
+    )
+    dest = write_results(EXPERIMENT, out, tmp_path / "results.md", ["sorting"])
+    text = dest.read_text()
+    assert "### IS / Sub.SR / Full SR" in text and "sorting/id/mixed" in text
+    assert "| sorting | id | easy | pending (25) | 0-24 |" in text
+    assert "Not evaluated yet" not in text
+    from hint.eval.report import aggregate, load_results
+
+    meta, recs = load_results(out / "eval" / "sorting" / "results.json")
+    rows = {r[0]: r for r in target_rows(EXPERIMENT, {"sorting": aggregate(recs, meta)})}
+    assert rows["motor competence: base Sub.SR >= 60% on easy sorting"][2] == "met"
+    assert rows["the shortcut: mixed sorting base IS near chance (50%)"][2] == "met"
+    gap = rows["HINT IS >= base + 25 points on mixed sorting"]
+    assert gap[2] == "met" and "+37.5 points" in gap[1]
+
+
+def test_reproduce_dry_run_and_bad_input(tmp_path, capsys):
+    assert main(["bench", "reproduce", "--out", str(tmp_path), "--task", "peg", "--dry-run"]) == 0
+    text = capsys.readouterr().out
+    assert "[train] 2 commands" in text and "hint eval --task peg --split ood" in text
+    assert not (tmp_path / "log").exists()  # nothing ran
+    assert main(["bench", "reproduce", "--out", str(tmp_path), "--stage", "fly"]) == 2
+    assert "unknown stage" in capsys.readouterr().err
+    assert main(["bench", "reproduce", "--out", str(tmp_path), "--task", "cooking"]) == 2
+    assert "no task 'cooking'" in capsys.readouterr().err
+    path = reproduce(
+        ReproduceArgs(out=tmp_path, stages=("report",), tasks=("peg",), results=tmp_path / "r.md")
+    )
+    assert "Not evaluated yet" in path.read_text()
