@@ -105,6 +105,27 @@ def test_save_and_from_pretrained_roundtrip(tmp_path):
         PatternRouter.from_pretrained(tmp_path)
 
 
+def test_a_half_precision_checkpoint_loads_into_a_float32_router(tmp_path):
+    from safetensors.torch import load_file
+
+    model = PatternRouter(SMALL).eval()
+    model.set_normalization(np.random.randn(50, 14) * 3 + 1, np.random.randn(50, 14))
+    model.save_pretrained(tmp_path / "full")
+    model.save_pretrained(tmp_path / "half", dtype=torch.float16)
+    half = load_file(tmp_path / "half" / "model.safetensors")
+    floats = [v for v in half.values() if v.is_floating_point()]
+    assert floats and all(v.dtype == torch.float16 for v in floats)
+    assert any(not v.is_floating_point() for v in half.values())  # BN counters stay integers
+    size = lambda d: (tmp_path / d / "model.safetensors").stat().st_size  # noqa: E731
+    assert size("half") < 0.6 * size("full")
+    loaded = PatternRouter.from_pretrained(tmp_path / "half")
+    assert all(p.dtype == torch.float32 for p in loaded.parameters())
+    inputs = _inputs(SMALL)
+    with torch.no_grad():
+        for a, b in zip(model(*inputs), loaded(*inputs), strict=True):
+            torch.testing.assert_close(a, b, atol=2e-2, rtol=2e-2)
+
+
 def test_local_imagenet_weights_freeze_stem_and_layer1_2(tmp_path):
     reference = resnet18()
     path = tmp_path / "resnet18.pth"

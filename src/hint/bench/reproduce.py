@@ -80,7 +80,10 @@ class Experiment:
     action_space: str = "ee"
     train_steps: int = 3000
     batch: int = 32
-    router_epochs: int = 4
+    # a short, higher-lr router schedule (the paper's 50 epochs do not fit a CPU session);
+    # `hint router train` alone keeps the paper's defaults
+    router_epochs: int = 2
+    router_warmup_epochs: int = 0
     router_batch: int = 32
     router_lr: float = 1e-3
     eval_seed: int = 10_000  # eval scenes are never training scenes (those start at 0 / 1000)
@@ -212,7 +215,8 @@ def commands(
         spec = next(d for d in plan.data if d.setting == r_setting)
         argv = ["router", "train", "--dataset", str(p.data(spec.name(r_task)))]
         argv += ["--out", str(p.run("router")), "--epochs", str(exp.router_epochs)]
-        argv += ["--warmup-epochs", "1", "--batch-size", str(exp.router_batch)]
+        argv += ["--warmup-epochs", str(exp.router_warmup_epochs)]
+        argv += ["--batch-size", str(exp.router_batch)]
         argv += ["--lr", str(exp.router_lr), "--min-lr", "1e-5"]
         cmds.append(Command("router", "router", r_task, tuple(argv), threads=max(1, jobs)))
     for task in tasks:

@@ -298,10 +298,14 @@ class PatternRouter(nn.Module):
         return self.fusion(streams)
 
     # ------------------------------------------------------------- checkpoints
-    def save_pretrained(self, directory: str | Path) -> Path:
+    def save_pretrained(self, directory: str | Path, dtype: torch.dtype | None = None) -> Path:
+        """Write config.json + model.safetensors. ``dtype`` (e.g. ``torch.float16``) stores
+        the floating-point tensors in that precision (half the file; loading casts back)."""
         directory = Path(directory)
         directory.mkdir(parents=True, exist_ok=True)
         state = {k: v.detach().contiguous().cpu() for k, v in self.state_dict().items()}
+        if dtype is not None:
+            state = {k: v.to(dtype) if v.is_floating_point() else v for k, v in state.items()}
         save_file(state, str(directory / WEIGHTS_NAME))
         config = self.config.to_json()
         config["backbone_weights"] = None  # weights are inside the checkpoint now
