@@ -8,7 +8,7 @@ export MUJOCO_GL ?= egl
 export HF_HUB_OFFLINE ?= 1
 DEMO_OUT ?= outputs/demo
 
-.PHONY: setup test lint demo bench clean
+.PHONY: setup test lint demo router-demo bench clean
 
 setup: $(STAMP)
 
@@ -29,8 +29,13 @@ lint: setup
 test: setup lint
 	$(VENV)/bin/pytest -q -m "not slow"
 
+# the whole HINT loop with the reference checkpoints (5 mixed-sorting episodes)
 demo: setup
 	$(VENV)/bin/hint demo --out $(DEMO_OUT)
+
+# the pattern layer alone on a synthetic dataset (annotate, train a router, evaluate)
+router-demo: setup
+	$(VENV)/bin/hint router demo --out outputs/router_demo
 
 bench: setup
 	$(PY) benchmarks/router_inference.py

@@ -280,6 +280,24 @@ def cmd_router_eval(args) -> int:
 def cmd_demo(args) -> int:
     from hint.demo import run_demo
 
+    run_demo(
+        args.out,
+        hint=not args.no_hint,
+        episodes=args.episodes,
+        seed=args.seed,
+        checkpoints=args.checkpoints,
+        perception=args.perception,
+        grounder=args.grounder,
+        tracker=args.tracker,
+        workers=args.workers,
+        video=not args.no_video,
+    )
+    return 0
+
+
+def cmd_router_demo(args) -> int:
+    from hint.patterns.demo import run_demo
+
     run_demo(Path(args.out), episodes=args.episodes, epochs=args.epochs, device=args.device)
     return 0
 
@@ -308,15 +326,39 @@ def build_parser() -> argparse.ArgumentParser:
 
     demo = sub.add_parser(
         "demo",
-        help="end-to-end pattern-layer demo on a synthetic dataset",
-        description="Writes a synthetic bimanual LeRobotDataset, auto-annotates it and "
-        "reports agreement with its ground truth, trains a full-size router for a few "
-        "epochs, and evaluates Pattern SR / Switch SR on held-out episodes.",
+        help="the whole HINT loop: 5 mixed-sorting episodes with the reference checkpoints",
+        formatter_class=argparse.RawDescriptionHelpFormatter,
+        description="Runs HINT-Bench mixed sorting (the instruction, not the fruit/vegetable "
+        "habit, says which basket) through the closed loop with the reference Pattern Router "
+        "and tiny_vla policy (checkpoints/), prints IS / Sub.SR / Full SR and writes the "
+        "report folder with per-episode videos. --no-hint runs the base policy on the same "
+        "seeds into the same folder, so the report compares both.",
+        epilog="examples:\n"
+        "  hint demo                        # HINT, oracle perception, outputs/demo\n"
+        "  hint demo --no-hint              # the base policy on the same seeds\n"
+        "  hint demo --perception models --grounder IDEA-Research/grounding-dino-tiny \\\n"
+        "      --tracker facebook/sam2.1-hiera-tiny   # real perception (needs the weights)\n",
     )
-    demo.add_argument("--out", default="outputs/demo", help="output folder")
-    demo.add_argument("--episodes", type=int, default=16, help="synthetic episodes")
-    demo.add_argument("--epochs", type=int, default=3, help="router training epochs")
-    _add_device(demo)
+    demo.add_argument("--out", default="outputs/demo", help="report folder (default outputs/demo)")
+    demo.add_argument("--no-hint", action="store_true", help="the base policy, no HINT")
+    demo.add_argument("--episodes", type=int, default=5, help="episodes (default 5)")
+    demo.add_argument("--seed", type=int, default=20_000, help="first seed (default 20000)")
+    demo.add_argument(
+        "--checkpoints",
+        default=None,
+        help="reference checkpoint folder (default: $HINT_CHECKPOINTS or the repo's checkpoints/)",
+    )
+    demo.add_argument(
+        "--perception",
+        default="oracle",
+        choices=["oracle", "models"],
+        help="oracle: simulator segmentation (privileged, default); models: Grounding DINO + "
+        "SAM2 (give --grounder / --tracker folders or hub ids)",
+    )
+    demo.add_argument("--grounder", default=None, help="Grounding DINO folder or hub id")
+    demo.add_argument("--tracker", default=None, help="SAM2 folder or hub id")
+    demo.add_argument("--workers", type=int, default=2, help="episodes in parallel (default 2)")
+    demo.add_argument("--no-video", action="store_true", help="skip the per-episode mp4s")
     demo.set_defaults(func=cmd_demo)
 
     data = sub.add_parser("data", help="dataset tools").add_subparsers(
@@ -442,6 +484,19 @@ def build_parser() -> argparse.ArgumentParser:
 
     router = sub.add_parser("router", help="Pattern Router: annotate, train, evaluate")
     rsub = router.add_subparsers(dest="router_command", required=True, metavar="SUBCOMMAND")
+
+    rdemo = rsub.add_parser(
+        "demo",
+        help="the pattern layer end to end on a synthetic dataset",
+        description="Writes a synthetic bimanual LeRobotDataset, auto-annotates it and "
+        "reports agreement with its ground truth, trains a full-size router for a few "
+        "epochs, and evaluates Pattern SR / Switch SR on held-out episodes.",
+    )
+    rdemo.add_argument("--out", default="outputs/router_demo", help="output folder")
+    rdemo.add_argument("--episodes", type=int, default=16, help="synthetic episodes")
+    rdemo.add_argument("--epochs", type=int, default=3, help="router training epochs")
+    _add_device(rdemo)
+    rdemo.set_defaults(func=cmd_router_demo)
 
     ann = rsub.add_parser(
         "annotate",

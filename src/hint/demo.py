@@ -1,76 +1,144 @@
-"""`hint demo`: the pattern layer end to end on a synthetic LeRobotDataset.
+"""``hint demo``: the whole HINT loop on mixed sorting with the reference checkpoints.
 
-1. write a synthetic bimanual dataset (LeRobot's own writer, videos),
-2. auto-annotate it and report agreement with its ground-truth labels,
-3. train a full-size Pattern Router for a few epochs (a short, higher-lr
-   schedule so it fits a laptop; `hint router train` defaults to the paper's),
-4. evaluate Pattern SR, progress MAE and gated Switch SR on held-out episodes.
+Five HINT-Bench mixed-sorting episodes (the instruction sets which basket each
+group goes to, so the visual fruit->blue habit is wrong in about half of them)
+run through the closed loop: the reference Pattern Router decides when the
+pattern changes, the planner commits to the next item and basket, perception
+boxes it (oracle by default: simulator segmentation; Grounding DINO + SAM2 with
+``--perception models``), and the reference tiny_vla policy acts on the
+highlighted views with the attention prior. ``--no-hint`` runs the base policy,
+trained on the same demonstrations, on the same seeds; both write into the
+same folder, so the report compares them side by side.
+
+The reference checkpoints (``checkpoints/`` in the repository) come from
+``hint bench reproduce`` (docs/results.md, checkpoints/README.md).
 """
 
 from __future__ import annotations
 
-import json
+import os
 import time
 from pathlib import Path
 
-from hint.data.schema import open_dataset, read_episodes
-from hint.data.synthetic import SynthConfig, write_synthetic_dataset
-from hint.patterns.annotate import agreement, annotate_dataset
-from hint.patterns.dataset import load_router_frames
-from hint.patterns.evaluate import evaluate_router
-from hint.patterns.metrics import write_report
-from hint.patterns.router import PatternRouter, RouterConfig
-from hint.patterns.train import TrainConfig, train_router
+REPO_CHECKPOINTS = Path(__file__).resolve().parents[2] / "checkpoints"
+ROUTER = "router"
+POLICY = {True: "tiny_vla_sorting_hint", False: "tiny_vla_sorting_base"}
+DEMO_SEED = 20_000  # neither a training nor an experiment seed
 
 
-def run_demo(out: Path, episodes: int = 16, epochs: int = 3, device: str = "cpu") -> dict:
-    if episodes < 5:
-        raise ValueError("the demo needs at least 5 episodes (20% are held out for evaluation)")
-    t0 = time.time()
-    out.mkdir(parents=True, exist_ok=True)
-    root = write_synthetic_dataset(out / "dataset", SynthConfig(episodes=episodes), overwrite=True)
-    ds = open_dataset(root)
-    print(f"[1/4] dataset: {ds.num_episodes} episodes, {ds.num_frames} frames -> {root}")
+def find_checkpoints(path: str | Path | None = None) -> Path:
+    """The reference checkpoint folder: ``path``, $HINT_CHECKPOINTS, or the repository's."""
+    root = Path(path or os.environ.get("HINT_CHECKPOINTS") or REPO_CHECKPOINTS)
+    need = [
+        root / ROUTER / "model.safetensors",
+        *(root / p / "config.json" for p in POLICY.values()),
+    ]
+    missing = [str(p) for p in need if not p.is_file()]
+    if missing:
+        raise FileNotFoundError(
+            f"reference checkpoints not found in '{root}' (missing {', '.join(missing)}). Run "
+            "`hint demo` from a clone of the repository, pass --checkpoints DIR, or produce "
+            "them with `hint bench reproduce --task sorting` (checkpoints/README.md)"
+        )
+    return root
 
-    eps = read_episodes(ds)
-    proposed, _ = annotate_dataset(eps, ds.fps)
-    agree = agreement(proposed, [e.labels for e in eps])
-    (out / "annotation_agreement.json").write_text(json.dumps(agree, indent=2))
-    print(
-        f"[2/4] auto-annotation vs ground truth: frame accuracy {agree['frame_accuracy']:.1%}, "
-        f"mean boundary error {agree['mean_boundary_error_frames']:.2f} frames"
-    )
 
-    cfg = TrainConfig(
-        epochs=epochs,
-        warmup_epochs=1,
-        lr=1e-3,
-        min_lr=1e-5,
-        batch_size=32,
-        val_fraction=0.2,
-        device=device,
-    )
-    result = train_router(ds, out / "router", RouterConfig(), cfg)
-    print(f"[3/4] router trained ({result.history[-1]['step']} steps) -> {result.checkpoint}")
+def outcome_table(records) -> str:
+    """IS / Sub.SR / Full SR per method and cell, as aligned text for the terminal."""
+    from hint.eval.report import aggregate
 
-    model = PatternRouter.from_pretrained(result.checkpoint)
-    frames = load_router_frames(
-        ds, model.config.vocab, cache=out / "router" / "cache", progress=False
+    tables = aggregate(records)
+
+    def cell(d):
+        if d["rate"] is None:
+            return "--"
+        lo, hi = d["ci95"]
+        return f"{100 * d['rate']:5.1f} [{100 * lo:4.1f}, {100 * hi:5.1f}]"
+
+    header = ["method", "cell", "trials", "IS % [95% CI]", "Sub.SR %", "Full SR %"]
+    rows = [header]
+    for g in tables["cells_table"]:
+        o = g["outcomes"]
+        rows.append(
+            [
+                g["method"],
+                g["cell"],
+                str(o["trials"]),
+                cell(o["IS"]),
+                cell(o["SubSR"]),
+                cell(o["FullSR"]),
+            ]
+        )
+    widths = [max(len(r[i]) for r in rows) for i in range(len(header))]
+    return "\n".join("  ".join(c.ljust(w) for c, w in zip(r, widths, strict=True)) for r in rows)
+
+
+def run_demo(
+    out: str | Path = "outputs/demo",
+    hint: bool = True,
+    episodes: int = 5,
+    seed: int = DEMO_SEED,
+    checkpoints: str | Path | None = None,
+    perception: str = "oracle",
+    grounder: str | None = None,
+    tracker: str | None = None,
+    workers: int = 2,
+    max_steps: int = 500,
+    video: bool = True,
+    echo=print,
+) -> list:
+    """Run the episodes, write the report, print the table; returns this run's records."""
+    from hint.eval.cli import load_trials
+    from hint.eval.report import write_report
+    from hint.eval.runner import EvalConfig, run_eval
+    from hint.machine import machine_info, machine_line
+
+    if episodes < 1:
+        raise ValueError(f"--episodes must be >= 1, got {episodes}")
+    root = find_checkpoints(checkpoints)
+    out = Path(out)
+    cfg = EvalConfig(
+        task="sorting",
+        split="id",
+        setting="mixed",
+        episodes=episodes,
+        seed=seed,
+        policy=str(root / POLICY[hint]),
+        hint=hint,
+        router=str(root / ROUTER),
+        perception=perception,
+        grounder_path=grounder,
+        tracker_path=tracker,
+        action_space="ee",
+        image_size=96,
+        max_steps=max_steps,
+        video=video,
     )
-    report = evaluate_router(
-        model, frames, result.val_episodes, device=device, timeline=out / "eval" / "timeline.png"
+    what = "HINT (highlight + attention prior)" if hint else "the base policy alone"
+    echo(
+        f"hint demo: {episodes} mixed-sorting episodes (seeds {seed}-{seed + episodes - 1}) "
+        f"with {what}, {perception} perception, {workers} worker(s) -> {out}"
     )
-    write_report(report, out / "eval")
-    sw = report["switch"]
-    print(
-        f"[4/4] held-out episodes {result.val_episodes}: frame accuracy "
-        f"{report['frame_accuracy']:.1%}, mean Pattern SR {report['mean_pattern_sr']:.1%}, "
-        f"progress MAE {report['progress_mae']:.3f}, Switch SR {sw['switched']}/"
-        f"{sw['boundaries']} ({sw['switch_sr']:.1%}, ±{sw['k']})"
-    )
-    print(
-        f"done in {time.time() - t0:.0f} s. Look at {out / 'eval' / 'timeline.png'}, "
-        f"{out / 'eval' / 'confusion.png'}, "
-        f"{out / 'router' / 'loss.png'} and {out / 'eval' / 'metrics.json'}"
-    )
-    return report
+    t0 = time.perf_counter()
+    records = run_eval(cfg, out, workers=workers)
+    wall = time.perf_counter() - t0
+    meta = {
+        "command": "hint demo" + ("" if hint else " --no-hint"),
+        "machine": machine_line(machine_info()),
+        "date": time.strftime("%Y-%m-%d %H:%M UTC", time.gmtime()),
+        "wall_s": round(wall, 1),
+        "checkpoints": str(root),
+    }
+    report = write_report(load_trials(out), out, meta)
+    echo("")
+    echo(outcome_table(load_trials(out)))
+    echo("")
+    crashed = [r for r in records if r.error]
+    if crashed:
+        echo(f"{len(crashed)} episode(s) crashed; their errors are in {report}")
+    echo(f"episodes took {wall:.0f} s. Report: {report}")
+    if video:
+        echo(f"videos: {out / 'videos'}  (three views, highlight, box and routed frame)")
+    if hint:
+        echo(f"compare with the base policy on the same seeds: hint demo --no-hint --out {out}")
+    return records

@@ -1,6 +1,7 @@
 """`hint bench reproduce`: the experiment's commands, the resumable stage runner and
 the generated results file."""
 
+import json
 import sys
 from pathlib import Path
 
@@ -180,3 +181,65 @@ def test_reproduce_dry_run_and_bad_input(tmp_path, capsys):
         ReproduceArgs(out=tmp_path, stages=("report",), tasks=("peg",), results=tmp_path / "r.md")
     )
     assert "Not evaluated yet" in path.read_text()
+
+
+def test_export_copies_the_reference_checkpoints_with_their_metrics(tmp_path):
+    """Two real 2-step tiny_vla runs and a router, exported as `hint demo` expects them."""
+    import torch
+
+    from hint.bench.reproduce import Paths, export_checkpoints
+    from hint.data.render import RenderOptions, render_dataset
+    from hint.demo import POLICY, ROUTER, find_checkpoints
+    from hint.patterns.router import PatternRouter, RouterConfig
+    from hint.policies.tiny_vla.train import TrainConfig, train_tiny_vla
+
+    sys.path.insert(0, str(Path(__file__).parents[1] / "data"))
+    from test_render import write_gt_dataset
+
+    out = tmp_path / "exp"
+    p = Paths(out)
+    raw = write_gt_dataset(tmp_path / "raw")
+    small = dict(
+        image_size=48,
+        patch_size=6,
+        chunk_size=4,
+        n_action_steps=2,
+        dim_model=32,
+        n_heads=2,
+        dim_feedforward=64,
+        stem_channels=8,
+        n_policy_layers=2,
+        policy_layers=(2,),
+        batch_size=4,
+        warmup_steps=1,
+        steps=2,
+    )
+    for variant, render in (("base", "prior"), ("hint", "hint")):
+        opts = RenderOptions(highlight=render == "hint", prior=True, grid=8)
+        data = render_dataset(raw, tmp_path / render, opts, progress=False)
+        train_tiny_vla(
+            data, p.run(f"sorting_{variant}"), TrainConfig(variant=variant, **small), progress=False
+        )
+    router = PatternRouter(RouterConfig(image_size=(48, 64)))
+    router.save_pretrained(p.router)
+    p.metrics("router").write_text(json.dumps({"history": [{"step": 1, "loss": 1.0}]}))
+    (p.run("router") / "loss.png").write_bytes(b"png")
+
+    dest = tmp_path / "checkpoints"
+    written = export_checkpoints(EXPERIMENT, out, dest)
+    assert {w.name for w in written} == {ROUTER, *POLICY.values()}
+    assert find_checkpoints(dest) == dest  # what `hint demo` checks
+    half = PatternRouter.from_pretrained(dest / ROUTER)
+    assert half.config == router.config
+    from safetensors.torch import load_file
+
+    assert {
+        v.dtype
+        for v in load_file(dest / ROUTER / "model.safetensors").values()
+        if v.is_floating_point()
+    } == {torch.float16}
+    m = json.loads((dest / POLICY[True] / "metrics.json").read_text())
+    assert m["variant"] == "hint" and m["steps"] == 2
+    assert (dest / POLICY[False] / "loss.png").stat().st_size > 1000
+    readme = (dest / "README.md").read_text()
+    assert "tiny_vla `hint` for sorting" in readme and "float16" in readme

@@ -141,7 +141,8 @@ def add_bench_parser(sub) -> None:
         "--stage",
         nargs="+",
         default=None,
-        help="stages to run, in order (default: all): collect render train router eval report",
+        help="stages to run, in order (default: all): collect render train router eval export "
+        "report",
     )
     rep.add_argument(
         "--task",
@@ -159,6 +160,12 @@ def add_bench_parser(sub) -> None:
         "--results",
         default="docs/results.md",
         help="where --stage report writes (default: docs/results.md)",
+    )
+    rep.add_argument(
+        "--checkpoints",
+        default="checkpoints",
+        help="where --stage export copies the reference router and sorting policies "
+        "(default: checkpoints/)",
     )
     rep.add_argument(
         "--steps", type=int, default=None, help="override the training steps (default 3000)"
@@ -184,6 +191,7 @@ def cmd_reproduce(args) -> int:
             tasks=tasks,
             jobs=args.jobs,
             results=Path(args.results),
+            checkpoints=Path(args.checkpoints),
             steps=args.steps,
             dry_run=args.dry_run,
         )

@@ -30,7 +30,8 @@ from concurrent.futures import ThreadPoolExecutor
 from dataclasses import dataclass, field
 from pathlib import Path
 
-STAGES = ("collect", "render", "train", "router", "eval", "report")
+STAGES = ("collect", "render", "train", "router", "eval", "export", "report")
+REFERENCE_TASK = "sorting"  # the reference policies `hint demo` uses
 
 
 @dataclass(frozen=True)
@@ -82,7 +83,7 @@ class Experiment:
     batch: int = 32
     # a short, higher-lr router schedule (the paper's 50 epochs do not fit a CPU session);
     # `hint router train` alone keeps the paper's defaults
-    router_epochs: int = 2
+    router_epochs: int = 1
     router_warmup_epochs: int = 0
     router_batch: int = 32
     router_lr: float = 1e-3
@@ -159,6 +160,9 @@ class Paths:
     @property
     def router(self) -> Path:
         return self.run("router") / "checkpoint"
+
+    def metrics(self, name: str) -> Path:
+        return self.run(name) / ("train_log.json" if name == "router" else "metrics.json")
 
     def eval(self, task: str) -> Path:
         return self.out / "eval" / task
@@ -336,6 +340,87 @@ def read_log(out: Path) -> list[dict]:
     return list(last.values())
 
 
+def export_checkpoints(exp: Experiment, out: Path, dest: Path) -> list[Path]:
+    """Copy the reference checkpoints into ``dest`` (the repository's ``checkpoints/``):
+    the router (stored in float16, which halves it to fit the 25 MB limit) and the
+    reference task's base and HINT tiny_vla policies, each with its training metrics
+    and loss curve."""
+    import shutil
+
+    import torch
+
+    from hint.patterns.router import PatternRouter
+
+    p, dest = Paths(Path(out)), Path(dest)
+    written = []
+    for variant in ("hint", "base"):
+        name = f"{REFERENCE_TASK}_{variant}"
+        src = p.policy(REFERENCE_TASK, variant)
+        if not (src / "model.safetensors").is_file():
+            raise FileNotFoundError(f"no trained policy at {src}; run --stage train first")
+        to = dest / f"tiny_vla_{name}"
+        if to.exists():
+            shutil.rmtree(to)
+        shutil.copytree(src.resolve(), to)
+        for extra in ("metrics.json", "loss.png"):
+            shutil.copy2(p.run(name) / extra, to / extra)
+        written.append(to)
+    if not (p.router / "model.safetensors").is_file():
+        raise FileNotFoundError(f"no trained router at {p.router}; run --stage router first")
+    to = dest / "router"
+    if to.exists():
+        shutil.rmtree(to)
+    PatternRouter.from_pretrained(p.router).save_pretrained(to, dtype=torch.float16)
+    shutil.copy2(p.metrics("router"), to / "metrics.json")
+    shutil.copy2(p.run("router") / "loss.png", to / "loss.png")
+    written.append(to)
+    (dest / "README.md").write_text(_checkpoints_readme(exp, p, written))
+    return written
+
+
+def _checkpoints_readme(exp: Experiment, p: Paths, folders: list[Path]) -> str:
+    log = {r["key"]: r for r in read_log(p.out)}
+    lines = [
+        "# Reference checkpoints",
+        "",
+        "Written by `hint bench reproduce --task sorting --stage export` from the experiment "
+        "in docs/results.md; `hint demo` loads them. Regenerate them with the commands below "
+        "(paths relative to the experiment folder `OUT`).",
+        "",
+        "| folder | what | weights | training |",
+        "|---|---|---|---|",
+    ]
+    for f in folders:
+        size = (f / "model.safetensors").stat().st_size / 2**20
+        m = json.loads((f / "metrics.json").read_text())
+        if f.name == "router":
+            hist = m.get("history", [{}])
+            last = hist[-1] if hist else {}
+            acc = last.get("val_frame_accuracy")
+            what = "Pattern Router (ResNet-18 trunk, 3 views), float16"
+            train = f"{last.get('step', '?')} steps" + (
+                f", held-out frame accuracy {acc:.1%}" if acc is not None else ""
+            )
+            key = "router"
+        else:
+            variant = m["variant"]
+            what = f"tiny_vla `{variant}` for {REFERENCE_TASK}, float32"
+            train = (
+                f"{m['steps']} steps, batch {m['batch_size']}, L1 {m['first_loss']:.3f} -> "
+                f"{m['final_loss']:.4f}, {m['episodes']} episodes"
+            )
+            key = f"train-{REFERENCE_TASK}_{variant}"
+        lines.append(f"| `{f.name}/` | {what} | {size:.1f} MB | {train} |")
+        if key in log:
+            lines.append(f"| | | | `{log[key]['command'].replace(str(p.out), 'OUT')}` |")
+    lines += [
+        "",
+        "Each folder also holds its `metrics.json` (the training metrics) and `loss.png`.",
+        "",
+    ]
+    return "\n".join(lines)
+
+
 @dataclass
 class ReproduceArgs:
     out: Path
@@ -343,6 +428,7 @@ class ReproduceArgs:
     tasks: tuple[str, ...] = ("sorting", "spelling", "peg")
     jobs: int = 1
     results: Path = Path("docs/results.md")
+    checkpoints: Path = Path("checkpoints")
     steps: int | None = None
     dry_run: bool = False
     extra: dict = field(default_factory=dict)
@@ -352,6 +438,13 @@ def reproduce(args: ReproduceArgs, exp: Experiment = EXPERIMENT, echo=print) -> 
     cmds = commands(exp, args.out, args.tasks, args.jobs, args.steps)
     for stage in args.stages:
         if stage == "report":
+            continue
+        if stage == "export":
+            if args.dry_run:
+                echo(f"[export] would copy the reference checkpoints to {args.checkpoints}")
+            elif REFERENCE_TASK in args.tasks:
+                for path in export_checkpoints(exp, args.out, args.checkpoints):
+                    echo(f"[export] {path}")
             continue
         todo = [c for c in cmds if c.stage == stage]
         echo(f"[{stage}] {len(todo)} commands")
