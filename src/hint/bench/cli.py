@@ -170,6 +170,13 @@ def add_bench_parser(sub) -> None:
     rep.add_argument(
         "--steps", type=int, default=None, help="override the training steps (default 3000)"
     )
+    rep.add_argument(
+        "--max-trials",
+        type=int,
+        default=None,
+        help="evaluate at most N trials per cell now (the first seeds; a later run without "
+        "it completes the cells and reuses the finished episodes)",
+    )
     rep.add_argument("--dry-run", action="store_true", help="print the commands, run nothing")
     rep.set_defaults(func=cmd_reproduce)
 
@@ -193,6 +200,7 @@ def cmd_reproduce(args) -> int:
             results=Path(args.results),
             checkpoints=Path(args.checkpoints),
             steps=args.steps,
+            max_trials=args.max_trials,
             dry_run=args.dry_run,
         )
     )

@@ -185,9 +185,18 @@ def task_variants(exp: Experiment, plan: TaskPlan) -> list[str]:
 
 
 def commands(
-    exp: Experiment, out: Path, tasks: Sequence[str], jobs: int = 1, steps: int | None = None
+    exp: Experiment,
+    out: Path,
+    tasks: Sequence[str],
+    jobs: int = 1,
+    steps: int | None = None,
+    max_trials: int | None = None,
 ) -> list[Command]:
-    """Every command of the experiment for ``tasks``, in stage order."""
+    """Every command of the experiment for ``tasks``, in stage order.
+
+    ``max_trials`` evaluates at most that many trials per cell (the first seeds); such a
+    partial eval gets its own key, so a later full run still runs (and reuses the
+    finished episodes)."""
     p = Paths(Path(out))
     cmds: list[Command] = []
     size = str(exp.image_size)
@@ -230,7 +239,8 @@ def commands(
         for cell, variant, flag in rows:
             argv = ["eval", "--task", task, "--split", cell.split]
             argv += ["--setting", cell.setting] if cell.setting else []
-            argv += ["--episodes", str(cell.trials), "--seed", str(exp.eval_seed)]
+            n = cell.trials if max_trials is None else min(cell.trials, max_trials)
+            argv += ["--episodes", str(n), "--seed", str(exp.eval_seed)]
             argv += ["--policy", str(p.policy(task, variant))]
             argv += ["--no-hint"] if variant == "base" else []
             argv += ["--ablation", flag] if flag else []
@@ -239,7 +249,9 @@ def commands(
             argv += ["--out", str(p.eval(task))]
             cell_name = "_".join(x for x in (task, cell.split, cell.setting) if x)
             method = "base" if variant == "base" else "hint" + (f"-{flag}" if flag else "")
-            cmds.append(Command(f"eval-{cell_name}-{method}", "eval", task, tuple(argv)))
+            # one torch thread per episode worker: the workers already use the cores
+            part = "" if n == cell.trials else f"-first{n}"
+            cmds.append(Command(f"eval-{cell_name}-{method}{part}", "eval", task, tuple(argv), 1))
     return cmds
 
 
@@ -430,12 +442,13 @@ class ReproduceArgs:
     results: Path = Path("docs/results.md")
     checkpoints: Path = Path("checkpoints")
     steps: int | None = None
+    max_trials: int | None = None
     dry_run: bool = False
     extra: dict = field(default_factory=dict)
 
 
 def reproduce(args: ReproduceArgs, exp: Experiment = EXPERIMENT, echo=print) -> Path | None:
-    cmds = commands(exp, args.out, args.tasks, args.jobs, args.steps)
+    cmds = commands(exp, args.out, args.tasks, args.jobs, args.steps, args.max_trials)
     for stage in args.stages:
         if stage == "report":
             continue
