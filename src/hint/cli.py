@@ -290,6 +290,7 @@ def cmd_demo(args) -> int:
         grounder=args.grounder,
         tracker=args.tracker,
         workers=args.workers,
+        max_steps=args.max_steps,
         video=not args.no_video,
     )
     return 0
@@ -358,6 +359,12 @@ def build_parser() -> argparse.ArgumentParser:
     demo.add_argument("--grounder", default=None, help="Grounding DINO folder or hub id")
     demo.add_argument("--tracker", default=None, help="SAM2 folder or hub id")
     demo.add_argument("--workers", type=int, default=2, help="episodes in parallel (default 2)")
+    demo.add_argument(
+        "--max-steps",
+        type=int,
+        default=300,
+        help="control steps per episode at 10 Hz (default 300; the expert needs about 250)",
+    )
     demo.add_argument("--no-video", action="store_true", help="skip the per-episode mp4s")
     demo.set_defaults(func=cmd_demo)
 
@@ -584,6 +591,9 @@ def main(argv: list[str] | None = None) -> int:
     # We pick the video backend ourselves (hint.data.schema.video_backend); LeRobot's
     # own fallback warning prints a long FFmpeg traceback when torchcodec cannot load.
     logging.getLogger("lerobot.utils.import_utils").setLevel(logging.ERROR)
+    from hint.machine import quiet_known_warnings
+
+    quiet_known_warnings()
     args = build_parser().parse_args(argv)
     try:
         return int(args.func(args) or 0)

@@ -83,7 +83,7 @@ def run_demo(
     grounder: str | None = None,
     tracker: str | None = None,
     workers: int = 2,
-    max_steps: int = 500,
+    max_steps: int = 300,
     video: bool = True,
     echo=print,
 ) -> list:

@@ -48,3 +48,14 @@ def machine_line(info: dict) -> str:
     if "load_average" in info:
         parts.append("load average " + " / ".join(f"{x:.1f}" for x in info["load_average"]))
     return ", ".join(parts)
+
+
+def quiet_known_warnings() -> None:
+    """Silence warnings of the pinned stack that say nothing about the user's run
+    (PEFT 0.22 warns on import that it will drop transformers 5.5, which lerobot 0.6.1
+    pins)."""
+    import warnings
+
+    warnings.filterwarnings(
+        "ignore", message=r"Support for Transformers < 5\.6", category=FutureWarning
+    )

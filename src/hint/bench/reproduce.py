@@ -339,7 +339,7 @@ def run_stage(
 
 
 def read_log(out: Path) -> list[dict]:
-    """The last successful record of every command (commands.jsonl)."""
+    """The last successful (or annotated) record of every command (commands.jsonl)."""
     path = Paths(Path(out)).log / "commands.jsonl"
     if not path.is_file():
         return []
@@ -347,7 +347,7 @@ def read_log(out: Path) -> list[dict]:
     for line in path.read_text().splitlines():
         if line.strip():
             rec = json.loads(line)
-            if rec["rc"] == 0:
+            if rec["rc"] == 0 or rec.get("note"):  # annotated runs are kept, e.g. interrupted
                 last[rec["key"]] = rec
     return list(last.values())
 

@@ -210,6 +210,10 @@ def write_results(exp: Experiment, out: Path, dest: Path, tasks) -> Path:
     if targets:
         lines += ["## The issue's targets", ""]
         lines += _table(["target", "measured", ""], targets)
+    notes = out / "notes.md"
+    if notes.is_file():  # the experimenter's observations, kept apart from the numbers
+        lines += ["## Observations (written by hand, `OUT/notes.md`)", ""]
+        lines += [notes.read_text().strip(), ""]
     lines += ["## Commands, in the order they ran", ""]
     if log:
         total = sum(r["wall_s"] for r in log)
@@ -223,9 +227,9 @@ def write_results(exp: Experiment, out: Path, dest: Path, tasks) -> Path:
             for r in sorted(log, key=lambda r: r["started"])
         ]
         lines += _table(["started (UTC)", "stage", "min", "command"], rows)
-        notes = [r for r in log if r.get("note")]
-        lines += [f"- {r['key']}: {r['note']}" for r in notes]
-        if notes:
+        annotated = [r for r in log if r.get("note")]
+        lines += [f"- {r['key']}: {r['note']}" for r in annotated]
+        if annotated:
             lines.append("")
     else:
         lines += ["No command has run yet.", ""]

@@ -390,6 +390,9 @@ def _failed(cfg: EvalConfig, seed: int, error: str) -> TrialRecord:
 
 def _worker(cfg_dict: dict, seed: int, out: str, path: str) -> None:
     """Child process: run one episode and write its record (or its error)."""
+    from hint.machine import quiet_known_warnings
+
+    quiet_known_warnings()
     cfg = EvalConfig(**{**cfg_dict, "ablations": tuple(cfg_dict["ablations"])})
     try:
         rec = run_trial(cfg, seed, out)
