@@ -77,11 +77,15 @@ def target_rows(exp: Experiment, tables_by_task: dict[str, dict]) -> list[list[s
             b, h = _row(tables, "base", name), _row(tables, "hint", name)
             if not (b and h) or b["IS"]["rate"] is None or h["IS"]["rate"] is None:
                 continue
+            above = h["IS"]["rate"] > b["IS"]["rate"]
+            # a difference inside overlapping intervals is reported, not claimed
+            overlap = h["IS"]["ci95"][0] <= b["IS"]["ci95"][1]
+            verdict = "missed" if not above else "met, within noise (95% CIs overlap)"
             rows.append(
                 [
                     f"OOD: HINT IS above base on {name}",
                     f"base {_pct(b['IS'])}%, hint {_pct(h['IS'])}%",
-                    "met" if h["IS"]["rate"] > b["IS"]["rate"] else "missed",
+                    verdict if overlap or not above else "met",
                 ]
             )
     return rows
@@ -168,7 +172,7 @@ def write_results(exp: Experiment, out: Path, dest: Path, tasks) -> Path:
         f"budget ({exp.train_steps} steps, batch {exp.batch}); base reads a `--prior` render "
         "(raw pixels, re-encoded), HINT the highlight + prior render of the same episodes.",
         "- Closed loop: `hint eval` with the learned Pattern Router "
-        f"(`{p.router}`), the grammar planner and **oracle (privileged) perception** "
+        f"(`{_short(str(p.router), out)}`), the grammar planner and **oracle (privileged) perception** "
         "(simulator segmentation instead of Grounding DINO + SAM2: no weights here), so the "
         "rows measure the interface (router + highlight + prior), not a grounder.",
         f"- Evaluation seeds start at {exp.eval_seed}; training seeds are listed below, so no "
@@ -199,7 +203,8 @@ def write_results(exp: Experiment, out: Path, dest: Path, tasks) -> Path:
         tables = aggregate(records, meta)
         tables_by_task[task] = tables
         lines += [
-            f"{len(records)} trials; full report with plots and videos: `{p.eval(task)}/report.md`.",
+            f"{len(records)} trials; full report with plots and videos: "
+            f"`{_short(str(p.eval(task)), out)}/report.md`.",
             "",
         ]
         lines += [
@@ -223,10 +228,17 @@ def write_results(exp: Experiment, out: Path, dest: Path, tasks) -> Path:
             "",
         ]
         rows = [
-            [r["started"], r["stage"], f"{r['wall_s'] / 60:.1f}", f"`{r['command']}`"]
+            [
+                r["started"],
+                r["stage"],
+                f"{r['wall_s'] / 60:.1f}",
+                "ok" if r["rc"] == 0 else f"stopped ({r['rc']})",
+                f"`{_short(r['command'], out)}`",
+            ]
             for r in sorted(log, key=lambda r: r["started"])
         ]
-        lines += _table(["started (UTC)", "stage", "min", "command"], rows)
+        lines += [f"`OUT` = `{out}`.", ""]
+        lines += _table(["started (UTC)", "stage", "min", "exit", "command"], rows, "llrll")
         annotated = [r for r in log if r.get("note")]
         lines += [f"- {r['key']}: {r['note']}" for r in annotated]
         if annotated:
