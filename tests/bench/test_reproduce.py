@@ -142,6 +142,17 @@ def _results_folder(tmp_path, base_mixed, hint_mixed):
             )
         easy = [1, 1, 1, 1]
         recs.append(record(method=method, seed=9, setting="easy", decisions=easy))
+        ood = [1, 0, 0, 0] if method == "hint" else [0, 0, 0, 0]
+        recs.append(
+            record(
+                method=method,
+                seed=9,
+                split="ood",
+                setting="mixed",
+                decisions=ood,
+                credits=[0.0, 0.0],
+            )
+        )
     out = tmp_path / "exp"
     write_report(recs, out / "eval" / "sorting", plots=False)
     return out
@@ -166,6 +177,9 @@ def test_results_file_reports_the_cells_and_checks_the_targets(tmp_path):
     assert rows["the shortcut: mixed sorting base IS near chance (50%)"][2] == "met"
     gap = rows["HINT IS >= base + 25 points on mixed sorting"]
     assert gap[2] == "met" and "+37.5 points" in gap[1]
+    # 1/4 vs 0/4: above, but inside the intervals, and said so
+    ood = rows["OOD: HINT IS above base on sorting/ood/mixed"]
+    assert ood[1] == "base 0.0%, hint 25.0%" and ood[2] == "met, within noise (95% CIs overlap)"
 
 
 def test_reproduce_dry_run_and_bad_input(tmp_path, capsys):

@@ -134,7 +134,9 @@ def add_bench_parser(sub) -> None:
         "  hint bench reproduce --out runs/repro --task sorting --dry-run   # list the commands\n"
         "  hint bench reproduce --out runs/repro --task sorting --stage collect render --jobs 2\n"
         "  hint bench reproduce --out runs/repro --task sorting --stage train --jobs 2\n"
-        "  hint bench reproduce --out runs/repro --stage router eval report --jobs 2\n",
+        "  hint bench reproduce --out runs/repro --task sorting --stage router eval --jobs 2\n"
+        "  hint bench reproduce --out runs/repro --task sorting --stage eval --max-trials 6\n"
+        "  hint bench reproduce --out runs/repro --task sorting --stage export report\n",
     )
     rep.add_argument("--out", required=True, help="experiment folder (data/, runs/, eval/, log/)")
     rep.add_argument(
