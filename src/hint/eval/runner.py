@@ -388,11 +388,16 @@ def _failed(cfg: EvalConfig, seed: int, error: str) -> TrialRecord:
     )
 
 
-def _worker(cfg_dict: dict, seed: int, out: str, path: str) -> None:
+def _worker(cfg_dict: dict, seed: int, out: str, path: str, threads: int = 1) -> None:
     """Child process: run one episode and write its record (or its error)."""
+    import torch
+
     from hint.machine import quiet_known_warnings
 
     quiet_known_warnings()
+    # each worker gets its share of the cores: torch's default (all cores in every
+    # process) oversubscribes them and slowed 2 workers on 2 cores several times over
+    torch.set_num_threads(threads)
     cfg = EvalConfig(**{**cfg_dict, "ablations": tuple(cfg_dict["ablations"])})
     try:
         rec = run_trial(cfg, seed, out)
@@ -463,6 +468,7 @@ def run_eval(
     else:
         ctx = mp.get_context("spawn")
         cfg_dict = asdict(cfg)
+        threads = max(1, (os.cpu_count() or 1) // workers)
         running: dict[int, mp.Process] = {}
         queue = list(todo)
         while queue or running:
@@ -471,7 +477,7 @@ def run_eval(
                 proc = ctx.Process(
                     target=_worker,
                     daemon=True,
-                    args=(cfg_dict, seed, str(out), str(_trial_path(out, cfg, seed))),
+                    args=(cfg_dict, seed, str(out), str(_trial_path(out, cfg, seed)), threads),
                 )
                 proc.start()
                 running[seed] = proc
