@@ -213,21 +213,10 @@ def test_export_copies_the_reference_checkpoints_with_their_metrics(tmp_path):
     out = tmp_path / "exp"
     p = Paths(out)
     raw = write_gt_dataset(tmp_path / "raw")
-    small = dict(
-        image_size=48,
-        patch_size=6,
-        chunk_size=4,
-        n_action_steps=2,
-        dim_model=32,
-        n_heads=2,
-        dim_feedforward=64,
-        stem_channels=8,
-        n_policy_layers=2,
-        policy_layers=(2,),
-        batch_size=4,
-        warmup_steps=1,
-        steps=2,
-    )
+    sys.path.insert(0, str(Path(__file__).parents[1] / "policies"))
+    from tiny_vla_helpers import SMALL_TRAIN
+
+    small = SMALL_TRAIN | dict(batch_size=4, warmup_steps=1, steps=2)
     for variant, render in (("base", "prior"), ("hint", "hint")):
         opts = RenderOptions(highlight=render == "hint", prior=True, grid=8)
         data = render_dataset(raw, tmp_path / render, opts, progress=False)

@@ -15,23 +15,10 @@ from hint.policies.tiny_vla.train import TrainConfig, lr_factor, train_tiny_vla
 sys.path.insert(0, str(Path(__file__).parents[1] / "data"))
 from test_render import write_gt_dataset
 
-# a small policy: 48 px views, 6 px patches -> the 8x8 grid of the default policy
-SMALL = dict(
-    image_size=48,
-    patch_size=6,
-    chunk_size=4,
-    n_action_steps=2,
-    dim_model=32,
-    n_heads=2,
-    dim_feedforward=64,
-    stem_channels=8,
-    n_vision_layers=2,
-    n_policy_layers=2,
-    policy_layers=(2,),
-    batch_size=8,
-    warmup_steps=2,
-    save_every=1000,
-)
+sys.path.insert(0, str(Path(__file__).parent))
+from tiny_vla_helpers import SMALL_TRAIN
+
+SMALL = SMALL_TRAIN
 
 
 @pytest.fixture(scope="module")

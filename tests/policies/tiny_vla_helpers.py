@@ -5,6 +5,25 @@ import torch
 
 CAMERAS = ("global", "left_wrist", "right_wrist")
 
+# TrainConfig fields of a small, fast training run: 48 px views, 6 px patches -> the 8x8
+# grid of the default policy
+SMALL_TRAIN = dict(
+    image_size=48,
+    patch_size=6,
+    chunk_size=4,
+    n_action_steps=2,
+    dim_model=32,
+    n_heads=2,
+    dim_feedforward=64,
+    stem_channels=8,
+    n_vision_layers=2,
+    n_policy_layers=2,
+    policy_layers=(2,),
+    batch_size=8,
+    warmup_steps=2,
+    save_every=1000,
+)
+
 
 def small_config(**kw):
     from lerobot.configs.types import FeatureType, PolicyFeature
