@@ -80,12 +80,15 @@ def target_rows(exp: Experiment, tables_by_task: dict[str, dict]) -> list[list[s
             above = h["IS"]["rate"] > b["IS"]["rate"]
             # a difference inside overlapping intervals is reported, not claimed
             overlap = h["IS"]["ci95"][0] <= b["IS"]["ci95"][1]
-            verdict = "missed" if not above else "met, within noise (95% CIs overlap)"
+            if not above:
+                verdict = "missed"
+            else:
+                verdict = "met, within noise (95% CIs overlap)" if overlap else "met"
             rows.append(
                 [
                     f"OOD: HINT IS above base on {name}",
                     f"base {_pct(b['IS'])}%, hint {_pct(h['IS'])}%",
-                    verdict if overlap or not above else "met",
+                    verdict,
                 ]
             )
     return rows
