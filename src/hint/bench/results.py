@@ -205,9 +205,23 @@ def write_results(exp: Experiment, out: Path, dest: Path, tasks) -> Path:
         meta, records = load_results(res)
         tables = aggregate(records, meta)
         tables_by_task[task] = tables
+        plan = exp.plan(task)
+        have = {}
+        for g in tables["cells_table"]:
+            have.setdefault(g["cell"], {})[g["method"]] = g["outcomes"]["trials"]
+        progress = "; ".join(
+            f"{_cell_name(task, c.split, c.setting)}: "
+            + ", ".join(
+                f"{m} {have.get(_cell_name(task, c.split, c.setting), {}).get(m, 0)}"
+                for m in exp.variants
+            )
+            + f" of {c.trials}"
+            for c in plan.cells
+        )
         lines += [
             f"{len(records)} trials; full report with plots and videos: "
-            f"`{_short(str(p.eval(task)), out)}/report.md`.",
+            f"`{_short(str(p.eval(task)), out)}/report.md`. Trials run so far, per cell and "
+            f"method, of the recipe's count: {progress}.",
             "",
         ]
         lines += [
