@@ -41,6 +41,19 @@ def _disk(size, cy, cx, r):
     return (yy - cy) ** 2 + (xx - cx) ** 2 <= r * r
 
 
+# pi0.5 at the paper's depths and injection layers (18 Gemma, 27 SigLIP layers) but a
+# reduced width, so a biased call fits a CPU timing loop; also used by injection_profile
+PI05_PAPER_DEPTHS = dict(
+    depth=18,
+    vision_depth=27,
+    width=128,
+    vision_hidden=96,
+    chunk_size=50,
+    lang_len=48,
+    num_steps=10,
+)
+
+
 def two_view_priors(inj, seed: int = 0) -> dict[str, np.ndarray]:
     """A step's priors as in deployment: two routed views, ~20 target patches each."""
     rng = np.random.default_rng(seed)
@@ -106,15 +119,7 @@ def bench_bias(calls: int) -> list[tuple[str, float, float, float]]:
     from hint.injection.adapters.wall_x import WallXInjector
 
     rows = []
-    pi05 = build_pi05(
-        depth=18,
-        vision_depth=27,
-        width=128,
-        vision_hidden=96,
-        chunk_size=50,
-        lang_len=48,
-        num_steps=10,
-    )
+    pi05 = build_pi05(**PI05_PAPER_DEPTHS)
     act = build_act(image_hw=(224, 224))
     ckpt = tempfile.TemporaryDirectory()
     wall_x = build_wall_x(

@@ -20,7 +20,7 @@ from pathlib import Path
 import torch
 from torch.profiler import ProfilerActivity, profile
 
-from injection import two_view_priors
+from injection import PI05_PAPER_DEPTHS, two_view_priors
 from readme_table import cpu_name, write_section
 
 sys.path.insert(0, str(Path(__file__).resolve().parents[1] / "tests" / "injection"))
@@ -38,15 +38,7 @@ def main() -> None:
     from hint.injection.adapters.pi05 import PI05Injector
 
     torch.set_num_threads(1)
-    pi05 = build_pi05(
-        depth=18,
-        vision_depth=27,
-        width=128,
-        vision_hidden=96,
-        chunk_size=50,
-        lang_len=48,
-        num_steps=10,
-    )
+    pi05 = build_pi05(**PI05_PAPER_DEPTHS)
     batch = pi05_batch(pi05, batch_size=1)
     batch.pop("action")
     inj = PI05Injector(pi05)
