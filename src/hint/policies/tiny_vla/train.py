@@ -35,13 +35,14 @@ import json
 import math
 import os
 import time
-from dataclasses import asdict, dataclass
+from dataclasses import asdict, dataclass, fields
 from pathlib import Path
 
 import numpy as np
 import torch
 from tqdm.auto import tqdm
 
+from hint.policies.tiny_vla.configuration_tiny_vla import TinyVLAConfig
 from hint.policies.tiny_vla.data import (
     WITH_PRIOR,
     ConcatFrames,
@@ -55,33 +56,48 @@ from hint.policies.tiny_vla.data import (
 
 LAST = "last"
 
+# the TinyVLAConfig architecture fields a run sets; their defaults are the config's own
+POLICY_FIELDS = (
+    "image_size",
+    "patch_size",
+    "chunk_size",
+    "n_action_steps",
+    "dim_model",
+    "n_heads",
+    "dim_feedforward",
+    "stem_channels",
+    "n_vision_layers",
+    "n_policy_layers",
+)
+_POLICY_DEFAULT = {f.name: f.default for f in fields(TinyVLAConfig)}
+
 
 @dataclass(frozen=True)
 class TrainConfig:
     variant: str = "hint"
     steps: int = 3000
     batch_size: int = 32
-    lr: float = 3e-4
+    lr: float = _POLICY_DEFAULT["optimizer_lr"]
     min_lr_ratio: float = 0.1
     warmup_steps: int = 100
-    weight_decay: float = 1e-4
+    weight_decay: float = _POLICY_DEFAULT["optimizer_weight_decay"]
     grad_clip: float = 1.0
     ema_decay: float = 0.999
     save_every: int = 500
     seed: int = 0
     action_space: str | None = None  # None: whatever the dataset stores; else it must match
     overfit: bool = False  # sanity check: train on one fixed batch
-    # policy (TinyVLAConfig fields)
-    image_size: int = 96
-    patch_size: int = 12
-    chunk_size: int = 10
-    n_action_steps: int = 5
-    dim_model: int = 128
-    n_heads: int = 4
-    dim_feedforward: int = 256
-    stem_channels: int = 32
-    n_vision_layers: int = 2
-    n_policy_layers: int = 3
+    # policy (POLICY_FIELDS, defaults from TinyVLAConfig)
+    image_size: int = _POLICY_DEFAULT["image_size"]
+    patch_size: int = _POLICY_DEFAULT["patch_size"]
+    chunk_size: int = _POLICY_DEFAULT["chunk_size"]
+    n_action_steps: int = _POLICY_DEFAULT["n_action_steps"]
+    dim_model: int = _POLICY_DEFAULT["dim_model"]
+    n_heads: int = _POLICY_DEFAULT["n_heads"]
+    dim_feedforward: int = _POLICY_DEFAULT["dim_feedforward"]
+    stem_channels: int = _POLICY_DEFAULT["stem_channels"]
+    n_vision_layers: int = _POLICY_DEFAULT["n_vision_layers"]
+    n_policy_layers: int = _POLICY_DEFAULT["n_policy_layers"]
     # injection (attention / hint variants); None: the config's defaults
     vision_layers: tuple[int, ...] | None = None
     policy_layers: tuple[int, ...] | None = None
@@ -99,19 +115,7 @@ class TrainConfig:
         return self.image_size // self.patch_size
 
     def policy_kwargs(self) -> dict:
-        names = [
-            "image_size",
-            "patch_size",
-            "chunk_size",
-            "n_action_steps",
-            "dim_model",
-            "n_heads",
-            "dim_feedforward",
-            "stem_channels",
-            "n_vision_layers",
-            "n_policy_layers",
-        ]
-        out = {n: getattr(self, n) for n in names}
+        out = {n: getattr(self, n) for n in POLICY_FIELDS}
         if self.vision_layers is not None:
             out["vision_inject_layers"] = tuple(self.vision_layers)
         if self.policy_layers is not None:
@@ -149,8 +153,6 @@ def ema_update(ema: torch.nn.Module, model: torch.nn.Module, decay: float) -> No
 
 def policy_config(info: DatasetInfo, tc: TrainConfig, ds_features: dict):
     from lerobot.configs.types import FeatureType, PolicyFeature
-
-    from hint.policies.tiny_vla import TinyVLAConfig
 
     inputs = {
         c: PolicyFeature(FeatureType.VISUAL, (3, tc.image_size, tc.image_size))
