@@ -305,6 +305,7 @@ def cmd_router_demo(args) -> int:
 
 def build_parser() -> argparse.ArgumentParser:
     from hint import __version__
+    from hint.demo import DEMO_MAX_STEPS, DEMO_SEED  # plain constants: a cheap import
 
     p = argparse.ArgumentParser(
         prog="hint",
@@ -343,7 +344,9 @@ def build_parser() -> argparse.ArgumentParser:
     demo.add_argument("--out", default="outputs/demo", help="report folder (default outputs/demo)")
     demo.add_argument("--no-hint", action="store_true", help="the base policy, no HINT")
     demo.add_argument("--episodes", type=int, default=5, help="episodes (default 5)")
-    demo.add_argument("--seed", type=int, default=20_000, help="first seed (default 20000)")
+    demo.add_argument(
+        "--seed", type=int, default=DEMO_SEED, help=f"first seed (default {DEMO_SEED})"
+    )
     demo.add_argument(
         "--checkpoints",
         default=None,
@@ -362,8 +365,9 @@ def build_parser() -> argparse.ArgumentParser:
     demo.add_argument(
         "--max-steps",
         type=int,
-        default=300,
-        help="control steps per episode at 10 Hz (default 300; the expert needs about 250)",
+        default=DEMO_MAX_STEPS,
+        help=f"control steps per episode at 10 Hz (default {DEMO_MAX_STEPS}; the expert "
+        "needs about 250)",
     )
     demo.add_argument("--no-video", action="store_true", help="skip the per-episode mp4s")
     demo.set_defaults(func=cmd_demo)

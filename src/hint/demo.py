@@ -24,6 +24,7 @@ REPO_CHECKPOINTS = Path(__file__).resolve().parents[2] / "checkpoints"
 ROUTER = "router"
 POLICY = {True: "tiny_vla_sorting_hint", False: "tiny_vla_sorting_base"}
 DEMO_SEED = 20_000  # neither a training nor an experiment seed
+DEMO_MAX_STEPS = 300  # control steps per episode at 10 Hz; the expert needs about 250
 
 
 def find_checkpoints(path: str | Path | None = None) -> Path:
@@ -83,7 +84,7 @@ def run_demo(
     grounder: str | None = None,
     tracker: str | None = None,
     workers: int = 2,
-    max_steps: int = 300,
+    max_steps: int = DEMO_MAX_STEPS,
     video: bool = True,
     echo=print,
 ) -> list:
@@ -129,9 +130,10 @@ def run_demo(
         "wall_s": round(wall, 1),
         "checkpoints": str(root),
     }
-    report = write_report(load_trials(out), out, meta)
+    everything = load_trials(out)  # this run and any earlier one in the folder (base / hint)
+    report = write_report(everything, out, meta)
     echo("")
-    echo(outcome_table(load_trials(out)))
+    echo(outcome_table(everything))
     echo("")
     crashed = [r for r in records if r.error]
     if crashed:
