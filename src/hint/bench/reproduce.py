@@ -27,7 +27,7 @@ import sys
 import time
 from collections.abc import Sequence
 from concurrent.futures import ThreadPoolExecutor
-from dataclasses import dataclass, field
+from dataclasses import dataclass
 from pathlib import Path
 
 STAGES = ("collect", "render", "train", "router", "eval", "export", "report")
@@ -444,7 +444,6 @@ class ReproduceArgs:
     steps: int | None = None
     max_trials: int | None = None
     dry_run: bool = False
-    extra: dict = field(default_factory=dict)
 
 
 def reproduce(args: ReproduceArgs, exp: Experiment = EXPERIMENT, echo=print) -> Path | None:
