@@ -58,6 +58,7 @@ def cmd_train_tiny_vla(args) -> int:
         "seed": args.seed,
         "action_space": args.action_space,
         "alpha": args.alpha,
+        "state_noise": args.state_noise,
         "vision_layers": None if args.vision_layers is None else tuple(args.vision_layers),
         "policy_layers": None if args.decoder_layers is None else tuple(args.decoder_layers),
     }
@@ -92,7 +93,17 @@ def cmd_train_policy(args) -> int:
         return cmd_train_tiny_vla(args)
     tiny_only = [
         f"--{n.replace('_', '-')}"
-        for n in ("dataset", "variant", "out", "steps", "batch", "lr", "action_space", "cache")
+        for n in (
+            "dataset",
+            "variant",
+            "out",
+            "steps",
+            "batch",
+            "lr",
+            "action_space",
+            "cache",
+            "state_noise",
+        )
         if getattr(args, n) is not None
     ]
     if tiny_only:
@@ -470,6 +481,14 @@ def build_parser() -> argparse.ArgumentParser:
         help="tiny_vla: require the dataset's action space (`hint bench collect --action-space`)",
     )
     tp.add_argument("--cache", default=None, help="tiny_vla: decoded-frame cache (OUT/cache)")
+    tp.add_argument(
+        "--state-noise",
+        type=float,
+        default=None,
+        help="tiny_vla: std of Gaussian noise on the normalised proprio input while training "
+        "(default 0); makes the policy find objects in the image instead of extrapolating the "
+        "demonstrated path from the arm's own position",
+    )
     tp.add_argument("--threads", type=int, default=None, help="tiny_vla: torch CPU threads")
     tp.add_argument(
         "--vision-layers",

@@ -10,7 +10,7 @@ import torch
 
 from hint.data.render import RenderOptions, render_dataset
 from hint.data.schema import DatasetSchemaError
-from hint.policies.tiny_vla.train import TrainConfig, lr_factor, train_tiny_vla
+from hint.policies.tiny_vla.train import TrainConfig, lr_factor, noisy_state, train_tiny_vla
 
 sys.path.insert(0, str(Path(__file__).parents[1] / "data"))
 from test_render import write_gt_dataset
@@ -145,15 +145,30 @@ def test_schedule_warms_up_then_decays_to_the_floor():
     assert lr_factor(100, 100, 10, 0.1) == pytest.approx(0.1)
 
 
+def test_state_noise_perturbs_the_proprio_input_only_when_asked():
+    state = torch.zeros(4096, 14)
+    gen = torch.Generator().manual_seed(0)
+    before = gen.get_state()
+    assert noisy_state(state, 0.0, gen) is state  # off: untouched, and no random draw
+    assert torch.equal(gen.get_state(), before)
+    noisy = noisy_state(state, 0.5, gen)
+    assert noisy.shape == state.shape and torch.equal(state, torch.zeros(4096, 14))
+    assert noisy.std().item() == pytest.approx(0.5, rel=0.03)
+    assert noisy.mean().abs().item() < 0.01
+    with pytest.raises(ValueError, match="state_noise must be >= 0"):
+        TrainConfig(state_noise=-0.1)
+
+
 def test_cli_trains_tiny_vla_and_keeps_the_lerobot_mode(datasets, tmp_path, capsys):
     from hint.cli import build_parser, main
 
     out = tmp_path / "cli"
     argv = ["train-policy", "--policy", "tiny_vla", "--dataset", str(datasets["attention"])]
     argv += ["--variant", "attention", "--out", str(out), "--steps", "2", "--batch", "2"]
-    assert main(argv) == 0
+    assert main([*argv, "--state-noise", "0.3"]) == 0
     assert "tiny_vla attention: 2 steps" in capsys.readouterr().out
     m = json.loads((out / "metrics.json").read_text())
+    assert m["config"]["state_noise"] == 0.3
     assert m["config"]["batch_size"] == 2 and m["prior_applied_calls"]["tiny_vla.policy.3"] == 2
     assert (out / "checkpoints/last/pretrained_model/model.safetensors").is_file()
     # the lerobot-train mode parses as before

@@ -40,6 +40,7 @@ from pathlib import Path
 
 import numpy as np
 import torch
+from lerobot.utils.constants import OBS_STATE
 from tqdm.auto import tqdm
 
 from hint.policies.tiny_vla.configuration_tiny_vla import TinyVLAConfig
@@ -87,6 +88,10 @@ class TrainConfig:
     seed: int = 0
     action_space: str | None = None  # None: whatever the dataset stores; else it must match
     overfit: bool = False  # sanity check: train on one fixed batch
+    # std of Gaussian noise added to the normalised proprio input in training (0: off).
+    # Without it the policy learns to extrapolate the demonstrated path from the arm's own
+    # position and never learns to find the object in the image (see docs/results.md).
+    state_noise: float = 0.0
     # policy (POLICY_FIELDS, defaults from TinyVLAConfig)
     image_size: int = _POLICY_DEFAULT["image_size"]
     patch_size: int = _POLICY_DEFAULT["patch_size"]
@@ -109,6 +114,8 @@ class TrainConfig:
             raise ValueError("steps, batch_size and save_every must be >= 1")
         if self.action_space not in (None, "joint", "ee"):
             raise ValueError(f"action_space must be joint or ee, got {self.action_space!r}")
+        if not self.state_noise >= 0:
+            raise ValueError(f"state_noise must be >= 0, got {self.state_noise}")
 
     @property
     def grid(self) -> int:
@@ -127,6 +134,14 @@ class TrainConfig:
 
 
 # ------------------------------------------------------------------ pure schedule math
+
+
+def noisy_state(state: torch.Tensor, std: float, gen: torch.Generator) -> torch.Tensor:
+    """``state`` plus N(0, std^2) per element (normalised units); ``std = 0`` returns it."""
+    if std == 0:
+        return state
+    noise = torch.randn(state.shape, generator=gen, dtype=state.dtype)
+    return state + std * noise.to(state.device)
 
 
 def lr_factor(step: int, total: int, warmup: int, min_ratio: float) -> float:
@@ -387,6 +402,7 @@ def train_tiny_vla(
             )
             raw, priors = frames.batch(idx, cfg.chunk_size, with_prior)
             batch = pre(raw)
+            batch[OBS_STATE] = noisy_state(batch[OBS_STATE], tc.state_noise, gen)
             if injector is not None:
                 with injector.step(priors):
                     loss, _ = policy.forward(batch)
