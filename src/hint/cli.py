@@ -59,6 +59,9 @@ def cmd_train_tiny_vla(args) -> int:
         "action_space": args.action_space,
         "alpha": args.alpha,
         "state_noise": args.state_noise,
+        "target_loss_weight": args.target_loss,
+        "keypoints": args.keypoints,
+        "use_state": False if args.no_state else None,
         "vision_layers": None if args.vision_layers is None else tuple(args.vision_layers),
         "policy_layers": None if args.decoder_layers is None else tuple(args.decoder_layers),
     }
@@ -103,9 +106,11 @@ def cmd_train_policy(args) -> int:
             "action_space",
             "cache",
             "state_noise",
+            "target_loss",
+            "keypoints",
         )
         if getattr(args, n) is not None
-    ]
+    ] + (["--no-state"] if args.no_state else [])
     if tiny_only:
         raise ValueError(f"{' '.join(tiny_only)} need --policy tiny_vla")
     if not rest:
@@ -488,6 +493,25 @@ def build_parser() -> argparse.ArgumentParser:
         help="tiny_vla: std of Gaussian noise on the normalised proprio input while training "
         "(default 0); makes the policy find objects in the image instead of extrapolating the "
         "demonstrated path from the arm's own position",
+    )
+    tp.add_argument(
+        "--target-loss",
+        type=float,
+        default=None,
+        help="tiny_vla: weight of the auxiliary loss that predicts the current target's box "
+        "centre per view from the action queries (needs the hint.box.<view> columns of `hint "
+        "bench collect`; default 0: off). Trains the encoder to find what the actions reach",
+    )
+    tp.add_argument(
+        "--keypoints",
+        type=int,
+        default=None,
+        help="tiny_vla: spatial-softmax keypoints per view added to the proprio token (0: off)",
+    )
+    tp.add_argument(
+        "--no-state",
+        action="store_true",
+        help="tiny_vla: ignore observation.state (actions from images and instruction only)",
     )
     tp.add_argument("--threads", type=int, default=None, help="tiny_vla: torch CPU threads")
     tp.add_argument(

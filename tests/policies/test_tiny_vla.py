@@ -9,7 +9,7 @@ from hint.injection.adapters.tiny_vla import TinyVLAInjector
 from hint.injection.bias import InjectionLayoutError
 from hint.injection.train import InjectionOptions, attach
 from hint.policies.tiny_vla import TinyVLAPolicy, capture_attention
-from hint.policies.tiny_vla.modeling_tiny_vla import N_PREFIX
+from hint.policies.tiny_vla.modeling_tiny_vla import N_PREFIX, spatial_softmax
 
 N = 64  # 96 px / 12 px patches = 8x8
 
@@ -78,6 +78,41 @@ def test_lerobot_resolves_the_plugin_by_its_own_factory():
     names = [type(s).__name__ for s in pre.steps]
     assert "NormalizerProcessorStep" in names and "DeviceProcessorStep" in names
     assert type(post.steps[0]).__name__ == "UnnormalizerProcessorStep"
+
+
+def test_without_state_the_actions_do_not_depend_on_proprio():
+    torch.manual_seed(0)
+    batch = random_batch(small_config(), b=2)
+    moved = dict(batch, **{"observation.state": batch["observation.state"] + 3.0})
+    blind = TinyVLAPolicy(small_config(use_state=False)).eval()
+    assert torch.equal(blind.predict_action_chunk(batch), blind.predict_action_chunk(moved))
+    torch.manual_seed(0)
+    sighted = TinyVLAPolicy(small_config()).eval()  # the default reads the state
+    assert not torch.allclose(
+        sighted.predict_action_chunk(batch), sighted.predict_action_chunk(moved)
+    )
+
+
+def test_spatial_softmax_gives_each_maps_peak_in_image_coordinates():
+    maps = torch.full((1, 3, 5, 7), -50.0)
+    maps[0, 0, 0, 6] = maps[0, 1, 4, 0] = maps[0, 2, 2, 3] = 50.0
+    xy = spatial_softmax(maps)
+    assert torch.allclose(xy[0], torch.tensor([[1.0, -1.0], [-1.0, 1.0], [0.0, 0.0]]), atol=1e-5)
+
+
+def test_keypoints_feed_the_proprio_token_and_train():
+    cfg = small_config(keypoints=4)
+    policy = TinyVLAPolicy(cfg).train()
+    batch = random_batch(cfg, b=2)
+    loss, _ = policy.forward(batch)
+    loss.backward()
+    kp = policy.model.keypoint_proj
+    assert kp.in_features == 2 * 4 * len(CAMERAS) and kp.weight.grad.abs().sum() > 0
+    # off by default: no extra parameters, the same state-dict keys as before keypoints
+    plain = TinyVLAPolicy(small_config())
+    assert not any("keypoint" in k for k in plain.state_dict())
+    with pytest.raises(ValueError, match="keypoints must be >= 0"):
+        small_config(keypoints=-1)
 
 
 def test_config_rejects_bad_geometry():

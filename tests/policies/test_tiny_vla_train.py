@@ -9,7 +9,8 @@ import pytest
 import torch
 
 from hint.data.render import RenderOptions, render_dataset
-from hint.data.schema import DatasetSchemaError
+from hint.data.schema import TARGET_XY_KEY, DatasetSchemaError
+from hint.policies.tiny_vla.data import FrameCache, target_centres
 from hint.policies.tiny_vla.train import TrainConfig, lr_factor, noisy_state, train_tiny_vla
 
 sys.path.insert(0, str(Path(__file__).parents[1] / "data"))
@@ -159,16 +160,69 @@ def test_state_noise_perturbs_the_proprio_input_only_when_asked():
         TrainConfig(state_noise=-0.1)
 
 
+def test_target_centres_are_box_centres_in_unit_coordinates():
+    boxes = np.array([[0, 0, 42, 28], [21, 14, 21, 14], [np.nan] * 4], np.float32)
+    xy = target_centres(boxes, width=42, height=28)
+    assert np.allclose(xy[:2], [[0.0, 0.0], [0.0, 0.0]]) and np.isnan(xy[2]).all()
+    assert np.allclose(target_centres(np.array([0, 0, 0, 0.0]), 42, 28), [-1.0, -1.0])
+
+
+def test_target_loss_reads_the_box_columns_and_trains_a_head_used_in_training_only(
+    datasets, tmp_path
+):
+    from hint.data.schema import open_dataset
+    from hint.runtime.policy import LeRobotPolicy
+
+    tc = TrainConfig(
+        variant="base", steps=30, overfit=True, lr=1e-2, target_loss_weight=1.0, **SMALL
+    )
+    train_tiny_vla(datasets["base"], tmp_path / "run", tc, progress=False)
+    xy = np.load(tmp_path / "run/cache/target_xy.npy")
+    hf = open_dataset(datasets["base"]).hf_dataset.with_format("numpy")
+    box = np.asarray(hf["hint.box.global"], np.float32)
+    assert xy.shape == (len(box), 3, 2) and np.isnan(xy[:, 2]).all()  # no right-wrist target
+    assert np.allclose(xy[:, 0], target_centres(box, 42, 28))
+    losses = [h[1] for h in _history(tmp_path / "run")]
+    assert np.mean(losses[-5:]) < 0.75 * np.mean(losses[:5])
+    folder = tmp_path / "run/checkpoints/last/pretrained_model"
+    loaded = LeRobotPolicy.from_pretrained(str(folder))
+    assert loaded.policy.config.target_loss_weight == 1.0
+    assert loaded.policy.model.target_head is not None  # saved with the weights
+    # the target loss is added only when a batch carries targets (training); acting needs none
+    frames = FrameCache(tmp_path / "run/cache")
+    raw, _ = frames.batch(np.arange(4), loaded.policy.config.chunk_size, False)
+    target = raw.pop(TARGET_XY_KEY)
+    batch = loaded.preprocessor(raw)
+    plain, info = loaded.policy.forward(batch)
+    total, info_t = loaded.policy.forward({**batch, TARGET_XY_KEY: target})
+    assert "target_l1" not in info and info_t["target_l1"] > 0
+    assert total.item() == pytest.approx(plain.item() + info_t["target_l1"], rel=1e-5)
+    loaded.close()
+
+
+def test_target_loss_without_box_columns_is_refused(tmp_path):
+    from hint.data.synthetic import SynthConfig, write_synthetic_dataset
+
+    ds = write_synthetic_dataset(
+        tmp_path / "synth", SynthConfig(episodes=2), use_videos=False, progress=False
+    )
+    tc = TrainConfig(variant="base", steps=1, target_loss_weight=1.0, **SMALL)
+    with pytest.raises(DatasetSchemaError, match=r"needs the hint\.box"):
+        train_tiny_vla(ds, tmp_path / "run", tc, progress=False)
+
+
 def test_cli_trains_tiny_vla_and_keeps_the_lerobot_mode(datasets, tmp_path, capsys):
     from hint.cli import build_parser, main
 
     out = tmp_path / "cli"
     argv = ["train-policy", "--policy", "tiny_vla", "--dataset", str(datasets["attention"])]
     argv += ["--variant", "attention", "--out", str(out), "--steps", "2", "--batch", "2"]
-    assert main([*argv, "--state-noise", "0.3"]) == 0
+    extra = ["--state-noise", "0.3", "--target-loss", "0.5", "--keypoints", "2", "--no-state"]
+    assert main([*argv, *extra]) == 0
     assert "tiny_vla attention: 2 steps" in capsys.readouterr().out
     m = json.loads((out / "metrics.json").read_text())
-    assert m["config"]["state_noise"] == 0.3
+    assert m["config"]["state_noise"] == 0.3 and m["config"]["target_loss_weight"] == 0.5
+    assert m["config"]["keypoints"] == 2 and m["config"]["use_state"] is False
     assert m["config"]["batch_size"] == 2 and m["prior_applied_calls"]["tiny_vla.policy.3"] == 2
     assert (out / "checkpoints/last/pretrained_model/model.safetensors").is_file()
     # the lerobot-train mode parses as before

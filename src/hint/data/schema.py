@@ -39,6 +39,9 @@ PATTERN_KEY = "hint.pattern"
 SUBTASK_KEY = "hint.subtask"
 TARGET_KEY = "hint.target"
 BOX_PREFIX = "hint.box."
+# training batches only (not a dataset column): the hint.box.<view> centres, (B, V, 2) in
+# [-1, 1], NaN where a view has no target (tiny_vla's auxiliary target loss)
+TARGET_XY_KEY = "hint.target_xy"
 MASK_PREFIX = "hint.mask."
 ENTITIES_FILE = "hint_entities.json"  # in meta/: {"<id>": "<entity name>", ...}
 

@@ -49,6 +49,17 @@ class TinyVLAConfig(PreTrainedConfig):
     n_vision_layers: int = 2  # shared by all views
     n_policy_layers: int = 3
     dropout: float = 0.0
+    # False: the proprio token carries no state (a constant), so actions come from the
+    # images and the instruction alone (the token stays, so the layout does not change)
+    use_state: bool = True
+    # spatial-softmax keypoints per view (0: off): expected image (x, y) of each of K learned
+    # feature maps on the stem's half-resolution features, added to the proprio token. It
+    # gives the action queries a direct linear path from "where the thing is" to actions.
+    keypoints: int = 0
+    # training only: weight of an auxiliary L1 loss in which the pooled action queries predict
+    # the current target's box centre in every view (the dataset's hint.box.<view>); it
+    # trains the encoder to find the object the actions must reach (0: off, no head)
+    target_loss_weight: float = 0.0
 
     # the injection layers tiny_vla's injector uses by default (1-based, as the paper)
     vision_inject_layers: tuple[int, ...] = (2,)
@@ -74,6 +85,10 @@ class TinyVLAConfig(PreTrainedConfig):
             )
         if self.n_obs_steps != 1:
             raise ValueError("tiny_vla uses one observation step")
+        if not self.target_loss_weight >= 0:
+            raise ValueError(f"target_loss_weight must be >= 0, got {self.target_loss_weight}")
+        if self.keypoints < 0:
+            raise ValueError(f"keypoints must be >= 0, got {self.keypoints}")
         if self.dim_model % self.n_heads:
             raise ValueError("dim_model must be divisible by n_heads")
         if self.action_space not in ("joint", "ee"):

@@ -29,7 +29,14 @@ import torch
 import torch.nn.functional as F
 from tqdm.auto import tqdm
 
-from hint.data.schema import IMAGE_PREFIX, STATE_KEY, DatasetSchemaError, open_dataset
+from hint.data.schema import (
+    BOX_PREFIX,
+    IMAGE_PREFIX,
+    STATE_KEY,
+    TARGET_XY_KEY,
+    DatasetSchemaError,
+    open_dataset,
+)
 from hint.injection.adapters.base import PRIOR_PREFIX
 
 VARIANTS = ("base", "highlight", "attention", "hint")
@@ -159,6 +166,9 @@ class FrameCache:
         self.episode_end = load("episode_end")  # (N,) exclusive end of the frame's episode
         self.task_index = load("task_index")  # (N,)
         self.prior = load("prior") if meta["prior"] else None  # (N, V, G*G)
+        # (N, V, 2) in [-1, 1], NaN without a target; absent when the dataset has no boxes
+        xy = self.folder / "target_xy.npy"
+        self.target_xy = np.load(xy, mmap_mode="r") if xy.is_file() else None
 
     def __len__(self) -> int:
         return int(self.state.shape[0])
@@ -176,6 +186,8 @@ class FrameCache:
         batch["action"] = torch.from_numpy(np.ascontiguousarray(self.action[steps]))
         batch["action_is_pad"] = torch.from_numpy(pad)
         batch["task"] = [self.tasks[int(t)] for t in self.task_index[idx]]
+        if self.target_xy is not None:
+            batch[TARGET_XY_KEY] = torch.from_numpy(np.ascontiguousarray(self.target_xy[idx]))
         priors = {}
         if with_prior:
             if self.prior is None:
@@ -237,6 +249,29 @@ def check_compatible(infos: list[DatasetInfo]) -> None:
                 )
 
 
+def target_centres(boxes: np.ndarray, width: int, height: int) -> np.ndarray:
+    """(..., 4) xyxy pixel boxes (NaN: no target) -> (..., 2) centres in [-1, 1]."""
+    boxes = np.asarray(boxes, np.float32)
+    cx = (boxes[..., 0] + boxes[..., 2]) / width - 1.0
+    cy = (boxes[..., 1] + boxes[..., 3]) / height - 1.0
+    return np.stack([cx, cy], axis=-1).astype(np.float32)
+
+
+def _save_target_xy(folder: Path, hf, info: DatasetInfo) -> None:
+    """The target's box centre per view (``hint.box.<view>``), when the dataset has them."""
+    feats = json.loads((info.root / "meta" / "info.json").read_text())["features"]
+    cols = [BOX_PREFIX + c.removeprefix(IMAGE_PREFIX) for c in info.cameras]
+    if not all(c in feats for c in cols):
+        return
+    per_view = []
+    for cam, col in zip(info.cameras, cols, strict=True):
+        f = feats[cam]  # LeRobot names the axes; (height, width, channels) when it does not
+        dims = dict(zip(f.get("names") or ("height", "width", "channels"), f["shape"], strict=True))
+        h, w = int(dims["height"]), int(dims["width"])
+        per_view.append(target_centres(np.asarray(hf[col], np.float32), w, h))
+    np.save(folder / "target_xy.npy", np.stack(per_view, 1))
+
+
 def _cache_key(info: DatasetInfo, size: int) -> dict:
     return {
         "version": CACHE_VERSION,
@@ -259,6 +294,9 @@ def build_cache(
     if done.is_file():
         meta = json.loads(done.read_text())
         if {k: meta.get(k) for k in key} == key:
+            if not (folder / "target_xy.npy").is_file():  # a cache from before the targets
+                hf = open_dataset(info.root).hf_dataset.with_format("numpy")
+                _save_target_xy(folder, hf, info)
             return FrameCache(folder)
         raise FileExistsError(f"'{folder}' caches another dataset or size; choose another --cache")
     folder.mkdir(parents=True, exist_ok=True)
@@ -281,6 +319,7 @@ def build_cache(
     if info.prior_grid is not None:
         cols = [PRIOR_PREFIX + c.removeprefix(IMAGE_PREFIX) for c in info.cameras]
         np.save(folder / "prior.npy", np.stack([np.asarray(hf[c], np.float32) for c in cols], 1))
+    _save_target_xy(folder, hf, info)
     images = np.lib.format.open_memmap(
         folder / "images.npy", mode="w+", dtype=np.uint8, shape=(n, v, 3, size, size)
     )

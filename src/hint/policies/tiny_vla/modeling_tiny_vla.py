@@ -29,6 +29,7 @@ from lerobot.policies.pretrained import PreTrainedPolicy
 from lerobot.utils.constants import ACTION, OBS_STATE
 from torch import Tensor, nn
 
+from hint.data.schema import TARGET_XY_KEY
 from hint.policies.tiny_vla.configuration_tiny_vla import MINILM_DIM, TinyVLAConfig
 from hint.policies.tiny_vla.language import embed_tasks
 
@@ -59,6 +60,15 @@ class Block(nn.Module):
         return x + self.mlp(self.norm2(x))
 
 
+def spatial_softmax(maps: Tensor) -> Tensor:
+    """(B, K, H, W) logits -> (B, K, 2) expected (x, y) in [-1, 1] of each softmax map."""
+    b, k, h, w = maps.shape
+    prob = maps.flatten(2).softmax(-1).reshape(b, k, h, w)
+    ys = torch.linspace(-1.0, 1.0, h, dtype=maps.dtype, device=maps.device)
+    xs = torch.linspace(-1.0, 1.0, w, dtype=maps.dtype, device=maps.device)
+    return torch.stack([(prob.sum(2) * xs).sum(-1), (prob.sum(3) * ys).sum(-1)], dim=-1)
+
+
 def resize_views(images: Tensor, size: int) -> Tensor:
     """(..., 3, H, W) -> (..., 3, size, size); area resampling (the prior's geometry:
     ``patch_prior`` is an area resize + patch mean), a no-op at the policy size."""
@@ -75,11 +85,18 @@ class TinyVLA(nn.Module):
         d, half = cfg.dim_model, cfg.patch_size // 2
         self.cfg = cfg
         self.cameras = tuple(cfg.image_features)
+        c = cfg.stem_channels
         self.stem = nn.Sequential(
-            nn.Conv2d(3, cfg.stem_channels, 2, stride=2),
+            nn.Conv2d(3, c, 2, stride=2),
             nn.GELU(),
-            nn.Conv2d(cfg.stem_channels, d, half, stride=half),
+            nn.Conv2d(c, d, half, stride=half),
         )
+        self.keypoint_maps = None
+        if cfg.keypoints:
+            self.keypoint_maps = nn.Sequential(
+                nn.Conv2d(c, c, 3, padding=1), nn.GELU(), nn.Conv2d(c, cfg.keypoints, 1)
+            )
+            self.keypoint_proj = nn.Linear(2 * cfg.keypoints * len(self.cameras), d)
         self.patch_pos = nn.Parameter(torch.randn(cfg.tokens_per_view, d) * 0.02)
         self.camera_embed = nn.Parameter(torch.randn(len(self.cameras), d) * 0.02)
         layer = lambda: Block(d, cfg.n_heads, cfg.dim_feedforward, cfg.dropout)  # noqa: E731
@@ -91,29 +108,47 @@ class TinyVLA(nn.Module):
         self.policy = nn.ModuleList(layer() for _ in range(cfg.n_policy_layers))
         self.out_norm = nn.LayerNorm(d)
         self.action_head = nn.Linear(d, cfg.action_feature.shape[0])
+        self.target_head = None
+        if cfg.target_loss_weight > 0:  # training-only readout (see TinyVLAConfig)
+            self.target_head = nn.Linear(d, 2 * len(self.cameras))
 
-    def encode_views(self, images: Tensor) -> Tensor:
-        """(B, V, 3, S, S) -> (B, V * N, d). The vision stack sees (B * V, N, d),
-        sample-major and camera-minor (the injector's layout)."""
+    def encode_views(self, images: Tensor) -> tuple[Tensor, Tensor | None]:
+        """(B, V, 3, S, S) -> tokens (B, V * N, d) and, with keypoints on, (B, d) from all
+        views' keypoints. The vision stack sees (B * V, N, d), sample-major and
+        camera-minor (the injector's layout)."""
         b, v = images.shape[:2]
-        x = self.stem(images.flatten(0, 1)).flatten(2).transpose(1, 2)  # (B*V, N, d)
+        half = self.stem[1](self.stem[0](images.flatten(0, 1)))  # (B*V, C, S/2, S/2)
+        x = self.stem[2](half).flatten(2).transpose(1, 2)  # (B*V, N, d)
         x = x + self.patch_pos + self.camera_embed.repeat(b, 1)[:, None]
         for blk in self.vision:
             x = blk(x)
-        return self.vision_norm(x).reshape(b, v * x.shape[1], -1)
+        kp = None
+        if self.keypoint_maps is not None:
+            kp = self.keypoint_proj(spatial_softmax(self.keypoint_maps(half)).reshape(b, -1))
+        return self.vision_norm(x).reshape(b, v * x.shape[1], -1), kp
 
     def forward(self, images: Tensor, state: Tensor, lang: Tensor) -> Tensor:
         """images (B, V, 3, H, W) normalised, state (B, S), lang (B, 384) -> (B, chunk, A)."""
+        return self.run(images, state, lang)[0]
+
+    def run(self, images: Tensor, state: Tensor, lang: Tensor) -> tuple[Tensor, Tensor]:
+        """The action chunk and the action-query outputs (B, chunk, d)."""
         images = resize_views(images, self.cfg.image_size)
+        if not self.cfg.use_state:
+            state = torch.zeros_like(state)
+        views, kp = self.encode_views(images)
         lang_tok, state_tok = self.lang_proj(lang)[:, None], self.state_proj(state)[:, None]
+        if kp is not None:
+            state_tok = state_tok + kp[:, None]
         # the queries start from the instruction and proprio embeddings too, so each
         # sample's queries differ from step 0 (without it they only tell samples apart
         # through attention over ~200 keys, and learning state conditioning is slow)
         queries = self.queries + lang_tok + state_tok
-        seq = torch.cat([lang_tok, state_tok, self.encode_views(images), queries], dim=1)
+        seq = torch.cat([lang_tok, state_tok, views, queries], dim=1)
         for blk in self.policy:
             seq = blk(seq)
-        return self.action_head(self.out_norm(seq[:, -self.cfg.chunk_size :]))
+        out = self.out_norm(seq[:, -self.cfg.chunk_size :])
+        return self.action_head(out), out
 
 
 class TinyVLAPolicy(PreTrainedPolicy):
@@ -160,7 +195,7 @@ class TinyVLAPolicy(PreTrainedPolicy):
     def forward(self, batch: dict) -> tuple[Tensor, dict]:
         """Masked L1 on the normalised action chunk (padding past an episode's end is
         ignored)."""
-        pred = self.model(*self._inputs(batch))
+        pred, queries = self.model.run(*self._inputs(batch))
         err = F.l1_loss(pred, batch[ACTION], reduction="none")
         pad = batch.get("action_is_pad")
         if pad is None:
@@ -168,7 +203,16 @@ class TinyVLAPolicy(PreTrainedPolicy):
         else:
             valid = (~pad.bool())[..., None].to(err.dtype)
             loss = (err * valid).sum() / (valid.sum() * err.shape[-1]).clamp_min(1)
-        return loss, {"l1_loss": float(loss.detach())}
+        info = {"l1_loss": float(loss.detach())}
+        head = self.model.target_head
+        if head is not None and TARGET_XY_KEY in batch:
+            xy = batch[TARGET_XY_KEY].to(pred.dtype)  # (B, V, 2), NaN: no target in that view
+            guess = head(queries.mean(1)).reshape(xy.shape)
+            seen = ~torch.isnan(xy)
+            target_loss = (guess - xy.nan_to_num()).abs()[seen].sum() / seen.sum().clamp_min(1)
+            info["target_l1"] = float(target_loss.detach())
+            loss = loss + self.config.target_loss_weight * target_loss
+        return loss, info
 
 
 @contextlib.contextmanager

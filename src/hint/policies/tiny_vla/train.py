@@ -43,6 +43,7 @@ import torch
 from lerobot.utils.constants import OBS_STATE
 from tqdm.auto import tqdm
 
+from hint.data.schema import TARGET_XY_KEY, DatasetSchemaError
 from hint.policies.tiny_vla.configuration_tiny_vla import TinyVLAConfig
 from hint.policies.tiny_vla.data import (
     WITH_PRIOR,
@@ -69,6 +70,9 @@ POLICY_FIELDS = (
     "stem_channels",
     "n_vision_layers",
     "n_policy_layers",
+    "use_state",
+    "keypoints",
+    "target_loss_weight",
 )
 _POLICY_DEFAULT = {f.name: f.default for f in fields(TinyVLAConfig)}
 
@@ -103,6 +107,9 @@ class TrainConfig:
     stem_channels: int = _POLICY_DEFAULT["stem_channels"]
     n_vision_layers: int = _POLICY_DEFAULT["n_vision_layers"]
     n_policy_layers: int = _POLICY_DEFAULT["n_policy_layers"]
+    use_state: bool = _POLICY_DEFAULT["use_state"]
+    keypoints: int = _POLICY_DEFAULT["keypoints"]
+    target_loss_weight: float = _POLICY_DEFAULT["target_loss_weight"]
     # injection (attention / hint variants); None: the config's defaults
     vision_layers: tuple[int, ...] | None = None
     policy_layers: tuple[int, ...] | None = None
@@ -355,6 +362,13 @@ def train_tiny_vla(
         for k, i in enumerate(infos)
     ]
     frames = caches[0] if len(caches) == 1 else ConcatFrames(caches)
+    if tc.target_loss_weight > 0:
+        lacking = [str(i.root) for i, c in zip(infos, caches, strict=True) if c.target_xy is None]
+        if lacking:
+            raise DatasetSchemaError(
+                f"--target-loss needs the hint.box.<view> columns `hint bench collect` writes; "
+                f"{', '.join(lacking)} has none"
+            )
     cache_s = time.perf_counter() - t0
 
     feats = json.loads((info.root / "meta" / "info.json").read_text())["features"]
@@ -401,7 +415,10 @@ def train_tiny_vla(
                 else torch.randint(0, n, (tc.batch_size,), generator=gen).numpy()
             )
             raw, priors = frames.batch(idx, cfg.chunk_size, with_prior)
+            target_xy = raw.pop(TARGET_XY_KEY, None)  # not a LeRobot feature: kept out of `pre`
             batch = pre(raw)
+            if tc.target_loss_weight > 0:
+                batch[TARGET_XY_KEY] = target_xy
             batch[OBS_STATE] = noisy_state(batch[OBS_STATE], tc.state_noise, gen)
             if injector is not None:
                 with injector.step(priors):
