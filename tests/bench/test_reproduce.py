@@ -54,8 +54,10 @@ def test_base_and_hint_train_on_the_same_episodes_with_the_same_budget(tmp_path)
     assert strip == [["sorting_id_easy", "prior"], ["sorting_id_mixed", "prior"]]
     strip = [Path(d).name.rsplit(".", 1) for d in _args_after(hint, "--dataset")]
     assert strip == [["sorting_id_easy", "hint"], ["sorting_id_mixed", "hint"]]
-    for flag in ("--steps", "--batch", "--action-space", "--threads"):
-        assert _arg(base, flag) == _arg(hint, flag)
+    # backbone-matched: the same budget and training options for both variants
+    flags = ("--steps", "--batch", "--action-space", "--threads", "--keypoints", "--target-loss")
+    for flag in (*flags, "--state-noise"):
+        assert _arg(base, flag) == _arg(hint, flag) is not None
     # every render a training run reads is produced by the render stage, from a collected set
     rendered = {_arg(c.argv, "--out") for c in cmds if c.stage == "render"}
     collected = {_arg(c.argv, "--out") for c in cmds if c.stage == "collect"}

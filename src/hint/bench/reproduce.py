@@ -79,8 +79,15 @@ class Experiment:
     image_size: int = 96  # tiny_vla's input; the prior grid is image_size / 12
     grid: int = 8
     action_space: str = "ee"
-    train_steps: int = 3000
+    # 2700 steps keep one run under the 45 min budget with the keypoint branch (about
+    # 1.05 steps/s on one thread while a second run shares the CPU)
+    train_steps: int = 2700
     batch: int = 32
+    # the options that made tiny_vla use its cameras at all (docs/results.md): without them
+    # it ignored the images and extrapolated the demonstrated path from its own position
+    keypoints: int = 16
+    target_loss: float = 1.0
+    state_noise: float = 0.5
     # a short, higher-lr router schedule (the paper's 50 epochs do not fit a CPU session);
     # `hint router train` alone keeps the paper's defaults
     router_epochs: int = 1
@@ -221,6 +228,8 @@ def commands(
             argv += ["--dataset", *sets, "--out", str(p.run(f"{task}_{variant}"))]
             argv += ["--steps", str(steps or exp.train_steps), "--batch", str(exp.batch)]
             argv += ["--action-space", exp.action_space, "--threads", "1"]
+            argv += ["--keypoints", str(exp.keypoints), "--target-loss", str(exp.target_loss)]
+            argv += ["--state-noise", str(exp.state_noise)]
             cmds.append(Command(f"train-{task}_{variant}", "train", task, tuple(argv), 1))
     r_task, r_setting = exp.router_data
     if r_task in tasks:

@@ -52,9 +52,9 @@ class TinyVLAConfig(PreTrainedConfig):
     # False: the proprio token carries no state (a constant), so actions come from the
     # images and the instruction alone (the token stays, so the layout does not change)
     use_state: bool = True
-    # spatial-softmax keypoints per view (0: off): expected image (x, y) of each of K learned
-    # feature maps on the stem's half-resolution features, added to the proprio token. It
-    # gives the action queries a direct linear path from "where the thing is" to actions.
+    # spatial-softmax keypoints per view (0: off): the expected image (x, y) of each of K
+    # feature maps of a small CNN (quarter resolution), added to the proprio token. It gives
+    # the action queries a direct linear path from "where the thing is" to actions.
     keypoints: int = 0
     # training only: weight of an auxiliary L1 loss in which the pooled action queries predict
     # the current target's box centre in every view (the dataset's hint.box.<view>); it

@@ -93,8 +93,20 @@ class TinyVLA(nn.Module):
         )
         self.keypoint_maps = None
         if cfg.keypoints:
+            # its own small CNN at quarter resolution: the patch stem sees each 12 px patch
+            # alone, and in a capacity probe (regress the target's image position) it barely
+            # beat the mean after 400 steps where this branch was within 0.04 of the truth
+            h = max(1, c // 2)
             self.keypoint_maps = nn.Sequential(
-                nn.Conv2d(c, c, 3, padding=1), nn.GELU(), nn.Conv2d(c, cfg.keypoints, 1)
+                nn.Conv2d(3, h, 3, stride=2, padding=1),
+                nn.GELU(),
+                nn.Conv2d(h, h, 3, padding=1),
+                nn.GELU(),
+                nn.Conv2d(h, c, 3, stride=2, padding=1),
+                nn.GELU(),
+                nn.Conv2d(c, c, 3, padding=1),
+                nn.GELU(),
+                nn.Conv2d(c, cfg.keypoints, 1),
             )
             self.keypoint_proj = nn.Linear(2 * cfg.keypoints * len(self.cameras), d)
         self.patch_pos = nn.Parameter(torch.randn(cfg.tokens_per_view, d) * 0.02)
@@ -117,14 +129,14 @@ class TinyVLA(nn.Module):
         views' keypoints. The vision stack sees (B * V, N, d), sample-major and
         camera-minor (the injector's layout)."""
         b, v = images.shape[:2]
-        half = self.stem[1](self.stem[0](images.flatten(0, 1)))  # (B*V, C, S/2, S/2)
-        x = self.stem[2](half).flatten(2).transpose(1, 2)  # (B*V, N, d)
+        flat = images.flatten(0, 1)
+        x = self.stem(flat).flatten(2).transpose(1, 2)  # (B*V, N, d)
         x = x + self.patch_pos + self.camera_embed.repeat(b, 1)[:, None]
         for blk in self.vision:
             x = blk(x)
         kp = None
         if self.keypoint_maps is not None:
-            kp = self.keypoint_proj(spatial_softmax(self.keypoint_maps(half)).reshape(b, -1))
+            kp = self.keypoint_proj(spatial_softmax(self.keypoint_maps(flat)).reshape(b, -1))
         return self.vision_norm(x).reshape(b, v * x.shape[1], -1), kp
 
     def forward(self, images: Tensor, state: Tensor, lang: Tensor) -> Tensor:
