@@ -4,6 +4,7 @@ import numpy as np
 import pytest
 
 from hint.bench.facts import scene_facts
+from hint.bench.scoring import receptacle_at
 from hint.eval.runner import EvalConfig, make_agent, make_env, make_policy
 from hint.runtime.agent import AgentConfig, BadObservation, global_only
 from hint.runtime.policy import LeRobotPolicy
@@ -31,8 +32,33 @@ def _episode(cfg: EvalConfig, seed=1, steps=None, policy=None):
 
 @pytest.fixture(scope="module")
 def expert_sorting():
-    cfg = EvalConfig(task="sorting", setting="mixed", planner="grammar", image_size=SIZE)
+    # the expert ignores the highlight and keeps its own order, so the Task Manager's
+    # placement check is off here: the blind grammar walks the plan cycle by cycle
+    cfg = EvalConfig(
+        task="sorting",
+        setting="mixed",
+        planner="grammar",
+        image_size=SIZE,
+        ablations=("no_verify",),
+    )
     return _episode(cfg)
+
+
+def test_placement_check_follows_what_was_placed_in_any_order():
+    cfg = EvalConfig(task="sorting", setting="mixed", planner="grammar", image_size=SIZE)
+    env, agent, _, score = _episode(cfg)
+    assert score.full_success
+    manager = agent.perception.manager
+    ctx = manager.context
+    # the expert keeps its own order, not the planner's: cycles that closed on another
+    # object were refused (the blind grammar would have moved on), and the subtasks marked
+    # complete, in whatever order, are exactly ones whose object lies in its receptacle
+    assert manager.unplaced > 0 and len(ctx.completed) >= 2
+    assert ctx.completed != tuple(range(len(ctx.completed)))  # completed out of order
+    entity = agent.perception.grounder.inner.entity
+    for i in ctx.completed:
+        sub = ctx.plan.subtasks[i]
+        assert receptacle_at(env.scene, entity(sub.obj)) == entity(sub.goal)
 
 
 def test_closed_loop_commits_object_then_goal_for_every_subtask(expert_sorting):

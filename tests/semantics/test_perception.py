@@ -51,13 +51,41 @@ def test_episode_walks_the_plan_with_routed_views():
     assert set(s) == {L} and p.commitment.target == "apple"
     s = p.on_transition(6, IMG)  # transport -> global, goal
     assert p.commitment.target == "blue basket" and s[G].box.as_xyxy() == (20, 10, 26, 16)
-    s = p.on_transition(1, IMG)  # cycle closed: next subtask
+    scene.boxes["apple"] = (11, 21)  # released inside the blue basket
+    s = p.on_transition(1, IMG)  # cycle closed, apple seen at its goal: next subtask
     assert p.commitment.target == "carrot" and p.commitment.subtask_index == 1
     p.on_transition(6, IMG)
+    scene.boxes["carrot"] = (6, 31)
     assert p.on_transition(1, IMG) == {} and p.commitment is None
     assert p.on_frame(IMG) == {}
     report = p.report()
     assert report["privileged"] is True and report["completed"] == [0, 1]
+
+
+def test_a_cycle_that_closes_without_the_object_at_its_goal_retries_the_subtask():
+    scene = Scene()
+    p = _perception(scene)
+    p.on_reset("sort", IMG)
+    p.on_transition(1, IMG)
+    p.on_transition(6, IMG)  # carrying the apple ...
+    p.on_transition(1, IMG)  # ... but it was dropped beside the basket: pick it again
+    assert p.commitment.target == "apple" and p.commitment.subtask_index == 0
+    assert p.report()["unplaced"] == 1 and p.report()["completed"] == []
+    p.on_transition(6, IMG)
+    scene.boxes["apple"] = (12, 22)
+    p.on_transition(1, IMG)
+    assert p.commitment.target == "carrot" and p.report()["completed"] == [0]
+    # cannot tell (the object is not found): the closed cycle counts, as before the check
+    p.on_transition(6, IMG)
+    scene.visible.discard("carrot")
+    assert p.on_transition(1, IMG) == {} and p.report()["completed"] == [0, 1]
+    # without the check every closed cycle completes its subtask
+    blind = _perception(Scene())
+    blind.verify_placement = False
+    blind.on_reset("sort", IMG)
+    for label in (1, 6, 1):
+        blind.on_transition(label, IMG)
+    assert blind.commitment.target == "carrot"
 
 
 def test_lost_target_is_held_counted_and_retried():

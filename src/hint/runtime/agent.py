@@ -34,7 +34,14 @@ from hint.runtime.timing import StepClock, TimedGrounder, TimedTracker
 from hint.semantics.perception import Perception
 from hint.types import Commitment, Observation, TargetState, Transition, View
 
-ABLATIONS = ("no_highlight", "no_attention", "no_tracking", "no_wrist", "oracle_perception")
+ABLATIONS = (
+    "no_highlight",
+    "no_attention",
+    "no_tracking",
+    "no_wrist",
+    "oracle_perception",
+    "no_verify",
+)
 
 
 @dataclass(frozen=True)
@@ -45,6 +52,9 @@ class AgentConfig:
     reground_every: int = 2
     wrist: bool = True  # False: perception on the global view only (router still switches)
     oracle_perception: bool = False  # privileged grounder/tracker (set by the runner)
+    # a subtask completes only when its object is seen at its goal (Perception.placed);
+    # False: every closed pattern cycle completes it, as a blind grammar would
+    verify_placement: bool = True
     async_reasoning: bool = False  # ground transitions in a background worker
     confidence: float = 0.5  # below it a target is neither highlighted nor given a prior
     style: HighlightStyle = field(default_factory=HighlightStyle)
@@ -74,6 +84,7 @@ class AgentConfig:
             "no_tracking": {"tracking": False},
             "no_wrist": {"wrist": False},
             "oracle_perception": {"oracle_perception": True},
+            "no_verify": {"verify_placement": False},
         }
         cfg = cls(**kw)
         for n in names:
@@ -166,6 +177,7 @@ class HintAgent:
         perception.tracker = TimedTracker(tracker, self.clock)
         if not self.config.wrist:
             perception.vocab = global_only(perception.vocab)
+        perception.verify_placement = self.config.verify_placement
         perception.__post_init__()  # rebuild manager/machine around the wrapped backends
         self.perception = perception
         self.views = tuple(self.router.vocab.views)
@@ -266,7 +278,7 @@ class HintAgent:
     def _on_transition(self, label: int, images) -> tuple[dict, bool]:
         if self.worker is None:
             with self.clock.time("planner"):
-                commitment = self.perception.commit(label)
+                commitment = self.perception.commit(label, images)
             if commitment is None:
                 return {}, False
             routed = self.perception.vocab.routed_views(label)
@@ -274,12 +286,9 @@ class HintAgent:
         # asynchronous: decide the commitment now (cheap), ground in the background
         previous = self.perception.machine.commitment
         with self.clock.time("planner"):
-            commitment = self.perception.manager.on_transition(label)
-        self.perception.commitment = commitment
-        if commitment is None:  # plan complete
+            commitment = self.perception.commit(label, images)
+        if commitment is None:  # plan complete (commit cleared the targets)
             self.worker.cancel()
-            self.perception.machine.clear()
-            self.perception.states = {}
             return {}, False
         routed = self.perception.vocab.routed_views(label)
         self.worker.submit(commitment, routed, images, self._t)

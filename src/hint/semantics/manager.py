@@ -4,18 +4,23 @@ At each accepted pattern transition the routed label's role decides what the
 commitment points at (free move / pre-contact: the object; transport /
 dexterous contact: its goal). The object-goal binding holds for the whole
 subtask; the subtask counts as complete when a goal phase hands back to an
-object phase (the pattern cycle closed), and the context moves on.
+object phase (the pattern cycle closed), and the context moves on. When the
+caller passes a ``placed`` check (the paper's Task Manager looks at the frame),
+a cycle that closed with the object not at its goal keeps the subtask active,
+so the next object phase goes back for the same object; a later subtask whose
+object is seen at its goal instead (the policy chose another order) is marked
+complete.
 """
 
 from __future__ import annotations
 
-from collections.abc import Mapping, Sequence
+from collections.abc import Callable, Mapping, Sequence
 from typing import Protocol
 
 import numpy as np
 
 from hint.patterns.vocabulary import BIMANUAL, Vocabulary
-from hint.semantics.plan import ExecutionContext, Plan, SceneFacts
+from hint.semantics.plan import ExecutionContext, Plan, SceneFacts, Subtask
 from hint.types import Commitment, Role, View
 
 
@@ -38,6 +43,7 @@ class TaskManager:
         self.vocab = vocab
         self._context: ExecutionContext | None = None
         self._role: Role | None = None
+        self.unplaced = 0  # closed cycles the placed check refused (the subtask was retried)
 
     @property
     def context(self) -> ExecutionContext:
@@ -58,21 +64,36 @@ class TaskManager:
         plan = self.planner.plan(instruction, images, scene)
         self._context = ExecutionContext(plan)
         self._role = None
+        self.unplaced = 0
         return plan
 
     def on_transition(
-        self, pattern_label: int, context: ExecutionContext | None = None
+        self,
+        pattern_label: int,
+        context: ExecutionContext | None = None,
+        placed: Callable[[int, Subtask], bool | None] | None = None,
     ) -> Commitment | None:
         """The commitment for the pattern now active; ``None`` once the plan is done.
 
         ``context`` replaces the manager's own (e.g. restored by the runtime);
-        the updated context is then available as ``self.context``.
+        the updated context is then available as ``self.context``. ``placed(index,
+        subtask)`` is asked when a goal phase hands back to an object phase: ``False``
+        keeps the active subtask active (the other pending ones are then asked too),
+        ``True`` or ``None`` (cannot tell) completes it.
         """
         if context is not None:
             self._context = context
         role = self.vocab.role(pattern_label)
-        if self._role is Role.GOAL and role is Role.OBJECT:
-            self._context = self.context.complete_active()
+        if self._role is Role.GOAL and role is Role.OBJECT and not self.context.done:
+            ctx = self.context
+            if placed is not None and placed(ctx.active, ctx.subtask) is False:
+                self.unplaced += 1
+                for i in ctx.pending:
+                    if i != ctx.active and placed(i, ctx.plan.subtasks[i]) is True:
+                        ctx = ctx.complete(i)
+                self._context = ctx
+            else:
+                self._context = ctx.complete_active()
         self._role = role
         return self.current()
 

@@ -20,11 +20,11 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from hint.patterns.vocabulary import BIMANUAL, Vocabulary
-from hint.semantics.grounder import Grounder
+from hint.semantics.grounder import Grounder, GroundingError
 from hint.semantics.manager import Planner, TaskManager
-from hint.semantics.plan import Plan, SceneFacts
+from hint.semantics.plan import Plan, SceneFacts, Subtask
 from hint.semantics.tracker import TargetTracking, Tracker, TrackingConfig
-from hint.types import Commitment, TargetState, View
+from hint.types import Commitment, Role, TargetState, View
 
 
 @dataclass
@@ -34,6 +34,13 @@ class Perception:
     tracker: Tracker
     vocab: Vocabulary = BIMANUAL
     tracking: TrackingConfig = field(default_factory=TrackingConfig)
+    # ground object and goal in the global view when a goal phase ends, and keep the
+    # subtask active unless the object is seen at its goal (see TaskManager.on_transition)
+    verify_placement: bool = True
+    # the goal box is widened by this fraction of its size on each side before the test:
+    # at the transition the gripper still hides part of the object, so a placed object's
+    # visible part can sit at the goal's edge; a miss beside the goal is well outside it
+    placement_margin: float = 0.25
 
     def __post_init__(self) -> None:
         self.manager = TaskManager(self.planner, self.vocab)
@@ -68,7 +75,7 @@ class Perception:
     def on_transition(
         self, pattern_label: int, images: Mapping[View, np.ndarray]
     ) -> dict[View, TargetState]:
-        commitment = self.commit(pattern_label)
+        commitment = self.commit(pattern_label, images)
         if commitment is None:  # plan complete: nothing to highlight
             return {}
         self.states = self.machine.on_transition(
@@ -76,14 +83,42 @@ class Perception:
         )
         return self.states
 
-    def commit(self, pattern_label: int) -> Commitment | None:
-        """The Task Manager's half of a transition (no grounding): the new commitment."""
-        commitment = self.manager.on_transition(pattern_label)
+    def commit(
+        self, pattern_label: int, images: Mapping[View, np.ndarray] | None = None
+    ) -> Commitment | None:
+        """The Task Manager's half of a transition (no target grounding): the new
+        commitment. With ``images`` (and ``verify_placement``), a closed cycle counts only
+        if the object is seen at its goal."""
+        placed = None
+        if self.verify_placement and images is not None and View.GLOBAL in images:
+            global_image = images[View.GLOBAL]
+            placed = lambda index, sub: self.placed(global_image, index, sub)  # noqa: E731
+        commitment = self.manager.on_transition(pattern_label, placed=placed)
         self.commitment = commitment
         if commitment is None:
             self.machine.clear()
             self.states = {}
         return commitment
+
+    def placed(self, image: np.ndarray, index: int, sub: Subtask) -> bool | None:
+        """Is ``sub``'s object at its goal in this global-view image? Its box centre inside
+        the goal's box (widened by ``placement_margin``); ``None`` when either cannot be
+        found (or grounding fails)."""
+        boxes = []
+        for role in (Role.OBJECT, Role.GOAL):
+            c = Commitment(sub.instruction(role), sub.target(role), role, index)
+            try:
+                found = self.grounder.ground(image, View.GLOBAL, c)
+            except GroundingError:
+                self.machine.failures["placement_check"] += 1
+                return None
+            if found is None:
+                return None
+            boxes.append(found.box.as_xyxy())
+        (ox1, oy1, ox2, oy2), (gx1, gy1, gx2, gy2) = boxes
+        cx, cy = (ox1 + ox2) / 2, (oy1 + oy2) / 2
+        mx, my = self.placement_margin * (gx2 - gx1), self.placement_margin * (gy2 - gy1)
+        return bool(gx1 - mx <= cx <= gx2 + mx and gy1 - my <= cy <= gy2 + my)
 
     def adopt(
         self,
@@ -111,5 +146,6 @@ class Perception:
                 for k in ("grounded", "tracked", "regrounded", "held")
             },
             "subtask": self.manager.context.active,
+            "unplaced": self.manager.unplaced,
             "completed": list(self.manager.context.completed),
         }

@@ -90,7 +90,20 @@ class ExecutionContext:
         """H_k gains r_k; r_k moves to the next subtask."""
         if self.done:
             return self
-        return replace(self, completed=(*self.completed, self.active), active=self.active + 1)
+        return self.complete(self.active)
+
+    def complete(self, index: int) -> ExecutionContext:
+        """H_k gains ``index`` (the active subtask or a later one done out of order); r_k
+        becomes the first subtask not yet complete."""
+        if index in self.completed or not 0 <= index < len(self.plan):
+            return self
+        completed = (*self.completed, index)
+        active = next((i for i in range(len(self.plan)) if i not in completed), len(self.plan))
+        return replace(self, completed=completed, active=active)
+
+    @property
+    def pending(self) -> tuple[int, ...]:
+        return tuple(i for i in range(len(self.plan)) if i not in self.completed)
 
 
 @dataclass(frozen=True)
