@@ -275,18 +275,25 @@ class HintAgent:
         self._t += 1
         return action, rec
 
+    def _commit(self, label: int, images):
+        """The Task Manager's decision, timed as planner; the groundings of its placement
+        check are charged to the grounder only (TimedGrounder already counted them)."""
+        before = self.clock.ms.get("grounder", 0.0)
+        with self.clock.time("planner"):
+            commitment = self.perception.commit(label, images)
+        self.clock.add("planner", -(self.clock.ms.get("grounder", 0.0) - before))
+        return commitment
+
     def _on_transition(self, label: int, images) -> tuple[dict, bool]:
         if self.worker is None:
-            with self.clock.time("planner"):
-                commitment = self.perception.commit(label, images)
+            commitment = self._commit(label, images)
             if commitment is None:
                 return {}, False
             routed = self.perception.vocab.routed_views(label)
             return self.perception.machine.on_transition(commitment, routed, images), False
         # asynchronous: decide the commitment now (cheap), ground in the background
         previous = self.perception.machine.commitment
-        with self.clock.time("planner"):
-            commitment = self.perception.commit(label, images)
+        commitment = self._commit(label, images)
         if commitment is None:  # plan complete (commit cleared the targets)
             self.worker.cancel()
             return {}, False
