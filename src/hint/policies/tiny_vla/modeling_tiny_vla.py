@@ -16,6 +16,11 @@ instruction token is the frozen all-MiniLM-L6-v2 embedding of the task string,
 projected; the action queries are learned embeddings plus the instruction and
 proprio embeddings. All attention is ``nn.MultiheadAttention`` (batch first), which the
 HINT bias engine biases through its ``attn_mask`` (``TinyVLAInjector``).
+
+Options (off by default, see docs/tiny_vla.md): ``keypoints`` adds a small CNN per view
+whose spatial-softmax keypoints join the proprio token; ``target_loss_weight`` adds a
+training-only head that predicts the current target's box centre per view;
+``use_state=False`` blanks the proprio input.
 """
 
 from __future__ import annotations
@@ -206,7 +211,8 @@ class TinyVLAPolicy(PreTrainedPolicy):
 
     def forward(self, batch: dict) -> tuple[Tensor, dict]:
         """Masked L1 on the normalised action chunk (padding past an episode's end is
-        ignored)."""
+        ignored), plus ``target_loss_weight`` x the target-centre L1 when the batch
+        carries ``hint.target_xy`` (training batches of the tiny_vla trainer)."""
         pred, queries = self.model.run(*self._inputs(batch))
         err = F.l1_loss(pred, batch[ACTION], reduction="none")
         pad = batch.get("action_is_pad")
