@@ -75,9 +75,14 @@ def test_a_cycle_that_closes_without_the_object_at_its_goal_retries_the_subtask(
     scene.boxes["apple"] = (12, 22)
     p.on_transition(1, IMG)
     assert p.commitment.target == "carrot" and p.report()["completed"] == [0]
-    # cannot tell (the object is not found): the closed cycle counts, as before the check
+    # the object not seen (hidden by the gripper): not placed; the goal not seen: cannot
+    # tell, so the cycle counts as it did before the check
     p.on_transition(6, IMG)
     scene.visible.discard("carrot")
+    p.on_transition(1, IMG)
+    assert p.commitment.target == "carrot" and p.report()["unplaced"] == 2
+    p.on_transition(6, IMG)
+    scene.visible.discard("red basket")
     assert p.on_transition(1, IMG) == {} and p.report()["completed"] == [0, 1]
     # without the check every closed cycle completes its subtask
     blind = _perception(Scene())

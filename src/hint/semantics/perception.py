@@ -102,10 +102,11 @@ class Perception:
 
     def placed(self, image: np.ndarray, index: int, sub: Subtask) -> bool | None:
         """Is ``sub``'s object at its goal in this global-view image? Its box centre inside
-        the goal's box (widened by ``placement_margin``); ``None`` when either cannot be
-        found (or grounding fails)."""
+        the goal's box (widened by ``placement_margin``). An object not seen is not at its
+        goal (a placed object lies open to the overhead view; one still in or under the
+        gripper is hidden by it); ``None`` when the goal is not seen or grounding fails."""
         boxes = []
-        for role in (Role.OBJECT, Role.GOAL):
+        for role in (Role.GOAL, Role.OBJECT):
             c = Commitment(sub.instruction(role), sub.target(role), role, index)
             try:
                 found = self.grounder.ground(image, View.GLOBAL, c)
@@ -113,9 +114,9 @@ class Perception:
                 self.machine.failures["placement_check"] += 1
                 return None
             if found is None:
-                return None
+                return None if role is Role.GOAL else False
             boxes.append(found.box.as_xyxy())
-        (ox1, oy1, ox2, oy2), (gx1, gy1, gx2, gy2) = boxes
+        (gx1, gy1, gx2, gy2), (ox1, oy1, ox2, oy2) = boxes
         cx, cy = (ox1 + ox2) / 2, (oy1 + oy2) / 2
         mx, my = self.placement_margin * (gx2 - gx1), self.placement_margin * (gy2 - gy1)
         return bool(gx1 - mx <= cx <= gx2 + mx and gy1 - my <= cy <= gy2 + my)
