@@ -172,10 +172,13 @@ def write_results(exp: Experiment, out: Path, dest: Path, tasks) -> Path:
         f"{exp.image_size} px views, {exp.grid}x{exp.grid} patch grid = prior grid, "
         f"`{exp.action_space}` actions. Base and HINT (and the ablation variants) train on "
         "the same demonstrations, with the same architecture, optimiser, schedule, seed and "
-        f"budget ({exp.train_steps} steps, batch {exp.batch}); base reads a `--prior` render "
-        "(raw pixels, re-encoded), HINT the highlight + prior render of the same episodes.",
+        f"budget ({exp.train_steps} steps, batch {exp.batch}; {exp.keypoints} keypoints per "
+        f"view, target loss {exp.target_loss}, state noise {exp.state_noise}); base reads a "
+        "`--prior` render (raw pixels, re-encoded), HINT the highlight + prior render of the "
+        "same episodes.",
         "- Closed loop: `hint eval` with the learned Pattern Router "
-        f"(`{_short(str(p.router), out)}`), the grammar planner and **oracle (privileged) perception** "
+        f"(`{_short(str(p.router), out)}`), the grammar planner with the placement check "
+        "(docs/semantics.md) and **oracle (privileged) perception** "
         "(simulator segmentation instead of Grounding DINO + SAM2: no weights here), so the "
         "rows measure the interface (router + highlight + prior), not a grounder.",
         f"- Evaluation seeds start at {exp.eval_seed}; training seeds are listed below, so no "
