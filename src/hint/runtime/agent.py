@@ -276,13 +276,10 @@ class HintAgent:
         return action, rec
 
     def _commit(self, label: int, images):
-        """The Task Manager's decision, timed as planner; the groundings of its placement
-        check are charged to the grounder only (TimedGrounder already counted them)."""
-        before = self.clock.ms.get("grounder", 0.0)
+        """The Task Manager's decision, timed as planner (its placement check's groundings
+        go to the grounder: the clock charges nested blocks to their own key)."""
         with self.clock.time("planner"):
-            commitment = self.perception.commit(label, images)
-        self.clock.add("planner", -(self.clock.ms.get("grounder", 0.0) - before))
-        return commitment
+            return self.perception.commit(label, images)
 
     def _on_transition(self, label: int, images) -> tuple[dict, bool]:
         if self.worker is None:

@@ -4,7 +4,9 @@
 keys of ``hint.eval.records.TIMING_KEYS``). On CUDA, kernels run
 asynchronously, so the clock synchronises the device before reading the time
 at both ends of a block; otherwise a module would be charged for its
-predecessor's queued work.
+predecessor's queued work. A block timed inside another (the Task Manager's
+placement check grounds inside the planner's block) is charged to its own key
+only, so no millisecond is counted twice.
 """
 
 from __future__ import annotations
@@ -18,6 +20,7 @@ class StepClock:
         self.cuda = bool(cuda)
         self.ms: dict[str, float] = {}
         self._t0 = time.perf_counter()
+        self._nested: list[float] = []  # per open block: ms of the blocks timed inside it
 
     @classmethod
     def for_device(cls, device: str | None) -> StepClock:
@@ -39,11 +42,16 @@ class StepClock:
     def time(self, key: str):
         self._sync()
         t0 = time.perf_counter()
+        self._nested.append(0.0)
         try:
             yield
         finally:
             self._sync()
-            self.ms[key] = self.ms.get(key, 0.0) + (time.perf_counter() - t0) * 1e3
+            elapsed = (time.perf_counter() - t0) * 1e3
+            inner = self._nested.pop()
+            self.ms[key] = self.ms.get(key, 0.0) + elapsed - inner
+            if self._nested:
+                self._nested[-1] += elapsed
 
     def add(self, key: str, ms: float) -> None:
         self.ms[key] = self.ms.get(key, 0.0) + float(ms)

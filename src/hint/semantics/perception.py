@@ -91,8 +91,8 @@ class Perception:
         if the object is seen at its goal."""
         placed = None
         if self.verify_placement and images is not None and View.GLOBAL in images:
-            global_image = images[View.GLOBAL]
-            placed = lambda index, sub: self.placed(global_image, index, sub)  # noqa: E731
+            global_image, seen = images[View.GLOBAL], {}  # one grounding per phrase per check
+            placed = lambda index, sub: self.placed(global_image, index, sub, seen)  # noqa: E731
         commitment = self.manager.on_transition(pattern_label, placed=placed)
         self.commitment = commitment
         if commitment is None:
@@ -100,19 +100,26 @@ class Perception:
             self.states = {}
         return commitment
 
-    def placed(self, image: np.ndarray, index: int, sub: Subtask) -> bool | None:
+    def placed(
+        self, image: np.ndarray, index: int, sub: Subtask, seen: dict | None = None
+    ) -> bool | None:
         """Is ``sub``'s object at its goal in this global-view image? Its box centre inside
         the goal's box (widened by ``placement_margin``). An object not seen is not at its
         goal (a placed object lies open to the overhead view; one still in or under the
-        gripper is hidden by it); ``None`` when the goal is not seen or grounding fails."""
+        gripper is hidden by it); ``None`` when the goal is not seen or grounding fails.
+        ``seen`` keeps the groundings of one frame (several subtasks share a goal)."""
+        seen = {} if seen is None else seen
         boxes = []
         for role in (Role.GOAL, Role.OBJECT):
-            c = Commitment(sub.instruction(role), sub.target(role), role, index)
-            try:
-                found = self.grounder.ground(image, View.GLOBAL, c)
-            except GroundingError:
-                self.machine.failures["placement_check"] += 1
-                return None
+            key = (role, sub.target(role))
+            if key not in seen:
+                c = Commitment(sub.instruction(role), sub.target(role), role, index)
+                try:
+                    seen[key] = self.grounder.ground(image, View.GLOBAL, c)
+                except GroundingError:
+                    self.machine.failures["placement_check"] += 1
+                    return None
+            found = seen[key]
             if found is None:
                 return None if role is Role.GOAL else False
             boxes.append(found.box.as_xyxy())

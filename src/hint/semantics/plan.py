@@ -97,9 +97,8 @@ class ExecutionContext:
         becomes the first subtask not yet complete."""
         if index in self.completed or not 0 <= index < len(self.plan):
             return self
-        completed = (*self.completed, index)
-        active = next((i for i in range(len(self.plan)) if i not in completed), len(self.plan))
-        return replace(self, completed=completed, active=active)
+        done = replace(self, completed=(*self.completed, index))
+        return replace(done, active=next(iter(done.pending), len(self.plan)))
 
     @property
     def pending(self) -> tuple[int, ...]:
