@@ -258,11 +258,14 @@ def target_centres(boxes: np.ndarray, width: int, height: int) -> np.ndarray:
 
 
 def _save_target_xy(folder: Path, hf, info: DatasetInfo) -> None:
-    """The target's box centre per view (``hint.box.<view>``), when the dataset has them."""
+    """The target's box centre per view (``hint.box.<view>``), when the dataset has them
+    (``hf``: its frames, opened here when None)."""
     feats = json.loads((info.root / "meta" / "info.json").read_text())["features"]
     cols = [BOX_PREFIX + c.removeprefix(IMAGE_PREFIX) for c in info.cameras]
     if not all(c in feats for c in cols):
         return
+    if hf is None:
+        hf = open_dataset(info.root).hf_dataset.with_format("numpy")
     per_view = []
     for cam, col in zip(info.cameras, cols, strict=True):
         f = feats[cam]  # LeRobot names the axes; (height, width, channels) when it does not
@@ -295,8 +298,7 @@ def build_cache(
         meta = json.loads(done.read_text())
         if {k: meta.get(k) for k in key} == key:
             if not (folder / "target_xy.npy").is_file():  # a cache from before the targets
-                hf = open_dataset(info.root).hf_dataset.with_format("numpy")
-                _save_target_xy(folder, hf, info)
+                _save_target_xy(folder, None, info)
             return FrameCache(folder)
         raise FileExistsError(f"'{folder}' caches another dataset or size; choose another --cache")
     folder.mkdir(parents=True, exist_ok=True)
