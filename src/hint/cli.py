@@ -62,6 +62,9 @@ def cmd_train_tiny_vla(args) -> int:
         "target_loss_weight": args.target_loss,
         "keypoints": args.keypoints,
         "use_state": False if args.no_state else None,
+        # offsets are referenced to the latest ee pose, so such a policy re-plans every step
+        "relative_actions": True if args.relative_actions else None,
+        "n_action_steps": 1 if args.relative_actions else None,
         "vision_layers": None if args.vision_layers is None else tuple(args.vision_layers),
         "policy_layers": None if args.decoder_layers is None else tuple(args.decoder_layers),
     }
@@ -94,23 +97,27 @@ def cmd_train_policy(args) -> int:
         if rest:
             raise ValueError("--policy tiny_vla takes no lerobot-train arguments after '--'")
         return cmd_train_tiny_vla(args)
-    tiny_only = [
-        f"--{n.replace('_', '-')}"
-        for n in (
-            "dataset",
-            "variant",
-            "out",
-            "steps",
-            "batch",
-            "lr",
-            "action_space",
-            "cache",
-            "state_noise",
-            "target_loss",
-            "keypoints",
-        )
-        if getattr(args, n) is not None
-    ] + (["--no-state"] if args.no_state else [])
+    tiny_only = (
+        [
+            f"--{n.replace('_', '-')}"
+            for n in (
+                "dataset",
+                "variant",
+                "out",
+                "steps",
+                "batch",
+                "lr",
+                "action_space",
+                "cache",
+                "state_noise",
+                "target_loss",
+                "keypoints",
+            )
+            if getattr(args, n) is not None
+        ]
+        + (["--no-state"] if args.no_state else [])
+        + (["--relative-actions"] if args.relative_actions else [])
+    )
     if tiny_only:
         raise ValueError(f"{' '.join(tiny_only)} need --policy tiny_vla")
     if not rest:
@@ -512,6 +519,13 @@ def build_parser() -> argparse.ArgumentParser:
         "--no-state",
         action="store_true",
         help="tiny_vla: ignore observation.state (actions from images and instruction only)",
+    )
+    tp.add_argument(
+        "--relative-actions",
+        action="store_true",
+        help="tiny_vla, ee actions: predict each action as an offset from the measured end "
+        "effector (observation.ee_pose, which `hint bench collect` writes) and re-plan every "
+        "step; the offset is what the wrist camera shows, so grasps need no learned kinematics",
     )
     tp.add_argument("--threads", type=int, default=None, help="tiny_vla: torch CPU threads")
     tp.add_argument(

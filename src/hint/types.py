@@ -201,6 +201,9 @@ class Observation:
     effort: np.ndarray | None = None
     task: str = ""
     timestamp: float = 0.0
+    # the measured end effector in the ee action layout (HINT-Bench's ``ee_pose``), for
+    # policies that act relative to it; None when the robot does not report it
+    ee_pose: np.ndarray | None = None
     extras: Mapping[str, object] = field(default_factory=dict)
 
     def validate(self) -> None:

@@ -70,6 +70,11 @@ def test_ee_action_space_stores_the_expert_ee_command(collected, tmp_path):
     assert a_ee.shape == (a_joint.shape[0], 10)
     np.testing.assert_array_equal(a_ee[:, [4, 9]], a_joint[:, [6, 13]])
     assert np.all(np.abs(a_ee[:, [0, 1, 2, 5, 6, 7]]) < 2.0)  # metres in the workspace
+    # the measured ee pose (both datasets have it) trails the ee command by one step
+    assert ee.features["observation.ee_pose"]["names"] == names
+    pose = np.asarray(ee.hf_dataset.with_format("numpy")["observation.ee_pose"])
+    lag = np.abs(pose[1:, [0, 1, 2, 5, 6, 7]] - a_ee[:-1, [0, 1, 2, 5, 6, 7]])
+    assert np.median(lag) < 0.005
     with pytest.raises(ValueError, match="stores ee actions"):
         collect(root, cfg, progress=False)
 

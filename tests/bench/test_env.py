@@ -43,9 +43,22 @@ def test_registered_ids_and_ee_action_space():
     u = e.unwrapped
     target = np.array([-0.2, 0.5, 0.15, 0.0, 1.0, 0.25, 0.5, 0.22, 0.0, 1.0], np.float32)
     for _ in range(15):
-        _, _, _, _, info = e.step(target)
+        obs, _, _, _, info = e.step(target)
     assert np.linalg.norm(u.scene.ee_pose("left")[0] - target[:3]) < 0.015
     assert info["is_success"] is False
+    # ee_pose is the measured end effector in the action's layout: where the target took it
+    assert obs["ee_pose"].shape == (10,) and obs["ee_pose"] in u.observation_space["ee_pose"]
+    np.testing.assert_allclose(
+        obs["ee_pose"][[0, 1, 2, 5, 6, 7]], target[[0, 1, 2, 5, 6, 7]], atol=0.015
+    )
+    np.testing.assert_allclose(obs["ee_pose"][[3, 8]], 0.0, atol=0.03)  # yaw
+    np.testing.assert_allclose(obs["ee_pose"][[4, 9]], 1.0, atol=0.05)  # open grippers
+    # yaw is an angle: a target 2 pi round (a policy adding an offset) is the same target
+    turned = target.copy()
+    turned[3] = 0.3 + 2 * np.pi
+    for _ in range(15):
+        obs, *_ = e.step(turned)
+    assert obs["ee_pose"][3] == pytest.approx(0.3, abs=0.03)
     with pytest.raises(ValueError, match="shape"):
         e.step(np.zeros(14, np.float32))
     with pytest.raises(ValueError, match="NaN"):

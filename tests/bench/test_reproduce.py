@@ -58,6 +58,7 @@ def test_base_and_hint_train_on_the_same_episodes_with_the_same_budget(tmp_path)
     flags = ("--steps", "--batch", "--action-space", "--threads", "--keypoints", "--target-loss")
     for flag in (*flags, "--state-noise"):
         assert _arg(base, flag) == _arg(hint, flag) is not None
+    assert "--relative-actions" in base and "--relative-actions" in hint
     # every render a training run reads is produced by the render stage, from a collected set
     rendered = {_arg(c.argv, "--out") for c in cmds if c.stage == "render"}
     collected = {_arg(c.argv, "--out") for c in cmds if c.stage == "collect"}

@@ -8,8 +8,10 @@ import pytest
 from hint.data import render as render_mod
 from hint.data.render import RenderOptions, prior_key, render_dataset
 from hint.data.schema import (
+    EE_POSE_KEY,
     PATTERN_KEY,
     DatasetSchemaError,
+    ee_action_names,
     ground_truth_features,
     hint_features,
     image_key,
@@ -27,15 +29,21 @@ VIEWS = ("global", "left_wrist", "right_wrist")
 LABELS = [[1, 2, 4, 6], [3, 5, 6]]  # every routed label appears
 
 
-def write_gt_dataset(root, use_videos=False):
+def write_gt_dataset(root, use_videos=False, ee=False):
+    """Random frames with HINT ground truth; ``ee``: 10-d ee actions (named as `hint bench
+    collect` names them) and the measured ee pose column."""
     from lerobot.datasets.lerobot_dataset import LeRobotDataset
 
     rng = np.random.default_rng(0)
     feats = hint_features(image_size=(H, W), use_videos=use_videos)
     feats.update(ground_truth_features((H, W)))
+    if ee:
+        names = ee_action_names(("left", "right"))
+        feats["action"] = feats[EE_POSE_KEY] = {"dtype": "float32", "shape": (10,), "names": names}
     ds = LeRobotDataset.create("local/gt", fps=10, features=feats, root=root, use_videos=use_videos)
     yy, xx = np.mgrid[:H, :W]
     for labels in LABELS:
+        pose = None
         for label in labels:
             frame = {}
             for v in VIEWS:
@@ -49,6 +57,14 @@ def write_gt_dataset(root, use_videos=False):
             frame["observation.state"] = rng.random(14, dtype=np.float32)
             frame["observation.effort"] = rng.random(14, dtype=np.float32)
             frame["action"] = rng.random(14, dtype=np.float32)
+            if ee:  # a random walk of 1 cm steps from a random start; the action leads it
+                if pose is None:
+                    pose = rng.uniform(-0.5, 0.5, 10).astype(np.float32)
+                    pose[3::5] = rng.uniform(-3.1, 3.1, 2)  # yaw
+                step = rng.normal(0, 0.01, 10).astype(np.float32)
+                frame[EE_POSE_KEY] = pose.copy()
+                frame["action"] = pose + step
+                pose = pose + step
             frame[PATTERN_KEY] = np.array([label], np.int64)
             frame["hint.subtask"] = np.array([0], np.int64)
             frame["hint.target"] = np.array([1], np.int64)

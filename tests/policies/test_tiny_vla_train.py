@@ -292,3 +292,90 @@ def test_several_datasets_are_pooled_without_crossing_their_episodes(datasets, t
         train_tiny_vla(
             [datasets["attention"], datasets["hint"]], tmp_path / "x", tc, progress=False
         )
+
+
+# ------------------------------------------------------------------ relative ee actions
+
+
+def test_ee_offsets_wrap_the_yaw_and_keep_the_gripper_absolute():
+    from hint.policies.tiny_vla.processor_tiny_vla import to_ee_offsets
+
+    names = ["left_x", "left_y", "left_z", "left_yaw", "left_gripper"]
+    pose = torch.tensor([[0.1, 0.5, 0.2, 3.0, 0.3]])
+    act = torch.tensor([[[0.15, 0.45, 0.1, -3.0, 0.9], [0.1, 0.5, 0.2, 3.0, 0.0]]])
+    rel = to_ee_offsets(act, pose, names)
+    want_yaw = (-3.0 - 3.0) + 2 * np.pi  # the short way round, not -6 rad
+    assert torch.allclose(rel[0, 0], torch.tensor([0.05, -0.05, -0.1, want_yaw, 0.9]), atol=1e-6)
+    assert torch.allclose(rel[0, 1], torch.tensor([0.0, 0.0, 0.0, 0.0, 0.0]), atol=1e-6)
+
+
+def test_relative_actions_need_ee_actions_and_replanning_every_step():
+    from tiny_vla_helpers import small_config
+
+    with pytest.raises(ValueError, match="needs the ee action space"):
+        small_config(relative_actions=True, action_space="joint", n_action_steps=1)
+    with pytest.raises(ValueError, match="n_action_steps 1"):
+        small_config(relative_actions=True, action_space="ee", n_action_steps=2)
+
+
+@pytest.fixture(scope="module")
+def ee_dataset(tmp_path_factory):
+    return write_gt_dataset(tmp_path_factory.mktemp("ee") / "raw", ee=True)
+
+
+def test_relative_actions_train_on_offsets_and_act_in_world_coordinates(ee_dataset, tmp_path):
+    from hint.data.schema import EE_POSE_KEY, open_dataset
+    from hint.policies.tiny_vla.processor_tiny_vla import EEPoseRelativeActionsStep
+    from hint.runtime.policy import LeRobotPolicy, PolicyInput
+
+    small = SMALL | {"n_action_steps": 1}
+    tc = TrainConfig(
+        variant="base", steps=30, overfit=True, lr=1e-2, relative_actions=True, **small
+    )
+    train_tiny_vla(ee_dataset, tmp_path / "run", tc, progress=False)
+    losses = [h[1] for h in _history(tmp_path / "run")]
+    assert np.mean(losses[-5:]) < 0.75 * np.mean(losses[:5])
+
+    loaded = LeRobotPolicy.from_pretrained(str(tmp_path / "run/checkpoints/last/pretrained_model"))
+    cfg = loaded.policy.config
+    assert cfg.relative_actions and cfg.proprio_keys == ("observation.state", EE_POSE_KEY)
+    assert any(isinstance(s, EEPoseRelativeActionsStep) for s in loaded.preprocessor.steps)
+    # the saved normalisation is that of the offsets (the dataset's actions are poses
+    # +- 2 cm around observation.ee_pose), not that of the world positions
+    action_std = loaded.postprocessor.steps[0]._tensor_stats["action"]["std"]
+    hf = open_dataset(ee_dataset).hf_dataset.with_format("numpy")
+    world_std = np.asarray(hf["action"]).std(0)
+    assert (action_std[[0, 1, 2]].numpy() < 0.5 * world_std[[0, 1, 2]]).all()
+
+    frame = {k: np.asarray(v) for k, v in hf[0].items()}
+    views = {
+        c: (np.random.default_rng(0).integers(0, 255, (28, 42, 3))).astype(np.uint8)
+        for c in ("global", "left_wrist", "right_wrist")
+    }
+    pose = frame[EE_POSE_KEY]
+    inp = PolicyInput(
+        views, frame["observation.state"], "sort the fruit", extras={EE_POSE_KEY: pose}
+    )
+    loaded.reset()
+    act = loaded.act(inp)
+    # the same frame 10 cm further right: the world action moves with the arm, 1:1 in x
+    moved = pose.copy()
+    moved[0] += 0.1
+    batch = loaded.batch(inp)
+    # the model sees the ee pose as input too; hold its input fixed to isolate the offset
+    with torch.inference_mode():
+        norm = loaded.policy.predict_action_chunk(loaded.preprocessor(batch))[:, 0]
+    loaded.preprocessor({**batch, EE_POSE_KEY: torch.from_numpy(moved)[None]})  # new reference
+    shifted = loaded.postprocessor(norm).numpy()[0]
+    assert shifted[0] == pytest.approx(act[0] + 0.1, abs=1e-5)
+    assert shifted[4] == pytest.approx(act[4], abs=1e-6)  # the gripper opening is absolute
+    with pytest.raises(KeyError, match=r"observation\.ee_pose"):
+        loaded.act(PolicyInput(views, frame["observation.state"], "sort the fruit"))
+    loaded.close()
+
+
+def test_relative_actions_without_the_ee_pose_column_are_refused(datasets, tmp_path):
+    small = SMALL | {"n_action_steps": 1}
+    tc = TrainConfig(variant="base", steps=1, relative_actions=True, **small)
+    with pytest.raises(DatasetSchemaError, match=r"observation\.ee_pose"):
+        train_tiny_vla(datasets["base"], tmp_path / "run", tc, progress=False)

@@ -28,6 +28,8 @@ from hint.bench.env import HintBenchEnv
 from hint.bench.expert import ScriptedExpert
 from hint.bench.scene import VIEWS, mask_box
 from hint.data.schema import (
+    EE_FIELDS,
+    EE_POSE_KEY,
     EFFORT_KEY,
     ENTITIES_FILE,
     PATTERN_KEY,
@@ -35,6 +37,7 @@ from hint.data.schema import (
     SUBTASK_KEY,
     TARGET_KEY,
     box_key,
+    ee_action_names,
     ground_truth_features,
     hint_features,
     image_key,
@@ -43,11 +46,6 @@ from hint.data.schema import (
 )
 
 EPISODES_FILE = "hint_episodes.jsonl"
-EE_FIELDS = ("x", "y", "z", "yaw", "gripper")
-
-
-def ee_action_names(sides) -> list[str]:
-    return [f"{s}_{f}" for s in sides for f in EE_FIELDS]
 
 
 def action_space_of(features: dict) -> str:
@@ -107,6 +105,7 @@ def record_episode(env: HintBenchEnv, seed: int, action_space: str = "joint"):
         frame = {
             STATE_KEY: obs["agent_pos"],
             EFFORT_KEY: obs["effort"],
+            EE_POSE_KEY: obs["ee_pose"],
             "action": st.action if action_space == "joint" else st.ee_action,
             PATTERN_KEY: np.array([st.label], dtype=np.int64),
             SUBTASK_KEY: np.array([st.subtask], dtype=np.int64),
@@ -173,6 +172,8 @@ def collect(out: str | Path, cfg: CollectConfig, progress: bool = True) -> dict:
     features = hint_features((cfg.image_size, cfg.image_size)) | ground_truth_features(
         (cfg.image_size, cfg.image_size)
     )
+    ee_names = ee_action_names(a.side for a in env.robot.arms)
+    features[EE_POSE_KEY] = {"dtype": "float32", "shape": (len(ee_names),), "names": ee_names}
     next_seed = cfg.seed + len(log)
     written, failed = done, 0
     # LeRobotDataset.create needs a folder that does not exist yet, so the records of
@@ -204,12 +205,7 @@ def collect(out: str | Path, cfg: CollectConfig, progress: bool = True) -> dict:
                 if root.exists():  # an empty folder, or one left by a crash before finalize
                     shutil.rmtree(root)
                 if cfg.action_space == "ee":
-                    names = ee_action_names(a.side for a in env.scene.robot.arms)
-                    features["action"] = {
-                        "dtype": "float32",
-                        "shape": (len(names),),
-                        "names": names,
-                    }
+                    features["action"] = dict(features[EE_POSE_KEY])
                 ds = LeRobotDataset.create(
                     repo_id, fps=round(1 / env.dt), features=features, root=root, use_videos=True
                 )

@@ -10,7 +10,8 @@ Action spaces (``action_space=``):
 
 Observation: ``pixels`` {global, left_wrist, right_wrist} uint8 HxWx3,
 ``agent_pos`` (14: joints + gripper per arm), ``effort`` (14: actuator forces),
-``task`` (the instruction). Policy rate 10 Hz, physics 500 Hz.
+``ee_pose`` (10: the measured end effector in the ``ee`` action layout, per arm x, y,
+z, yaw, gripper), ``task`` (the instruction). Policy rate 10 Hz, physics 500 Hz.
 ``info`` carries ``is_success``, ``hint_events`` (grasps and releases in this
 step) and, when the episode ends, ``hint_score`` (decisions, credits, success).
 """
@@ -24,7 +25,7 @@ import gymnasium as gym
 import numpy as np
 from gymnasium import spaces
 
-from hint.bench.ik import EndEffectorIK, ee_action_to_targets
+from hint.bench.ik import EE_DIM_PER_ARM, EndEffectorIK, ee_action_to_targets, wrap_angle
 from hint.bench.robot import ROBOTS, index_arm
 from hint.bench.scene import PHYSICS_DT, VIEWS, CameraConfig, Scene
 from hint.bench.scoring import EpisodeJudge
@@ -105,6 +106,9 @@ class HintBenchEnv(gym.Env):
                 ),
                 "agent_pos": spaces.Box(-np.inf, np.inf, (n,), dtype=np.float32),
                 "effort": spaces.Box(-np.inf, np.inf, (n,), dtype=np.float32),
+                "ee_pose": spaces.Box(
+                    -np.inf, np.inf, (EE_DIM_PER_ARM * len(self.robot.arms),), dtype=np.float32
+                ),
                 "task": spaces.Text(max_length=TASK_STRING_MAX, charset=_CHARSET),
             }
         )
@@ -150,6 +154,9 @@ class HintBenchEnv(gym.Env):
             )
         if not np.all(np.isfinite(action)):
             raise ValueError("action contains NaN or inf")
+        if self.action_kind == "ee":  # an angle, not a range: a policy adding offsets may pass pi
+            action = action.copy()
+            action[3::EE_DIM_PER_ARM] = wrap_angle(action[3::EE_DIM_PER_ARM])
         action = np.clip(action, self.action_space.low, self.action_space.high)
         if self.action_kind == "ee":
             action = self._ee_to_joint(action)
@@ -206,6 +213,7 @@ class HintBenchEnv(gym.Env):
             "pixels": {str(v): rgb[v] for v in VIEWS},
             "agent_pos": self.scene.joint_state(),
             "effort": self.scene.joint_effort(),
+            "ee_pose": self.scene.ee_state(),
             "task": self.variant.instruction,
         }
 

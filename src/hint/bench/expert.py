@@ -21,7 +21,7 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from hint.bench.ik import EndEffectorIK
+from hint.bench.ik import EndEffectorIK, tool_yaw
 from hint.bench.scene import Scene
 from hint.bench.scoring import receptacle_at
 from hint.bench.tasks.base import Subtask, Variant
@@ -91,8 +91,7 @@ class ScriptedExpert:
         self.cmd: dict[str, Pose] = {}
         for s in self.sides:
             xyz, R = scene.ee_pose(s)
-            tool_y = R[:, 1]  # = Rz(heading + yaw) @ (0, 1, 0) for a gripper pointing down
-            self.cmd[s] = (xyz, _wrap(np.arctan2(-tool_y[0], tool_y[1]) - self.ik.heading[s]))
+            self.cmd[s] = (xyz, tool_yaw(R, self.ik.heading[s]))
         self.grip = {s: 1.0 for s in self.sides}
         self.queue: list[Move] = []
         self.retries: dict[int, int] = {}  # subtask -> grasps retried

@@ -114,6 +114,21 @@ class EndEffectorIK:
         return {s: q[self._qadr[s]].copy() for s in self.tasks}, err
 
 
+def wrap_angle(a):
+    """Angle(s) in radians -> [-pi, pi)."""
+    return (np.asarray(a) + np.pi) % (2 * np.pi) - np.pi
+
+
+def tool_yaw(R: np.ndarray, heading: float) -> float:
+    """The ``yaw`` of an ee action that would give the tool rotation ``R`` (gripper down).
+
+    For a gripper pointing down, ``R = Rz(heading + yaw) @ _R_DOWN``, so the tool y axis
+    is ``Rz(heading + yaw) @ (0, 1, 0)``.
+    """
+    tool_y = R[:, 1]
+    return float(wrap_angle(np.arctan2(-tool_y[0], tool_y[1]) - heading))
+
+
 def ee_action_to_targets(action: np.ndarray, sides: tuple[str, ...]) -> dict[str, tuple]:
     """Split a flat ee action (per arm x, y, z, yaw, gripper) into per-side pieces."""
     action = np.asarray(action, dtype=float).reshape(len(sides), EE_DIM_PER_ARM)

@@ -12,7 +12,7 @@ third-party discovery only looks at distributions named ``lerobot_env_*``. The i
 
 Observation keys map to LeRobot features as ``pixels/<view>`` ->
 ``observation.images.<view>``, ``agent_pos`` -> ``observation.state``,
-``effort`` -> ``observation.effort`` (passed through by LeRobot's
+``effort`` -> ``observation.effort`` and ``ee_pose`` -> ``observation.ee_pose`` (passed through by LeRobot's
 ``preprocess_observation``).
 """
 
@@ -56,6 +56,7 @@ class HintBenchEnvConfig(EnvConfig):
             ),
             "agent_pos": PolicyFeature(type=FeatureType.STATE, shape=(14,)),
             "effort": PolicyFeature(type=FeatureType.STATE, shape=(14,)),
+            "ee_pose": PolicyFeature(type=FeatureType.STATE, shape=(10,)),
             **{
                 f"pixels/{v}": PolicyFeature(type=FeatureType.VISUAL, shape=(s, s, 3))
                 for v in VIEWS
@@ -65,6 +66,7 @@ class HintBenchEnvConfig(EnvConfig):
             "action": "action",
             "agent_pos": "observation.state",
             "effort": "observation.effort",
+            "ee_pose": "observation.ee_pose",
             **{f"pixels/{v}": f"observation.images.{v}" for v in VIEWS},
         }
 

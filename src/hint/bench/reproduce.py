@@ -88,6 +88,9 @@ class Experiment:
     keypoints: int = 16
     target_loss: float = 1.0
     state_noise: float = 0.5
+    # offsets from the measured end effector (re-planning every step): with world targets
+    # the arm stopped 1-2 cm off the object on its own training frames (docs/results.md)
+    relative_actions: bool = True
     # a short, higher-lr router schedule (the paper's 50 epochs do not fit a CPU session);
     # `hint router train` alone keeps the paper's defaults
     router_epochs: int = 1
@@ -230,6 +233,7 @@ def commands(
             argv += ["--action-space", exp.action_space, "--threads", "1"]
             argv += ["--keypoints", str(exp.keypoints), "--target-loss", str(exp.target_loss)]
             argv += ["--state-noise", str(exp.state_noise)]
+            argv += ["--relative-actions"] if exp.relative_actions else []
             cmds.append(Command(f"train-{task}_{variant}", "train", task, tuple(argv), 1))
     r_task, r_setting = exp.router_data
     if r_task in tasks:

@@ -14,6 +14,7 @@ import mujoco
 import numpy as np
 
 from hint.bench.entities import BODY_PREFIX, Entity, add_entity
+from hint.bench.ik import tool_yaw
 from hint.bench.robot import ArmIndex, RobotSpec, fingers_to_gripper, gripper_to_fingers, index_arm
 from hint.types import Box, View
 
@@ -170,6 +171,26 @@ class Scene:
     def ee_pose(self, side: str) -> tuple[np.ndarray, np.ndarray]:
         s = self.model.site(f"ee/{side}").id
         return self.data.site_xpos[s].copy(), self.data.site_xmat[s].reshape(3, 3).copy()
+
+    def heading(self, side: str) -> float:
+        """World yaw of an arm's base (the ``yaw`` 0 of ee actions)."""
+        arm = next(a for a in self.robot.arms if a.side == side)
+        R = self.data.xmat[self.model.body(arm.base_body).id].reshape(3, 3)
+        return float(np.arctan2(R[1, 0], R[0, 0]))
+
+    def ee_state(self) -> np.ndarray:
+        """The measured end effector in the ee action layout: per arm x, y, z, yaw, gripper.
+
+        What a policy acting in ``ee`` space can express its actions relative to; ``yaw``
+        is read from the tool frame as if the gripper pointed down.
+        """
+        out = []
+        for arm in self.robot.arms:
+            xyz, R = self.ee_pose(arm.side)
+            idx = self.arms[arm.side]
+            grip = fingers_to_gripper(self.data.qpos[idx.finger_qpos], idx)
+            out.extend([*xyz, tool_yaw(R, self.heading(arm.side)), grip])
+        return np.asarray(out, dtype=np.float32)
 
     # -------------------------------------------------------------- rendering
     @property

@@ -7,6 +7,10 @@ Columns the pattern layer reads::
     observation.effort                                   float32 (E,)
     hint.pattern                                         int64 (1,), labels 1..6
 
+HINT-Bench also writes ``observation.ee_pose`` float32 (10,): the measured end
+effector in the ``ee`` action layout (per arm x, y, z, yaw, gripper), which a policy
+acting in ``ee`` space can express its actions relative to.
+
 Ground-truth columns HINT-Bench writes (``hint bench collect``)::
 
     hint.subtask                 int64 (1,)    index of the plan step in progress
@@ -35,6 +39,8 @@ from hint.types import View
 IMAGE_PREFIX = "observation.images."
 STATE_KEY = "observation.state"
 EFFORT_KEY = "observation.effort"
+EE_POSE_KEY = "observation.ee_pose"
+EE_FIELDS = ("x", "y", "z", "yaw", "gripper")  # per arm: ee actions and observation.ee_pose
 PATTERN_KEY = "hint.pattern"
 SUBTASK_KEY = "hint.subtask"
 TARGET_KEY = "hint.target"
@@ -109,6 +115,11 @@ def ground_truth_features(
     return features
 
 
+def ee_action_names(sides) -> list[str]:
+    """Names of the ee action / ee pose dims, e.g. ``left_x`` ... ``right_gripper``."""
+    return [f"{s}_{f}" for s in sides for f in EE_FIELDS]
+
+
 def hint_features(
     image_size: tuple[int, int] = (224, 224),
     use_videos: bool = True,
@@ -116,8 +127,10 @@ def hint_features(
     state_dim: int = 14,
     effort_dim: int = 14,
     action_dim: int = 14,
+    ee_pose_dim: int | None = None,
 ) -> dict[str, dict]:
-    """LeRobot ``features`` spec for a dataset with the HINT columns."""
+    """LeRobot ``features`` spec for a dataset with the HINT columns (and the measured
+    end effector when ``ee_pose_dim`` is given)."""
     h, w = image_size
     dtype = "video" if use_videos else "image"
     features: dict[str, dict] = {
@@ -126,6 +139,8 @@ def hint_features(
     }
     features[STATE_KEY] = {"dtype": "float32", "shape": (state_dim,), "names": None}
     features[EFFORT_KEY] = {"dtype": "float32", "shape": (effort_dim,), "names": None}
+    if ee_pose_dim is not None:
+        features[EE_POSE_KEY] = {"dtype": "float32", "shape": (ee_pose_dim,), "names": None}
     features["action"] = {"dtype": "float32", "shape": (action_dim,), "names": None}
     features[PATTERN_KEY] = {"dtype": "int64", "shape": (1,), "names": None}
     return features

@@ -20,6 +20,7 @@ from pathlib import Path
 
 import numpy as np
 
+from hint.data.schema import EE_POSE_KEY
 from hint.eval.records import StepTiming, TrialRecord
 
 POLICY_EXPERT = "expert"
@@ -298,6 +299,7 @@ def run_trial(
                             {k: obs["pixels"][k] for k in obs["pixels"]},
                             obs["agent_pos"],
                             v.instruction,
+                            extras={EE_POSE_KEY: obs["ee_pose"]} if "ee_pose" in obs else {},
                         )
                     )
                 rec.timings.append(StepTiming("base", clock.stop()))

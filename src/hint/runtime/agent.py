@@ -26,6 +26,7 @@ from dataclasses import dataclass, field, replace
 
 import numpy as np
 
+from hint.data.schema import EE_POSE_KEY
 from hint.injection.highlight import HighlightStyle, highlight
 from hint.patterns.online import PatternStep
 from hint.patterns.vocabulary import FREE_MOVE_LABEL, Vocabulary
@@ -143,7 +144,19 @@ def to_observation(obs: Mapping, views: tuple[View, ...]) -> Observation:
         effort = np.asarray(effort, dtype=np.float32)
         if not np.all(np.isfinite(effort)):
             raise BadObservation(f"'effort' contains NaN or inf: {effort}")
-    return Observation(images=images, state=state, effort=effort, task=str(obs.get("task", "")))
+    ee_pose = obs.get("ee_pose")
+    if ee_pose is not None:
+        ee_pose = np.asarray(ee_pose, dtype=np.float32)
+        if ee_pose.ndim != 1 or not np.all(np.isfinite(ee_pose)):
+            raise BadObservation(f"'ee_pose' must be a finite 1-D vector, got {ee_pose}")
+    return Observation(
+        images=images, state=state, effort=effort, task=str(obs.get("task", "")), ee_pose=ee_pose
+    )
+
+
+def policy_extras(o: Observation) -> dict:
+    """Observation parts a policy may take besides images and state, by dataset key."""
+    return {} if o.ee_pose is None else {EE_POSE_KEY: o.ee_pose}
 
 
 def _target_mask(state: TargetState, shape: tuple[int, int]) -> np.ndarray | None:
@@ -254,7 +267,9 @@ class HintAgent:
         routed = self.perception.routed
         images, highlighted, priors, mass = self._inject(o.images, targets, routed)
         with clock.time("policy"):
-            action = self.policy.act(PolicyInput(images, o.state, self.instruction, priors))
+            action = self.policy.act(
+                PolicyInput(images, o.state, self.instruction, priors, extras=policy_extras(o))
+            )
         self._last_action = action
         rec = StepRecord(
             t=self._t,

@@ -81,6 +81,12 @@ class LeRobotPolicy:
         if injector is not None:
             self._stack.enter_context(injector)  # hooks installed once, for the whole run
         self.image_keys = tuple(policy.config.image_features)
+        # inputs besides the cameras and the state (e.g. observation.ee_pose): from extras
+        self.extra_keys = tuple(
+            k
+            for k in policy.config.input_features
+            if k not in self.image_keys and k != "observation.state"
+        )
         # what the policy's actions are, when its config says (tiny_vla: "joint" or "ee");
         # None for LeRobot policies that do not record it
         self.action_space = getattr(policy.config, "action_space", None)
@@ -137,6 +143,13 @@ class LeRobotPolicy:
             img = torch.from_numpy(np.ascontiguousarray(inp.images[view]))
             batch[key] = img.permute(2, 0, 1)[None].float().div_(255.0)
         batch["observation.state"] = torch.from_numpy(np.asarray(inp.state, np.float32))[None]
+        for key in self.extra_keys:
+            if key not in inp.extras:
+                raise KeyError(
+                    f"the policy needs '{key}' but the observation has none (extras: "
+                    f"{sorted(inp.extras)}); HINT-Bench envs give it as '{key.split('.')[-1]}'"
+                )
+            batch[key] = torch.from_numpy(np.asarray(inp.extras[key], np.float32))[None]
         batch["task"] = [inp.task]
         return batch
 

@@ -17,6 +17,9 @@ from dataclasses import dataclass, field
 
 from lerobot.configs import NormalizationMode, PreTrainedConfig
 from lerobot.optim import AdamWConfig
+from lerobot.utils.constants import OBS_STATE
+
+from hint.data.schema import EE_POSE_KEY
 
 MINILM_DIM = 384  # all-MiniLM-L6-v2 sentence embeddings
 
@@ -60,6 +63,11 @@ class TinyVLAConfig(PreTrainedConfig):
     # the current target's box centre in every view (the dataset's hint.box.<view>); it
     # trains the encoder to find the object the actions must reach (0: off, no head)
     target_loss_weight: float = 0.0
+    # ee actions only: predict every action of the chunk as an offset from the measured end
+    # effector (observation.ee_pose, also fed to the proprio token) of the frame it is
+    # predicted from; the processors convert (processor_tiny_vla). The offset is referenced
+    # to the latest observation, so the policy re-plans every step (n_action_steps 1).
+    relative_actions: bool = False
 
     # the injection layers tiny_vla's injector uses by default (1-based, as the paper)
     vision_inject_layers: tuple[int, ...] = (2,)
@@ -93,6 +101,15 @@ class TinyVLAConfig(PreTrainedConfig):
             raise ValueError("dim_model must be divisible by n_heads")
         if self.action_space not in ("joint", "ee"):
             raise ValueError(f"action_space must be 'joint' or 'ee', got {self.action_space!r}")
+        if self.relative_actions and self.action_space != "ee":
+            raise ValueError(
+                "relative_actions needs the ee action space (offsets from observation.ee_pose)"
+            )
+        if self.relative_actions and self.n_action_steps != 1:
+            raise ValueError(
+                f"relative_actions re-plans every step (its offsets are referenced to the "
+                f"latest ee pose): set n_action_steps 1, got {self.n_action_steps}"
+            )
 
     @property
     def grid(self) -> int:
@@ -115,6 +132,13 @@ class TinyVLAConfig(PreTrainedConfig):
             raise ValueError("tiny_vla needs observation.state (the proprio token)")
         if self.action_feature is None:
             raise ValueError("tiny_vla needs an action output feature")
+        if self.relative_actions and EE_POSE_KEY not in self.input_features:
+            raise ValueError(f"relative_actions needs the input feature '{EE_POSE_KEY}'")
+
+    @property
+    def proprio_keys(self) -> tuple[str, ...]:
+        """The inputs concatenated into the proprio token: the state, then the ee pose."""
+        return tuple(k for k in (OBS_STATE, EE_POSE_KEY) if k in self.input_features)
 
     @property
     def observation_delta_indices(self) -> None:

@@ -31,6 +31,7 @@ from tqdm.auto import tqdm
 
 from hint.data.schema import (
     BOX_PREFIX,
+    EE_POSE_KEY,
     IMAGE_PREFIX,
     STATE_KEY,
     TARGET_XY_KEY,
@@ -169,6 +170,8 @@ class FrameCache:
         # (N, V, 2) in [-1, 1], NaN without a target; absent when the dataset has no boxes
         xy = self.folder / "target_xy.npy"
         self.target_xy = np.load(xy, mmap_mode="r") if xy.is_file() else None
+        ee = self.folder / "ee_pose.npy"  # (N, A) measured end effector; absent without it
+        self.ee_pose = np.load(ee, mmap_mode="r") if ee.is_file() else None
 
     def __len__(self) -> int:
         return int(self.state.shape[0])
@@ -179,6 +182,8 @@ class FrameCache:
         imgs = torch.from_numpy(np.ascontiguousarray(self.images[idx])).float().div_(255.0)
         batch = {c: imgs[:, i] for i, c in enumerate(self.cameras)}
         batch[STATE_KEY] = torch.from_numpy(np.ascontiguousarray(self.state[idx]))
+        if self.ee_pose is not None:
+            batch[EE_POSE_KEY] = torch.from_numpy(np.ascontiguousarray(self.ee_pose[idx]))
         steps = idx[:, None] + np.arange(chunk)[None]
         end = np.asarray(self.episode_end[idx])[:, None]
         pad = steps >= end  # past the episode's last frame: repeat it, masked in the loss
@@ -227,7 +232,10 @@ class ConcatFrames:
         if len(parts) == 1:
             return parts[0]
         batch = {}
+        common = set.intersection(*(set(p[0]) for p in parts))
         for key, first in parts[0][0].items():
+            if key not in common:  # a column one of the datasets lacks (e.g. ee pose)
+                continue
             vals = [p[0][key] for p in parts]
             batch[key] = (
                 [t for v in vals for t in v] if isinstance(first, list) else torch.cat(vals)
@@ -275,6 +283,45 @@ def _save_target_xy(folder: Path, hf, info: DatasetInfo) -> None:
     np.save(folder / "target_xy.npy", np.stack(per_view, 1))
 
 
+def _save_ee_pose(folder: Path, hf, info: DatasetInfo) -> None:
+    """The measured end effector (``observation.ee_pose``), when the dataset has it."""
+    feats = json.loads((info.root / "meta" / "info.json").read_text())["features"]
+    if EE_POSE_KEY not in feats:
+        return
+    if hf is None:
+        hf = open_dataset(info.root).hf_dataset.with_format("numpy")
+    np.save(folder / "ee_pose.npy", np.asarray(hf[EE_POSE_KEY], np.float32))
+
+
+def relative_action_stats(frames, chunk: int, to_offsets) -> dict[str, np.ndarray]:
+    """mean / std / min / max of the chunk actions as offsets from each frame's ee pose
+    (``to_offsets(actions (N, T, A), ee_pose (N, A))``), pooled over ``frames`` caches:
+    the normalisation a relative-action policy trains with."""
+    caches = frames.caches if isinstance(frames, ConcatFrames) else [frames]
+    parts = []
+    for c in caches:
+        if c.ee_pose is None:
+            raise DatasetSchemaError(
+                f"relative actions need '{EE_POSE_KEY}', which the dataset of {c.folder} lacks; "
+                "collect it again with `hint bench collect` (it writes the measured ee pose)"
+            )
+        n = len(c)
+        steps = np.minimum(
+            np.arange(n)[:, None] + np.arange(chunk)[None], c.episode_end[:, None] - 1
+        )
+        act = torch.from_numpy(np.asarray(c.action)[steps])
+        parts.append(
+            to_offsets(act, torch.from_numpy(np.asarray(c.ee_pose))).reshape(-1, act.shape[-1])
+        )
+    rel = torch.cat(parts).double()
+    return {
+        "mean": rel.mean(0).float().numpy(),
+        "std": rel.std(0).float().numpy(),
+        "min": rel.min(0).values.float().numpy(),
+        "max": rel.max(0).values.float().numpy(),
+    }
+
+
 def _cache_key(info: DatasetInfo, size: int) -> dict:
     return {
         "version": CACHE_VERSION,
@@ -299,6 +346,8 @@ def build_cache(
         if {k: meta.get(k) for k in key} == key:
             if not (folder / "target_xy.npy").is_file():  # a cache from before the targets
                 _save_target_xy(folder, None, info)
+            if not (folder / "ee_pose.npy").is_file():  # ... or before the ee pose
+                _save_ee_pose(folder, None, info)
             return FrameCache(folder)
         raise FileExistsError(f"'{folder}' caches another dataset or size; choose another --cache")
     folder.mkdir(parents=True, exist_ok=True)
@@ -322,6 +371,7 @@ def build_cache(
         cols = [PRIOR_PREFIX + c.removeprefix(IMAGE_PREFIX) for c in info.cameras]
         np.save(folder / "prior.npy", np.stack([np.asarray(hf[c], np.float32) for c in cols], 1))
     _save_target_xy(folder, hf, info)
+    _save_ee_pose(folder, hf, info)
     images = np.lib.format.open_memmap(
         folder / "images.npy", mode="w+", dtype=np.uint8, shape=(n, v, 3, size, size)
     )

@@ -20,7 +20,8 @@ HINT bias engine biases through its ``attn_mask`` (``TinyVLAInjector``).
 Options (off by default, see docs/tiny_vla.md): ``keypoints`` adds a small CNN per view
 whose spatial-softmax keypoints join the proprio token; ``target_loss_weight`` adds a
 training-only head that predicts the current target's box centre per view;
-``use_state=False`` blanks the proprio input.
+``use_state=False`` blanks the proprio input; ``relative_actions`` (ee actions) predicts
+offsets from ``observation.ee_pose``, which then joins the proprio input.
 """
 
 from __future__ import annotations
@@ -31,7 +32,7 @@ from collections import deque
 import torch
 import torch.nn.functional as F
 from lerobot.policies.pretrained import PreTrainedPolicy
-from lerobot.utils.constants import ACTION, OBS_STATE
+from lerobot.utils.constants import ACTION
 from torch import Tensor, nn
 
 from hint.data.schema import TARGET_XY_KEY
@@ -120,7 +121,8 @@ class TinyVLA(nn.Module):
         self.vision = nn.ModuleList(layer() for _ in range(cfg.n_vision_layers))
         self.vision_norm = nn.LayerNorm(d)
         self.lang_proj = nn.Linear(MINILM_DIM, d)
-        self.state_proj = nn.Linear(cfg.robot_state_feature.shape[0], d)
+        proprio = sum(cfg.input_features[k].shape[0] for k in cfg.proprio_keys)
+        self.state_proj = nn.Linear(proprio, d)
         self.queries = nn.Parameter(torch.randn(cfg.chunk_size, d) * 0.02)
         self.policy = nn.ModuleList(layer() for _ in range(cfg.n_policy_layers))
         self.out_norm = nn.LayerNorm(d)
@@ -188,12 +190,13 @@ class TinyVLAPolicy(PreTrainedPolicy):
         self._action_queue: deque = deque(maxlen=self.config.n_action_steps)
 
     def _inputs(self, batch: dict) -> tuple[Tensor, Tensor, Tensor]:
-        missing = [k for k in (*self.model.cameras, OBS_STATE, "task") if k not in batch]
+        keys = (*self.model.cameras, *self.config.proprio_keys, "task")
+        missing = [k for k in keys if k not in batch]
         if missing:
             raise KeyError(f"tiny_vla batch lacks {missing}")
         size = self.config.image_size
         images = torch.stack([resize_views(batch[k], size) for k in self.model.cameras], dim=1)
-        state = batch[OBS_STATE]
+        state = torch.cat([batch[k] for k in self.config.proprio_keys], dim=-1)
         return images, state, embed_tasks(batch["task"], state.device)
 
     @torch.no_grad()

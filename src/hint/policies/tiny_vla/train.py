@@ -40,10 +40,9 @@ from pathlib import Path
 
 import numpy as np
 import torch
-from lerobot.utils.constants import OBS_STATE
 from tqdm.auto import tqdm
 
-from hint.data.schema import TARGET_XY_KEY, DatasetSchemaError
+from hint.data.schema import EE_POSE_KEY, TARGET_XY_KEY, DatasetSchemaError
 from hint.policies.tiny_vla.configuration_tiny_vla import TinyVLAConfig
 from hint.policies.tiny_vla.data import (
     WITH_PRIOR,
@@ -54,7 +53,9 @@ from hint.policies.tiny_vla.data import (
     check_dataset_for,
     check_variant,
     inspect_dataset,
+    relative_action_stats,
 )
+from hint.policies.tiny_vla.processor_tiny_vla import action_names, to_ee_offsets
 
 LAST = "last"
 
@@ -73,6 +74,7 @@ POLICY_FIELDS = (
     "use_state",
     "keypoints",
     "target_loss_weight",
+    "relative_actions",
 )
 _POLICY_DEFAULT = {f.name: f.default for f in fields(TinyVLAConfig)}
 
@@ -110,6 +112,7 @@ class TrainConfig:
     use_state: bool = _POLICY_DEFAULT["use_state"]
     keypoints: int = _POLICY_DEFAULT["keypoints"]
     target_loss_weight: float = _POLICY_DEFAULT["target_loss_weight"]
+    relative_actions: bool = _POLICY_DEFAULT["relative_actions"]
     # injection (attention / hint variants); None: the config's defaults
     vision_layers: tuple[int, ...] | None = None
     policy_layers: tuple[int, ...] | None = None
@@ -183,6 +186,15 @@ def policy_config(info: DatasetInfo, tc: TrainConfig, ds_features: dict):
     inputs["observation.state"] = PolicyFeature(
         FeatureType.STATE, tuple(ds_features["observation.state"]["shape"])
     )
+    if tc.relative_actions:
+        if EE_POSE_KEY not in ds_features:
+            raise DatasetSchemaError(
+                f"--relative-actions needs the '{EE_POSE_KEY}' column (the measured end "
+                "effector); collect the dataset again with `hint bench collect`"
+            )
+        inputs[EE_POSE_KEY] = PolicyFeature(
+            FeatureType.STATE, tuple(ds_features[EE_POSE_KEY]["shape"])
+        )
     outputs = {"action": PolicyFeature(FeatureType.ACTION, tuple(ds_features["action"]["shape"]))}
     return TinyVLAConfig(
         input_features=inputs,
@@ -376,8 +388,14 @@ def train_tiny_vla(
     cfg = policy_config(info, tc, feats)
     policy = TinyVLAPolicy(cfg).train()
     ema = copy.deepcopy(policy).eval().requires_grad_(False)
-    stats = dataset_stats(datasets, [*info.cameras, "observation.state", "action"])
+    proprio = list(cfg.proprio_keys)
+    stats = dataset_stats(datasets, [*info.cameras, *proprio, "action"])
     pre, post = make_pre_post_processors(cfg, dataset_stats=stats)
+    if cfg.relative_actions:  # normalise the offsets the model predicts, not world positions
+        names = action_names(cfg)
+        rel = relative_action_stats(frames, cfg.chunk_size, lambda a, e: to_ee_offsets(a, e, names))
+        stats["action"] = {k: torch.as_tensor(v) for k, v in rel.items()}
+        pre, post = make_pre_post_processors(cfg, dataset_stats=stats)
     opt = torch.optim.AdamW(policy.parameters(), lr=tc.lr, weight_decay=tc.weight_decay)
     sched = torch.optim.lr_scheduler.LambdaLR(
         opt, lambda s: lr_factor(s, tc.steps, tc.warmup_steps, tc.min_lr_ratio)
@@ -419,7 +437,8 @@ def train_tiny_vla(
             batch = pre(raw)
             if tc.target_loss_weight > 0:
                 batch[TARGET_XY_KEY] = target_xy
-            batch[OBS_STATE] = noisy_state(batch[OBS_STATE], tc.state_noise, gen)
+            for key in proprio:  # model inputs only: the offsets use the exact ee pose
+                batch[key] = noisy_state(batch[key], tc.state_noise, gen)
             if injector is not None:
                 with injector.step(priors):
                     loss, _ = policy.forward(batch)
