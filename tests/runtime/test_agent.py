@@ -209,6 +209,21 @@ def test_nan_state_names_the_key(agent_and_obs):
         agent.step({**obs, "agent_pos": state})
 
 
+def test_the_ee_pose_reaches_the_policy_as_an_extra_input(agent_and_obs):
+    from hint.data.schema import EE_POSE_KEY
+
+    agent, obs, _ = agent_and_obs
+    seen = []
+    act = agent.policy.act
+    agent.policy.act = lambda inp: seen.append(inp.extras) or act(inp)
+    agent.step(obs)
+    np.testing.assert_array_equal(seen[0][EE_POSE_KEY], obs["ee_pose"])
+    pose = obs["ee_pose"].copy()
+    pose[0] = np.inf
+    with pytest.raises(BadObservation, match="ee_pose"):
+        agent.step({**obs, "ee_pose": pose})
+
+
 def test_skip_mode_repeats_the_last_action_and_counts_it():
     cfg = EvalConfig(task="sorting", planner="oracle", image_size=SIZE, bad_observation="skip")
     env = make_env(cfg)
