@@ -316,6 +316,8 @@ def test_relative_actions_need_ee_actions_and_replanning_every_step():
         small_config(relative_actions=True, action_space="joint", n_action_steps=1)
     with pytest.raises(ValueError, match="n_action_steps 1"):
         small_config(relative_actions=True, action_space="ee", n_action_steps=2)
+    with pytest.raises(ValueError, match="n_action_steps 1"):  # the trainer says so up front
+        TrainConfig(relative_actions=True, n_action_steps=5)
 
 
 @pytest.fixture(scope="module")

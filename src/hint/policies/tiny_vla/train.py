@@ -126,6 +126,11 @@ class TrainConfig:
             raise ValueError(f"action_space must be joint or ee, got {self.action_space!r}")
         if not self.state_noise >= 0:
             raise ValueError(f"state_noise must be >= 0, got {self.state_noise}")
+        if self.relative_actions and self.n_action_steps != 1:  # before the slow cache build
+            raise ValueError(
+                "relative_actions re-plans every step: set n_action_steps 1 (the CLI's "
+                f"--relative-actions does), got {self.n_action_steps}"
+            )
 
     @property
     def grid(self) -> int:
