@@ -315,7 +315,9 @@ def test_relative_actions_need_ee_actions_and_replanning_every_step():
     with pytest.raises(ValueError, match="needs the ee action space"):
         small_config(relative_actions=True, action_space="joint", n_action_steps=1)
     with pytest.raises(ValueError, match="n_action_steps 1"):
-        small_config(relative_actions=True, action_space="ee", n_action_steps=2)
+        small_config(
+            relative_actions=True, action_space="ee", n_action_steps=2, relative_action_steps=2
+        )
     with pytest.raises(ValueError, match="n_action_steps 1"):  # the trainer says so up front
         TrainConfig(relative_actions=True, n_action_steps=5)
 
@@ -330,7 +332,7 @@ def test_relative_actions_train_on_offsets_and_act_in_world_coordinates(ee_datas
     from hint.policies.tiny_vla.processor_tiny_vla import EEPoseRelativeActionsStep
     from hint.runtime.policy import LeRobotPolicy, PolicyInput
 
-    small = SMALL | {"n_action_steps": 1}
+    small = SMALL | {"n_action_steps": 1, "relative_action_steps": 3}
     tc = TrainConfig(
         variant="base", steps=30, overfit=True, lr=1e-2, relative_actions=True, **small
     )
@@ -358,26 +360,32 @@ def test_relative_actions_train_on_offsets_and_act_in_world_coordinates(ee_datas
     inp = PolicyInput(
         views, frame["observation.state"], "sort the fruit", extras={EE_POSE_KEY: pose}
     )
-    loaded.reset()
-    act = loaded.act(inp)
-    # the same frame 10 cm further right: the world action moves with the arm, 1:1 in x
+    batch = loaded.batch(inp)
+    with torch.inference_mode():
+        norm = loaded.policy.predict_action_chunk(loaded.preprocessor(batch))
+    chunk = loaded.postprocessor(norm).numpy()[0]
+    # the runtime executes 3 actions of the chunk, all offsets from the pose it was planned
+    # from, even when the arm has moved since (the observed pose changes every step)
     moved = pose.copy()
     moved[0] += 0.1
-    batch = loaded.batch(inp)
-    # the model sees the ee pose as input too; hold its input fixed to isolate the offset
-    with torch.inference_mode():
-        norm = loaded.policy.predict_action_chunk(loaded.preprocessor(batch))[:, 0]
+    later = PolicyInput(views, inp.state, inp.task, extras={EE_POSE_KEY: moved})
+    loaded.reset()
+    acts = [loaded.act(inp), loaded.act(later), loaded.act(later), loaded.act(later)]
+    np.testing.assert_allclose(np.stack(acts[:3]), chunk[:3], atol=1e-5)
+    assert not np.allclose(acts[3], chunk[3], atol=1e-3)  # re-planned from the moved pose
+    # the same chunk against a pose 10 cm further right: it moves with the arm, 1:1 in x
     loaded.preprocessor({**batch, EE_POSE_KEY: torch.from_numpy(moved)[None]})  # new reference
     shifted = loaded.postprocessor(norm).numpy()[0]
-    assert shifted[0] == pytest.approx(act[0] + 0.1, abs=1e-5)
-    assert shifted[4] == pytest.approx(act[4], abs=1e-6)  # the gripper opening is absolute
+    assert shifted[0, 0] == pytest.approx(chunk[0, 0] + 0.1, abs=1e-5)
+    assert shifted[0, 4] == pytest.approx(chunk[0, 4], abs=1e-6)  # the gripper is absolute
+    loaded.reset()
     with pytest.raises(KeyError, match=r"observation\.ee_pose"):
         loaded.act(PolicyInput(views, frame["observation.state"], "sort the fruit"))
     loaded.close()
 
 
 def test_relative_actions_without_the_ee_pose_column_are_refused(datasets, tmp_path):
-    small = SMALL | {"n_action_steps": 1}
+    small = SMALL | {"n_action_steps": 1, "relative_action_steps": 2}
     tc = TrainConfig(variant="base", steps=1, relative_actions=True, **small)
     with pytest.raises(DatasetSchemaError, match=r"observation\.ee_pose"):
         train_tiny_vla(datasets["base"], tmp_path / "run", tc, progress=False)

@@ -16,6 +16,7 @@ in its own patch geometry. Backends:
 from __future__ import annotations
 
 import contextlib
+from collections import deque
 from collections.abc import Mapping
 from dataclasses import dataclass, field
 from typing import Any, Protocol
@@ -90,6 +91,14 @@ class LeRobotPolicy:
         # what the policy's actions are, when its config says (tiny_vla: "joint" or "ee");
         # None for LeRobot policies that do not record it
         self.action_space = getattr(policy.config, "action_space", None)
+        # relative actions (tiny_vla): execute several actions of each chunk, post-processed
+        # once, so that all of them stay offsets from the pose the chunk was planned from
+        self.chunk_steps = (
+            int(policy.config.relative_action_steps)
+            if getattr(policy.config, "relative_actions", False)
+            else None
+        )
+        self._chunk: deque = deque()
 
     @classmethod
     def from_pretrained(cls, path: str, device: str = "cpu", attention: bool = True, **kw):
@@ -128,6 +137,7 @@ class LeRobotPolicy:
 
     def reset(self) -> None:
         self.policy.reset()
+        self._chunk.clear()
 
     def batch(self, inp: PolicyInput) -> dict:
         import torch
@@ -156,12 +166,21 @@ class LeRobotPolicy:
     def act(self, inp: PolicyInput) -> np.ndarray:
         import torch
 
+        if self.chunk_steps is not None and self._chunk:
+            return self._chunk.popleft()
         batch = self.preprocessor(self.batch(inp))
+        plan = self.policy.select_action if self.chunk_steps is None else self._plan
         with torch.inference_mode():
             if self.injector is not None and inp.priors is not None:
                 with self.injector.step(inp.priors):
-                    action = self.policy.select_action(batch)
+                    action = plan(batch)
             else:
-                action = self.policy.select_action(batch)
-        action = self.postprocessor(action)
-        return action.detach().cpu().numpy().reshape(-1).astype(np.float32)
+                action = plan(batch)
+        action = self.postprocessor(action).detach().cpu().numpy().astype(np.float32)
+        if self.chunk_steps is None:
+            return action.reshape(-1)
+        self._chunk.extend(action[0])  # (steps, A): the postprocessor saw this frame's pose
+        return self._chunk.popleft()
+
+    def _plan(self, batch):
+        return self.policy.predict_action_chunk(batch)[:, : self.chunk_steps]

@@ -68,6 +68,11 @@ class TinyVLAConfig(PreTrainedConfig):
     # predicted from; the processors convert (processor_tiny_vla). The offset is referenced
     # to the latest observation, so the policy re-plans every step (n_action_steps 1).
     relative_actions: bool = False
+    # relative_actions only: how many actions of each chunk hint's runtime (LeRobotPolicy)
+    # executes before re-planning, all post-processed against the pose the chunk was planned
+    # from. LeRobot's select_action path re-plans every step (n_action_steps 1), and then the
+    # policy stalls: the first offset of a chunk is a few mm, and its error pulls it to zero.
+    relative_action_steps: int = 5
 
     # the injection layers tiny_vla's injector uses by default (1-based, as the paper)
     vision_inject_layers: tuple[int, ...] = (2,)
@@ -104,6 +109,10 @@ class TinyVLAConfig(PreTrainedConfig):
         if self.relative_actions and self.action_space != "ee":
             raise ValueError(
                 "relative_actions needs the ee action space (offsets from observation.ee_pose)"
+            )
+        if self.relative_actions and not 1 <= self.relative_action_steps <= self.chunk_size:
+            raise ValueError(
+                f"relative_action_steps must be in [1, chunk_size], got {self.relative_action_steps}"
             )
         if self.relative_actions and self.n_action_steps != 1:
             raise ValueError(

@@ -75,6 +75,7 @@ POLICY_FIELDS = (
     "keypoints",
     "target_loss_weight",
     "relative_actions",
+    "relative_action_steps",
 )
 _POLICY_DEFAULT = {f.name: f.default for f in fields(TinyVLAConfig)}
 
@@ -113,6 +114,7 @@ class TrainConfig:
     keypoints: int = _POLICY_DEFAULT["keypoints"]
     target_loss_weight: float = _POLICY_DEFAULT["target_loss_weight"]
     relative_actions: bool = _POLICY_DEFAULT["relative_actions"]
+    relative_action_steps: int = _POLICY_DEFAULT["relative_action_steps"]
     # injection (attention / hint variants); None: the config's defaults
     vision_layers: tuple[int, ...] | None = None
     policy_layers: tuple[int, ...] | None = None
