@@ -169,8 +169,13 @@ def add_bench_parser(sub) -> None:
         help="where --stage export copies the reference router and sorting policies "
         "(default: checkpoints/)",
     )
+    from hint.bench.reproduce import EXPERIMENT  # stdlib-only module: cheap at parse time
+
     rep.add_argument(
-        "--steps", type=int, default=None, help="override the training steps (default 3000)"
+        "--steps",
+        type=int,
+        default=None,
+        help=f"override the training steps (default {EXPERIMENT.train_steps})",
     )
     rep.add_argument(
         "--max-trials",
