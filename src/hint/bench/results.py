@@ -170,7 +170,14 @@ def write_results(exp: Experiment, out: Path, dest: Path, tasks) -> Path:
         "",
         "- Policy: `tiny_vla` (docs/tiny_vla.md), one policy per task, "
         f"{exp.image_size} px views, {exp.grid}x{exp.grid} patch grid = prior grid, "
-        f"`{exp.action_space}` actions. Base and HINT (and the ablation variants) train on "
+        f"`{exp.action_space}` actions"
+        + (
+            " as offsets from the measured end effector (`--relative-actions`, 5 executed "
+            "per chunk)"
+            if exp.relative_actions
+            else ""
+        )
+        + ". Base and HINT (and the ablation variants) train on "
         "the same demonstrations, with the same architecture, optimiser, schedule, seed and "
         f"budget ({exp.train_steps} steps, batch {exp.batch}; {exp.keypoints} keypoints per "
         f"view, target loss {exp.target_loss}, state noise {exp.state_noise}); base reads a "

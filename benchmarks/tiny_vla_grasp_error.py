@@ -1,0 +1,91 @@
+"""How far from the demonstrated grasp point a trained tiny_vla puts the gripper, open loop.
+
+On the policy's own training frames (its run's frame cache), at the 3 frames before each
+demonstrated grasp closes (the arm already above the object), compare the chunk's 4th
+action (the grasp) with the demonstration's, in x-y. ``ee`` runs only. This is the probe
+behind docs/tiny_vla.md "Acting relative to the end effector":
+
+    .venv/bin/python benchmarks/tiny_vla_grasp_error.py OUT/runs/sorting_hint
+"""
+
+from __future__ import annotations
+
+import argparse
+from pathlib import Path
+
+import numpy as np
+import torch
+
+LEAD = 3  # frames before the gripper command drops below half open
+
+
+def grasp_frames(action: np.ndarray, episode_end: np.ndarray, limit: int) -> list[tuple[int, int]]:
+    """(frame, arm) pairs LEAD frames before a demonstrated grasp (ee layout: 5 per arm)."""
+    out = []
+    for t in range(len(action) - LEAD):
+        for arm, col in enumerate(range(4, action.shape[1], 5)):
+            if action[t, col] > 0.5 > action[t + LEAD, col] and t + LEAD < episode_end[t]:
+                out.append((t, arm))
+    return out[:limit]
+
+
+def main() -> None:
+    ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawTextHelpFormatter)
+    ap.add_argument("run", type=Path, help="a `hint train-policy --policy tiny_vla` run folder")
+    ap.add_argument(
+        "--cache", type=Path, default=None, help="frame cache (RUN/cache or RUN/cache/0)"
+    )
+    ap.add_argument("--frames", type=int, default=120, help="grasps to probe (120)")
+    ap.add_argument("--threads", type=int, default=1)
+    args = ap.parse_args()
+    from lerobot.policies.factory import make_pre_post_processors
+
+    from hint.injection.adapters.tiny_vla import TinyVLAInjector
+    from hint.policies.tiny_vla import TinyVLAPolicy
+    from hint.policies.tiny_vla.data import WITH_PRIOR, FrameCache
+
+    torch.set_num_threads(args.threads)
+    ckpt = args.run / "checkpoints" / "last" / "pretrained_model"
+    policy = TinyVLAPolicy.from_pretrained(ckpt).eval()
+    if policy.config.action_space != "ee":
+        raise SystemExit(f"{ckpt} acts in {policy.config.action_space} space; this probe is for ee")
+    pre, post = make_pre_post_processors(policy.config, pretrained_path=str(ckpt))
+    cache = args.cache or next(
+        p for p in (args.run / "cache", args.run / "cache" / "0") if (p / "cache.json").is_file()
+    )
+    frames = FrameCache(cache)
+    variant = (args.run / "train_config.json").read_text()
+    with_prior = frames.prior is not None and any(
+        f'"variant": "{v}"' in variant for v, on in WITH_PRIOR.items() if on
+    )
+    picks = grasp_frames(np.asarray(frames.action), np.asarray(frames.episode_end), args.frames)
+    arm_of = dict(picks)
+    idx = np.array(sorted(arm_of))
+    errors = []
+    injector = (
+        TinyVLAInjector(policy, None, None, alpha=1.0, skip_zero=True) if with_prior else None
+    )
+    for i in range(0, len(idx), 24):
+        part = idx[i : i + 24]  # sorted, as FrameCache.batch returns them
+        raw, priors = frames.batch(part, policy.config.chunk_size, with_prior)
+        raw.pop("hint.target_xy", None)
+        with torch.inference_mode():
+            batch = pre(raw)
+            if injector is not None:
+                with injector, injector.step(priors):
+                    chunk = policy.predict_action_chunk(batch)
+            else:
+                chunk = policy.predict_action_chunk(batch)
+        pred, true = post(chunk).numpy(), raw["action"].numpy()
+        for j, t in enumerate(part):
+            o = 5 * arm_of[int(t)]
+            errors.append(np.linalg.norm(pred[j, LEAD, o : o + 2] - true[j, LEAD, o : o + 2]))
+    e = np.array(errors) * 1000
+    print(
+        f"{args.run}: {len(e)} grasps, x-y error of the grasp point: median {np.median(e):.1f} mm, "
+        f"90th percentile {np.percentile(e, 90):.1f} mm, within 1 cm {np.mean(e < 10):.0%}"
+    )
+
+
+if __name__ == "__main__":
+    main()
