@@ -65,8 +65,8 @@ class TinyVLAConfig(PreTrainedConfig):
     target_loss_weight: float = 0.0
     # ee actions only: predict every action of the chunk as an offset from the measured end
     # effector (observation.ee_pose, also fed to the proprio token) of the frame it is
-    # predicted from; the processors convert (processor_tiny_vla). The offset is referenced
-    # to the latest observation, so the policy re-plans every step (n_action_steps 1).
+    # predicted from; the processors convert (processor_tiny_vla). LeRobot's processors
+    # reference the latest observation, so select_action re-plans every step (n_action_steps 1).
     relative_actions: bool = False
     # relative_actions only: how many actions of each chunk hint's runtime (LeRobotPolicy)
     # executes before re-planning, all post-processed against the pose the chunk was planned

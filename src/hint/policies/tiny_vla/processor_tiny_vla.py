@@ -72,8 +72,10 @@ class EEPoseRelativeActionsStep(RelativeActionsProcessorStep):
     ``observation.state`` (the joint angles), with yaw offsets wrapped.
 
     A subclass so that LeRobot's loader reconnects its ``AbsoluteActionsProcessorStep``
-    to it after ``from_pretrained``; the cached reference is the latest ee pose, so the
-    policy must plan every step (``n_action_steps`` 1, checked by the config).
+    to it after ``from_pretrained``. The cached reference is the latest ee pose, so on
+    LeRobot's ``select_action`` path the policy re-plans every step (``n_action_steps`` 1,
+    checked by the config); hint's ``LeRobotPolicy`` post-processes a whole chunk at once
+    instead and executes ``relative_action_steps`` of it.
     """
 
     def __call__(self, transition):
