@@ -21,7 +21,7 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from hint.bench.ik import EndEffectorIK, tool_yaw
+from hint.bench.ik import EndEffectorIK, tool_yaw, wrap_angle
 from hint.bench.scene import Scene
 from hint.bench.scoring import receptacle_at
 from hint.bench.tasks.base import Subtask, Variant
@@ -59,7 +59,7 @@ class Move:
 
 
 def _wrap(a: float) -> float:
-    return float((a + np.pi) % (2 * np.pi) - np.pi)
+    return float(wrap_angle(a))
 
 
 def _min_jerk(s: float) -> float:

@@ -397,12 +397,11 @@ def train_tiny_vla(
     ema = copy.deepcopy(policy).eval().requires_grad_(False)
     proprio = list(cfg.proprio_keys)
     stats = dataset_stats(datasets, [*info.cameras, *proprio, "action"])
-    pre, post = make_pre_post_processors(cfg, dataset_stats=stats)
     if cfg.relative_actions:  # normalise the offsets the model predicts, not world positions
         names = action_names(cfg)
         rel = relative_action_stats(frames, cfg.chunk_size, lambda a, e: to_ee_offsets(a, e, names))
         stats["action"] = {k: torch.as_tensor(v) for k, v in rel.items()}
-        pre, post = make_pre_post_processors(cfg, dataset_stats=stats)
+    pre, post = make_pre_post_processors(cfg, dataset_stats=stats)
     opt = torch.optim.AdamW(policy.parameters(), lr=tc.lr, weight_decay=tc.weight_decay)
     sched = torch.optim.lr_scheduler.LambdaLR(
         opt, lambda s: lr_factor(s, tc.steps, tc.warmup_steps, tc.min_lr_ratio)
