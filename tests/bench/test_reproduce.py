@@ -101,6 +101,9 @@ def test_eval_cells_seeds_and_ablations_follow_the_issue(tmp_path):
         if c.stage == "collect":
             seed, n = int(_arg(c.argv, "--seed")), int(_arg(c.argv, "--episodes"))
             assert seed + n <= first
+            # every set is collected with the same recovery noise (base and HINT share them)
+            noise = _args_after(c.argv, "--action-noise")[:3]
+            assert [float(x) for x in noise] == list(EXPERIMENT.action_noise)
     assert len({c.key for c in cmds}) == len(cmds)
 
 

@@ -19,8 +19,10 @@ def _common(p: argparse.ArgumentParser) -> None:
 
 
 def cmd_collect(args) -> int:
+    from hint.bench.action_noise import ActionNoise
     from hint.bench.collect import CollectConfig, collect
 
+    xy, z, yaw = args.action_noise
     cfg = CollectConfig(
         task=args.task,
         split=args.split,
@@ -29,6 +31,7 @@ def cmd_collect(args) -> int:
         seed=args.seed,
         image_size=args.image_size,
         action_space=args.action_space,
+        noise=ActionNoise(xy, z, yaw, args.action_noise_tau),
     )
     summary = collect(args.out, cfg)
     print(
@@ -90,6 +93,24 @@ def add_bench_parser(sub) -> None:
         choices=["joint", "ee"],
         help="what `action` stores: the expert's 14 joint targets (default) or its 10-d "
         "end-effector command (per arm x, y, z, yaw, gripper; the env's ee action space)",
+    )
+    col.add_argument(
+        "--action-noise",
+        nargs=3,
+        type=float,
+        default=(0.0, 0.0, 0.0),
+        metavar=("XY", "Z", "YAW"),
+        help="recovery demonstrations: execute the expert's ee command plus correlated noise "
+        "of these stds (m, m, rad; e.g. 0.015 0.004 0.08) while `action` records the clean "
+        "command, so the data show how to get back to the path (needs --action-space ee; "
+        "default: off)",
+    )
+    col.add_argument(
+        "--action-noise-tau",
+        type=float,
+        default=0.5,
+        metavar="S",
+        help="correlation time of that noise in seconds (default: 0.5)",
     )
     col.set_defaults(func=cmd_collect)
 

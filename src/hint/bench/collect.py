@@ -12,18 +12,24 @@ demonstrations but are listed there with ``"written": false``.
 space) as ``action``, with feature names ``<side>_x ... <side>_gripper``; the
 simulation is still driven by the expert's joint targets, which are the env's
 IK solution of that same command. ``action_space_of(features)`` reads it back.
+
+``noise=ActionNoise(...)`` (``--action-noise``) executes the expert's ee command
+plus correlated noise while ``action`` keeps the clean command: recovery
+demonstrations (``hint.bench.action_noise``). The expert plans from its own
+clean command, so every recorded label leads back to its path.
 """
 
 from __future__ import annotations
 
 import json
 import shutil
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 from pathlib import Path
 
 import numpy as np
 from tqdm import tqdm
 
+from hint.bench.action_noise import ActionNoise, NoisyExecution
 from hint.bench.env import HintBenchEnv
 from hint.bench.expert import ScriptedExpert
 from hint.bench.scene import VIEWS, mask_box
@@ -71,10 +77,14 @@ class CollectConfig:
     max_steps: int = 900
     repo_id: str | None = None
     action_space: str = "joint"  # what `action` stores: joint targets or the ee command
+    noise: ActionNoise = field(default_factory=ActionNoise)  # on the executed command; off
 
     def __post_init__(self) -> None:
         if self.action_space not in ("joint", "ee"):
             raise ValueError(f"action_space must be 'joint' or 'ee', got {self.action_space!r}")
+        if self.noise.enabled and self.action_space != "ee":
+            # the joint label would be the clean IK answer of a pose the arm is not near
+            raise ValueError("action noise needs action_space='ee' (use --action-space ee)")
 
 
 def _read_log(root: Path) -> list[dict]:
@@ -89,11 +99,18 @@ def _append_log(root: Path, record: dict) -> None:
         f.write(json.dumps(record) + "\n")
 
 
-def record_episode(env: HintBenchEnv, seed: int, action_space: str = "joint"):
+def record_episode(
+    env: HintBenchEnv, seed: int, action_space: str = "joint", noise: ActionNoise | None = None
+):
     """Run the expert once; returns (frames, success, info)."""
     env.reset(seed=seed)
     scene, variant = env.scene, env.variant
     expert = ScriptedExpert(scene, variant, dt=env.dt)
+    noisy = (
+        NoisyExecution(noise, len(env.robot.arms), env.dt, seed)
+        if noise and noise.enabled
+        else None
+    )
     vocab = env.task_spec.entity_vocabulary()
     names = variant.entity_names()
     obs = env.observe()
@@ -118,7 +135,10 @@ def record_episode(env: HintBenchEnv, seed: int, action_space: str = "joint"):
             frame[mask_key(v)] = pack_mask(mask)
             frame[box_key(v)] = mask_box(mask)
         frames.append(frame)
-        obs, _, _, truncated, _ = env.step(st.action)
+        executed = (
+            st.action if noisy is None else env.ee_to_joint(noisy.perturb(st.ee_action, st.label))
+        )
+        obs, _, _, truncated, _ = env.step(executed)
         if st.done or truncated:
             break
     score = env.judge.score()
@@ -156,6 +176,12 @@ def collect(out: str | Path, cfg: CollectConfig, progress: bool = True) -> dict:
                 f"{root} stores {have} actions; collecting {cfg.action_space} actions into it "
                 "would mix them; choose a new --out"
             )
+        had = log[0].get("action_noise", ActionNoise().as_dict())
+        if had != cfg.noise.as_dict():
+            raise ValueError(
+                f"{root} was collected with action noise {had}; collecting with "
+                f"{cfg.noise.as_dict()} into it would mix them; choose a new --out"
+            )
     info_file = root / "meta" / "info.json"
     if info_file.is_file():
         total = int(json.loads(info_file.read_text()).get("total_episodes", 0))
@@ -188,10 +214,11 @@ def collect(out: str | Path, cfg: CollectConfig, progress: bool = True) -> dict:
     while written < cfg.episodes:
         seed = next_seed
         next_seed += 1
-        frames, success, info = record_episode(env, seed, cfg.action_space)
+        frames, success, info = record_episode(env, seed, cfg.action_space, cfg.noise)
         record = {
             "seed": seed,
             "action_space": cfg.action_space,
+            "action_noise": cfg.noise.as_dict(),
             "written": success,
             "frames": len(frames),
             "instruction": env.variant.instruction,

@@ -159,7 +159,7 @@ class HintBenchEnv(gym.Env):
             action[3::EE_DIM_PER_ARM] = wrap_angle(action[3::EE_DIM_PER_ARM])
         action = np.clip(action, self.action_space.low, self.action_space.high)
         if self.action_kind == "ee":
-            action = self._ee_to_joint(action)
+            action = self.ee_to_joint(action)
         self.scene.apply_joint_action(action)
         self.scene.step_physics(self.substeps)
         self._t += 1
@@ -192,7 +192,8 @@ class HintBenchEnv(gym.Env):
             self.scene = None
 
     # ------------------------------------------------------------ helpers
-    def _ee_to_joint(self, action: np.ndarray) -> np.ndarray:
+    def ee_to_joint(self, action: np.ndarray) -> np.ndarray:
+        """The joint targets (14) for an ee action (10), solved from the measured joints."""
         sides = tuple(a.side for a in self.robot.arms)
         if self._ik is None:
             self._ik = EndEffectorIK(self.robot)

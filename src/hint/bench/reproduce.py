@@ -79,9 +79,10 @@ class Experiment:
     image_size: int = 96  # tiny_vla's input; the prior grid is image_size / 12
     grid: int = 8
     action_space: str = "ee"
-    # 2700 steps keep one run under the 45 min budget with the keypoint branch (about
-    # 1.05 steps/s on one thread while a second run shares the CPU)
-    train_steps: int = 2700
+    # 2500 steps keep one run under the 45 min budget with the keypoint branch and relative
+    # actions: 2700 took 47-49 min in the third run (0.92-0.95 steps/s on one thread while
+    # a second run shares the CPU)
+    train_steps: int = 2500
     batch: int = 32
     # the options that made tiny_vla use its cameras at all (docs/results.md): without them
     # it ignored the images and extrapolated the demonstrated path from its own position
@@ -91,6 +92,11 @@ class Experiment:
     # offsets from the measured end effector (re-planning every step): with world targets
     # the arm stopped 1-2 cm off the object on its own training frames (docs/results.md)
     relative_actions: bool = True
+    # recovery demonstrations (hint.bench.action_noise): the executed ee command drifts
+    # off the expert's path by ~1 cm (x-y std, OU with tau 0.5 s; 0.3x while grasping)
+    # and the clean command is the label. Clean demonstrations gave a 1.3 mm open-loop
+    # grasp error and still no pick in closed loop (docs/results.md, third run)
+    action_noise: tuple[float, float, float] = (0.012, 0.003, 0.06)  # x-y m, z m, yaw rad
     # a short, higher-lr router schedule (the paper's 50 epochs do not fit a CPU session);
     # `hint router train` alone keeps the paper's defaults
     router_epochs: int = 1
@@ -218,6 +224,8 @@ def commands(
             argv += ["--setting", d.setting] if d.setting else []
             argv += ["--episodes", str(d.episodes), "--seed", str(d.seed), "--image-size", size]
             argv += ["--action-space", exp.action_space, "--out", str(p.data(name))]
+            if any(exp.action_noise):
+                argv += ["--action-noise", *(str(x) for x in exp.action_noise)]
             cmds.append(Command(f"collect-{name}", "collect", task, tuple(argv), threads=1))
         for d in plan.data:
             name = d.name(task)

@@ -206,6 +206,19 @@ def write_results(exp: Experiment, out: Path, dest: Path, tasks) -> Path:
         "## Training distribution",
         "",
     ]
+    if any(exp.action_noise):
+        from hint.bench.action_noise import ActionNoise
+
+        xy, z, yaw = exp.action_noise
+        keep = ActionNoise().contact_scale  # `hint bench collect` has no flag for it
+        lines += [
+            "Scripted-expert episodes, collected with recovery noise (`--action-noise "
+            f"{xy} {z} {yaw}`): the executed ee command drifts off the expert's path "
+            f"(Ornstein-Uhlenbeck, stds {1000 * xy:g} mm x-y, {1000 * z:g} mm z, {yaw:g} rad "
+            f"yaw; {keep:g}x while grasping) and `action` records the clean command "
+            "(docs/bench.md).",
+            "",
+        ]
     lines += _table(
         ["task", "split", "setting", "episodes", "seeds", "frames"],
         _dataset_rows(exp, out, tasks),

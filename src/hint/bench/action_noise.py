@@ -1,0 +1,91 @@
+"""Recovery demonstrations: noise on the executed command, clean labels (DART-style).
+
+A policy cloned from clean demonstrations only ever saw states on the expert's
+path; a few millimetres off it in closed loop, it has no example of how to get
+back (measured on HINT-Bench sorting: 1.3 mm open-loop grasp error on training
+frames, yet no pick in closed loop). Collecting with ``ActionNoise`` executes
+``expert command + n_t`` while the dataset's ``action`` stays the expert's
+clean command, so the recorded frames visit states beside the path and their
+labels lead back to it. ``n_t`` is an Ornstein-Uhlenbeck process per arm (x, y,
+z, yaw), so the arm drifts over several steps as a policy's errors do, instead
+of jittering around the path; the gripper is never perturbed.
+
+While the expert descends and closes on an object or inserts (patterns 2-5),
+only ``contact_scale`` of the noise is executed: the expert's gripper command
+is timed, not state-conditioned, so a close recorded with the hand 1-2 cm off
+the object would be a wrong label. The approach and the carry get all of it.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+
+from hint.bench.ik import wrap_angle
+
+CONTACT_PATTERNS = frozenset({2, 3, 4, 5})  # pre_contact left/right, dexterous left/right
+
+
+@dataclass(frozen=True)
+class ActionNoise:
+    """Stationary standard deviations of the executed-command offset, and its time constant."""
+
+    xy: float = 0.0  # m, each of x and y
+    z: float = 0.0  # m
+    yaw: float = 0.0  # rad
+    tau: float = 0.5  # s; correlation time of the OU process
+    contact_scale: float = 0.3  # fraction executed during patterns 2-5 (see the module doc)
+
+    def __post_init__(self) -> None:
+        for name in ("xy", "z", "yaw"):
+            v = getattr(self, name)
+            if not (np.isfinite(v) and v >= 0):
+                raise ValueError(f"action noise {name} must be a finite std >= 0, got {v}")
+        if not (np.isfinite(self.tau) and self.tau > 0):
+            raise ValueError(f"action noise tau must be > 0 seconds, got {self.tau}")
+        if not 0 <= self.contact_scale <= 1:
+            raise ValueError(
+                f"action noise contact_scale must be in [0, 1], got {self.contact_scale}"
+            )
+
+    @property
+    def enabled(self) -> bool:
+        return self.xy > 0 or self.z > 0 or self.yaw > 0
+
+    def std(self, arms: int) -> np.ndarray:
+        """Per-dimension std in the flat ee layout (x, y, z, yaw, gripper per arm)."""
+        return np.tile([self.xy, self.xy, self.z, self.yaw, 0.0], arms)
+
+    def as_dict(self) -> dict:
+        return {
+            "xy": self.xy,
+            "z": self.z,
+            "yaw": self.yaw,
+            "tau": self.tau,
+            "contact_scale": self.contact_scale,
+        }
+
+
+def ou_step(n: np.ndarray, std: np.ndarray, dt: float, tau: float, rng) -> np.ndarray:
+    """One step of a zero-mean OU process whose stationary std is ``std``."""
+    a = np.exp(-dt / tau)
+    return a * n + np.sqrt(1.0 - a * a) * std * rng.standard_normal(n.shape)
+
+
+class NoisyExecution:
+    """Per-episode noise state: ``perturb(ee_command, pattern)`` -> the command to execute."""
+
+    def __init__(self, noise: ActionNoise, arms: int, dt: float, seed: int):
+        self.noise, self.dt = noise, dt
+        self.std = noise.std(arms)
+        self.rng = np.random.default_rng([seed, 0x0DA7])  # reproducible per episode seed
+        # start from the stationary distribution, so the first steps are as noisy as the rest
+        self.n = self.std * self.rng.standard_normal(self.std.shape)
+
+    def perturb(self, ee_command: np.ndarray, pattern: int) -> np.ndarray:
+        scale = self.noise.contact_scale if pattern in CONTACT_PATTERNS else 1.0
+        out = np.asarray(ee_command, dtype=np.float64) + scale * self.n
+        out[3::5] = wrap_angle(out[3::5])
+        self.n = ou_step(self.n, self.std, self.dt, self.noise.tau, self.rng)
+        return out.astype(np.float32)
