@@ -1,6 +1,7 @@
 """`hint bench reproduce`: the experiment's commands, the resumable stage runner and
 the generated results file."""
 
+import dataclasses
 import json
 import sys
 from pathlib import Path
@@ -101,9 +102,12 @@ def test_eval_cells_seeds_and_ablations_follow_the_issue(tmp_path):
         if c.stage == "collect":
             seed, n = int(_arg(c.argv, "--seed")), int(_arg(c.argv, "--episodes"))
             assert seed + n <= first
-            # every set is collected with the same recovery noise (base and HINT share them)
-            noise = _args_after(c.argv, "--action-noise")[:3]
-            assert [float(x) for x in noise] == list(EXPERIMENT.action_noise)
+            # every set is collected with the recipe's recovery noise, or none when it is off
+            if any(EXPERIMENT.action_noise):
+                noise = _args_after(c.argv, "--action-noise")[:3]
+                assert [float(x) for x in noise] == list(EXPERIMENT.action_noise)
+            else:
+                assert "--action-noise" not in c.argv
     assert len({c.key for c in cmds}) == len(cmds)
 
 
@@ -186,6 +190,11 @@ def test_results_file_reports_the_cells_and_checks_the_targets(tmp_path):
     # 1/4 vs 0/4: above, but inside the intervals, and said so
     ood = rows["OOD: HINT IS above base on sorting/ood/mixed"]
     assert ood[1] == "base 0.0%, hint 25.0%" and ood[2] == "met, within noise (95% CIs overlap)"
+    # recovery noise, when the recipe collects with it, is named in the training distribution
+    assert "--action-noise" not in text
+    noisy = dataclasses.replace(EXPERIMENT, action_noise=(0.012, 0.003, 0.06))
+    text = write_results(noisy, out, tmp_path / "noisy.md", ["sorting"]).read_text()
+    assert "recovery noise (`--action-noise 0.012 0.003 0.06`)" in text and "12 mm x-y" in text
 
 
 def test_reproduce_dry_run_and_bad_input(tmp_path, capsys):

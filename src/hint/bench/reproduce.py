@@ -79,10 +79,10 @@ class Experiment:
     image_size: int = 96  # tiny_vla's input; the prior grid is image_size / 12
     grid: int = 8
     action_space: str = "ee"
-    # 2500 steps keep one run under the 45 min budget with the keypoint branch and relative
-    # actions: 2700 took 47-49 min in the third run (0.92-0.95 steps/s on one thread while
-    # a second run shares the CPU)
-    train_steps: int = 2500
+    # the third run's budget (its policies are the reference checkpoints): 2700 steps took
+    # 47-49 min there (0.92-0.95 steps/s on one thread while a second run shares the CPU),
+    # a few minutes over the 45 min budget; 2500 would fit on an idle machine
+    train_steps: int = 2700
     batch: int = 32
     # the options that made tiny_vla use its cameras at all (docs/results.md): without them
     # it ignored the images and extrapolated the demonstrated path from its own position
@@ -92,11 +92,10 @@ class Experiment:
     # offsets from the measured end effector (re-planning every step): with world targets
     # the arm stopped 1-2 cm off the object on its own training frames (docs/results.md)
     relative_actions: bool = True
-    # recovery demonstrations (hint.bench.action_noise): the executed ee command drifts
-    # off the expert's path by ~1 cm (x-y std, OU with tau 0.5 s; 0.3x while grasping)
-    # and the clean command is the label. Clean demonstrations gave a 1.3 mm open-loop
-    # grasp error and still no pick in closed loop (docs/results.md, third run)
-    action_noise: tuple[float, float, float] = (0.012, 0.003, 0.06)  # x-y m, z m, yaw rad
+    # recovery demonstrations (`hint bench collect --action-noise`, x-y m, z m, yaw rad):
+    # off. The fourth sorting run collected with (0.012, 0.003, 0.06) and both policies got
+    # worse on easy sorting (HINT Sub.SR 3/24 -> 0/24; base 0/24 both; docs/bench.md)
+    action_noise: tuple[float, float, float] = (0.0, 0.0, 0.0)
     # a short, higher-lr router schedule (the paper's 50 epochs do not fit a CPU session);
     # `hint router train` alone keeps the paper's defaults
     router_epochs: int = 1
