@@ -14,6 +14,9 @@ While the expert descends and closes on an object or inserts (patterns 2-5),
 only ``contact_scale`` of the noise is executed: the expert's gripper command
 is timed, not state-conditioned, so a close recorded with the hand 1-2 cm off
 the object would be a wrong label. The approach and the carry get all of it.
+
+Measured: it did not help the CPU reference policy (HINT-Bench sorting, fourth run:
+both tiny_vla policies got worse; docs/bench.md), so the experiment keeps it off.
 """
 
 from __future__ import annotations
@@ -22,7 +25,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from hint.bench.ik import wrap_angle
+from hint.bench.ik import EE_DIM_PER_ARM, wrap_angle
 
 CONTACT_PATTERNS = frozenset({2, 3, 4, 5})  # pre_contact left/right, dexterous left/right
 
@@ -55,7 +58,9 @@ class ActionNoise:
 
     def std(self, arms: int) -> np.ndarray:
         """Per-dimension std in the flat ee layout (x, y, z, yaw, gripper per arm)."""
-        return np.tile([self.xy, self.xy, self.z, self.yaw, 0.0], arms)
+        per_arm = [self.xy, self.xy, self.z, self.yaw, 0.0]
+        assert len(per_arm) == EE_DIM_PER_ARM
+        return np.tile(per_arm, arms)
 
     def as_dict(self) -> dict:
         return {
@@ -86,6 +91,6 @@ class NoisyExecution:
     def perturb(self, ee_command: np.ndarray, pattern: int) -> np.ndarray:
         scale = self.noise.contact_scale if pattern in CONTACT_PATTERNS else 1.0
         out = np.asarray(ee_command, dtype=np.float64) + scale * self.n
-        out[3::5] = wrap_angle(out[3::5])
+        out[3::EE_DIM_PER_ARM] = wrap_angle(out[3::EE_DIM_PER_ARM])
         self.n = ou_step(self.n, self.std, self.dt, self.noise.tau, self.rng)
         return out.astype(np.float32)
