@@ -21,7 +21,7 @@ both tiny_vla policies got worse; docs/bench.md), so the experiment keeps it off
 
 from __future__ import annotations
 
-from dataclasses import dataclass
+from dataclasses import asdict, dataclass
 
 import numpy as np
 
@@ -63,13 +63,7 @@ class ActionNoise:
         return np.tile(per_arm, arms)
 
     def as_dict(self) -> dict:
-        return {
-            "xy": self.xy,
-            "z": self.z,
-            "yaw": self.yaw,
-            "tau": self.tau,
-            "contact_scale": self.contact_scale,
-        }
+        return asdict(self)
 
 
 def ou_step(n: np.ndarray, std: np.ndarray, dt: float, tau: float, rng) -> np.ndarray:

@@ -101,7 +101,7 @@ def add_bench_parser(sub) -> None:
         default=(0.0, 0.0, 0.0),
         metavar=("XY", "Z", "YAW"),
         help="recovery demonstrations: execute the expert's ee command plus correlated noise "
-        "of these stds (m, m, rad; e.g. 0.015 0.004 0.08) while `action` records the clean "
+        "of these stds (m, m, rad; e.g. 0.012 0.003 0.06) while `action` records the clean "
         "command, so the data show how to get back to the path (needs --action-space ee; "
         "default: off)",
     )
