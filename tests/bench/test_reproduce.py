@@ -202,6 +202,11 @@ def test_reproduce_dry_run_and_bad_input(tmp_path, capsys):
     text = capsys.readouterr().out
     assert "[train] 2 commands" in text and "hint eval --task peg --split ood" in text
     assert not (tmp_path / "log").exists()  # nothing ran
+    # a repeated --stage adds stages (argparse would otherwise keep only the last)
+    argv = ["bench", "reproduce", "--out", str(tmp_path), "--task", "peg", "--dry-run"]
+    assert main([*argv, "--stage", "collect", "--stage", "render"]) == 0
+    text = capsys.readouterr().out
+    assert "[collect]" in text and "[render]" in text and "[train]" not in text
     assert main(["bench", "reproduce", "--out", str(tmp_path), "--stage", "fly"]) == 2
     assert "unknown stage" in capsys.readouterr().err
     assert main(["bench", "reproduce", "--out", str(tmp_path), "--task", "cooking"]) == 2

@@ -59,6 +59,27 @@ def test_plan_maps_every_item_to_its_group_receptacle():
         assert d.min() >= 0.085  # no overlapping items
 
 
+def test_plan_order_each_arm_front_most_first_arms_alternate():
+    """The expert's order is one a policy can see: per side by y (front-most first), the
+    arms taking turns while both have items; the planner's inventory follows it."""
+    from hint.bench.facts import scene_facts
+
+    t = SortingTask()
+    for seed in range(12):
+        v = t.sample(seed, "id", "easy" if seed % 2 else "mixed")
+        pos = {p.entity.name: p.pos for p in v.placements}
+        for sub in v.plan:
+            assert sub.arm == ("left" if pos[sub.object][0] < 0 else "right")
+        for side in ("left", "right"):
+            ys = [pos[s.object][1] for s in v.plan if s.arm == side]
+            assert ys == sorted(ys), (seed, side)
+        arms = [s.arm for s in v.plan]
+        n = min(arms.count("left"), arms.count("right"))
+        assert arms[: 2 * n] == ["left", "right"] * n, (seed, arms)
+        cats = {p.entity.name: p.entity.attrs.get("category") for p in v.placements}
+        assert list(scene_facts(v).items) == [cats[s.object].replace("_", " ") for s in v.plan]
+
+
 @pytest.mark.parametrize(
     ("kwargs", "match"),
     [({"split": "test"}, "split must be one of"), ({"setting": "hard"}, "setting must be one of")],

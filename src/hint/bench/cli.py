@@ -163,6 +163,7 @@ def add_bench_parser(sub) -> None:
     rep.add_argument(
         "--stage",
         nargs="+",
+        action="extend",  # `--stage collect --stage render` runs both, not just the last
         default=None,
         help="stages to run, in order (default: all): collect render train router eval export "
         "report",
@@ -170,6 +171,7 @@ def add_bench_parser(sub) -> None:
     rep.add_argument(
         "--task",
         nargs="+",
+        action="extend",
         default=None,
         help="tasks (default: sorting spelling peg); the router belongs to sorting's data",
     )

@@ -21,11 +21,16 @@ def scene_facts(variant: Variant):
     from hint.semantics.plan import BlockFacts, SceneFacts
 
     items, blocks, pegs = [], {}, {}
+    # sorting items in the reference plan's order, so that the Task Manager asks for them
+    # in the order the demonstrations took (the policy learned that order along with the
+    # highlight); the placements list them in random order
+    rank = {s.object: i for i, s in enumerate(variant.plan)}
+    item_placements = [p for p in variant.placements if p.entity.kind == "item"]
+    for p in sorted(item_placements, key=lambda p: rank.get(p.entity.name, len(rank))):
+        items.append(p.entity.attrs["category"].replace("_", " "))
     for p in variant.placements:
         e = p.entity
-        if e.kind == "item":
-            items.append(e.attrs["category"].replace("_", " "))
-        elif e.kind == "base":
+        if e.kind == "base":
             blocks[e.attrs["colour"]] = BlockFacts(
                 position=(float(p.pos[0]), -float(p.pos[1])), holes=(_shape_name(e.attrs["shape"]),)
             )

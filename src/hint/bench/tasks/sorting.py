@@ -126,13 +126,18 @@ class SortingTask:
             "vegetable": receptacles[veg_colour].name,
         }
 
-        # reference plan: each arm clears its own side, nearest-to-robot first, arms alternate
+        # reference plan: each arm clears its own side, front-most (smallest y) first, arms
+        # alternate. Ordering by y, not by distance to the arm's base (|x|), is what a
+        # policy can see: a side's region is 14 cm wide but 38 cm deep, so two items on one
+        # side differ by a median 16 cm in y and only 4 cm in |x| (under 2 cm in a quarter
+        # of the ID scenes), and a policy that cannot tell which comes first reaches for
+        # the mean of the two (docs/bench.md)
         pos = {p.entity.name: p.pos for p in placements}
         sides = {"left": [], "right": []}
         for ent in items:
             sides["left" if pos[ent.name][0] < 0 else "right"].append(ent)
         for s in sides.values():
-            s.sort(key=lambda e: abs(pos[e.name][0]), reverse=True)
+            s.sort(key=lambda e: pos[e.name][1])
         sequence = []
         while sides["left"] or sides["right"]:
             for s in ("left", "right"):
