@@ -1,5 +1,7 @@
 """HintAgent on HINT-Bench: the closed loop, ablations and robustness."""
 
+import dataclasses
+
 import numpy as np
 import pytest
 
@@ -13,12 +15,15 @@ from hint.types import Role, View
 SIZE = 64
 
 
-def _episode(cfg: EvalConfig, seed=1, steps=None, policy=None):
+def _episode(cfg: EvalConfig, seed=1, steps=None, policy=None, reorder=None):
     env = make_env(cfg)
     obs, _ = env.reset(seed=seed)
     pol = policy or make_policy(cfg, env)
     agent = make_agent(cfg, env, pol)
-    agent.reset(env.variant.instruction, obs, scene=scene_facts(env.variant))
+    facts = scene_facts(env.variant)
+    if reorder is not None:  # the planner told the items in another order than the expert's
+        facts = dataclasses.replace(facts, items=reorder(facts.items))
+    agent.reset(env.variant.instruction, obs, scene=facts)
     records = []
     for _ in range(steps or env.max_steps):
         action, rec = agent.step(obs)
@@ -46,7 +51,9 @@ def expert_sorting():
 
 def test_placement_check_follows_what_was_placed_in_any_order():
     cfg = EvalConfig(task="sorting", setting="mixed", planner="grammar", image_size=SIZE)
-    env, agent, _, score = _episode(cfg)
+    # scene_facts lists the items in the expert's order; reversed, the planner asks for them
+    # in another order than the expert takes them
+    env, agent, _, score = _episode(cfg, reorder=lambda items: items[::-1])
     assert score.full_success
     manager = agent.perception.manager
     ctx = manager.context
