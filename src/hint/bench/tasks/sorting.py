@@ -130,8 +130,8 @@ class SortingTask:
         # alternate. Ordering by y, not by distance to the arm's base (|x|), is what a
         # policy can see: a side's region is 14 cm wide but 38 cm deep, so two items on one
         # side differ by a median 16 cm in y and only 4 cm in |x| (under 2 cm in a quarter
-        # of the ID scenes), and a policy that cannot tell which comes first reaches for
-        # the mean of the two (docs/bench.md)
+        # of the ID scenes); a policy that cannot tell which comes first hovers between
+        # the two (docs/bench.md)
         pos = {p.entity.name: p.pos for p in placements}
         sides = {"left": [], "right": []}
         for ent in items:
