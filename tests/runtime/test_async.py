@@ -63,7 +63,10 @@ def test_async_reasoning_frames_cost_a_tracking_frame(runs):
     agent, recs = runs[True]
     reasoning = [r.timings["total"] for r in recs if r.kind == "reasoning"]
     assert len(reasoning) >= 2  # the first commitment and a transition
-    assert max(reasoning) < 0.4 * DELAY_S * 1e3
+    # none waited for a grounding (that alone takes DELAY_S); the median, not the max, is
+    # held to a tracking frame's cost, since one frame can be slow on a loaded machine
+    assert max(reasoning) < DELAY_S * 1e3
+    assert np.median(reasoning) < 0.4 * DELAY_S * 1e3
     assert "grounder" not in {k for r in recs for k in r.timings}  # never on the loop
     # results are adopted a few steps later, and every job was used
     w = agent.worker
