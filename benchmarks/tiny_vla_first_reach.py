@@ -17,8 +17,6 @@ import json
 
 import numpy as np
 
-EE_DIM_PER_ARM = 5  # hint.bench.ik: x, y, z, yaw, gripper per arm
-
 
 def first_choice(gripper_xy: np.ndarray, items: dict[str, np.ndarray]) -> tuple[str, dict]:
     """The item the gripper path (T, 2) came nearest to, and each item's closest approach."""
@@ -40,6 +38,7 @@ def main() -> None:
     lo, hi = (int(s) for s in args.seeds.split("-"))
 
     from hint.bench.env import HintBenchEnv
+    from hint.bench.ik import EE_DIM_PER_ARM
     from hint.data.schema import EE_POSE_KEY
     from hint.runtime.policy import LeRobotPolicy, PolicyInput
 

@@ -1,6 +1,7 @@
 import numpy as np
 import pytest
 
+from hint.bench.facts import scene_facts
 from hint.bench.tasks.sorting import (
     FRUITS_ID,
     FRUITS_OOD,
@@ -62,8 +63,6 @@ def test_plan_maps_every_item_to_its_group_receptacle():
 def test_plan_order_each_arm_front_most_first_arms_alternate():
     """The expert's order is one a policy can see: per side by y (front-most first), the
     arms taking turns while both have items; the planner's inventory follows it."""
-    from hint.bench.facts import scene_facts
-
     t = SortingTask()
     for seed in range(12):
         v = t.sample(seed, "id", "easy" if seed % 2 else "mixed")
