@@ -11,6 +11,7 @@ behind docs/tiny_vla.md "Acting relative to the end effector":
 from __future__ import annotations
 
 import argparse
+import json
 from pathlib import Path
 
 import numpy as np
@@ -29,6 +30,58 @@ def grasp_frames(action: np.ndarray, episode_end: np.ndarray, limit: int) -> lis
     return out[:limit]
 
 
+class OpenLoop:
+    """A trained run's policy on its own frame cache: ``predict(idx)`` gives the predicted
+    and demonstrated action chunks (absolute ee actions, (n, chunk, A)) of frames ``idx``."""
+
+    def __init__(self, run: Path, cache: Path | None = None):
+        from lerobot.policies.factory import make_pre_post_processors
+
+        from hint.injection.adapters.tiny_vla import TinyVLAInjector
+        from hint.policies.tiny_vla import TinyVLAPolicy
+        from hint.policies.tiny_vla.data import WITH_PRIOR, FrameCache
+
+        ckpt = run / "checkpoints" / "last" / "pretrained_model"
+        self.policy = TinyVLAPolicy.from_pretrained(ckpt).eval()
+        if self.policy.config.action_space != "ee":
+            raise SystemExit(
+                f"{ckpt} acts in {self.policy.config.action_space} space; this probe is for ee"
+            )
+        self.pre, self.post = make_pre_post_processors(
+            self.policy.config, pretrained_path=str(ckpt)
+        )
+        self.cache = cache or next(
+            p for p in (run / "cache", run / "cache" / "0") if (p / "cache.json").is_file()
+        )
+        self.frames = FrameCache(self.cache)
+        variant = json.loads((run / "train_config.json").read_text())["variant"]
+        self.with_prior = self.frames.prior is not None and WITH_PRIOR[variant]
+        self.injector = (
+            TinyVLAInjector(self.policy, None, None, alpha=1.0, skip_zero=True)
+            if self.with_prior
+            else None
+        )
+
+    def predict(self, idx: np.ndarray, batch: int = 24) -> tuple[np.ndarray, np.ndarray]:
+        idx = np.sort(np.asarray(idx))  # FrameCache.batch returns frames sorted
+        preds, trues = [], []
+        for i in range(0, len(idx), batch):
+            raw, priors = self.frames.batch(
+                idx[i : i + batch], self.policy.config.chunk_size, self.with_prior
+            )
+            raw.pop("hint.target_xy", None)
+            with torch.inference_mode():
+                inputs = self.pre(raw)
+                if self.injector is not None:
+                    with self.injector, self.injector.step(priors):
+                        chunk = self.policy.predict_action_chunk(inputs)
+                else:
+                    chunk = self.policy.predict_action_chunk(inputs)
+            preds.append(self.post(chunk).numpy())
+            trues.append(raw["action"].numpy())
+        return np.concatenate(preds), np.concatenate(trues)
+
+
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawTextHelpFormatter)
     ap.add_argument("run", type=Path, help="a `hint train-policy --policy tiny_vla` run folder")
@@ -38,48 +91,17 @@ def main() -> None:
     ap.add_argument("--frames", type=int, default=120, help="grasps to probe (120)")
     ap.add_argument("--threads", type=int, default=1)
     args = ap.parse_args()
-    from lerobot.policies.factory import make_pre_post_processors
-
-    from hint.injection.adapters.tiny_vla import TinyVLAInjector
-    from hint.policies.tiny_vla import TinyVLAPolicy
-    from hint.policies.tiny_vla.data import WITH_PRIOR, FrameCache
-
     torch.set_num_threads(args.threads)
-    ckpt = args.run / "checkpoints" / "last" / "pretrained_model"
-    policy = TinyVLAPolicy.from_pretrained(ckpt).eval()
-    if policy.config.action_space != "ee":
-        raise SystemExit(f"{ckpt} acts in {policy.config.action_space} space; this probe is for ee")
-    pre, post = make_pre_post_processors(policy.config, pretrained_path=str(ckpt))
-    cache = args.cache or next(
-        p for p in (args.run / "cache", args.run / "cache" / "0") if (p / "cache.json").is_file()
-    )
-    frames = FrameCache(cache)
-    variant = (args.run / "train_config.json").read_text()
-    with_prior = frames.prior is not None and any(
-        f'"variant": "{v}"' in variant for v, on in WITH_PRIOR.items() if on
-    )
+    probe = OpenLoop(args.run, args.cache)
+    frames = probe.frames
     picks = grasp_frames(np.asarray(frames.action), np.asarray(frames.episode_end), args.frames)
     arm_of = dict(picks)
     idx = np.array(sorted(arm_of))
+    pred, true = probe.predict(idx)
     errors = []
-    injector = (
-        TinyVLAInjector(policy, None, None, alpha=1.0, skip_zero=True) if with_prior else None
-    )
-    for i in range(0, len(idx), 24):
-        part = idx[i : i + 24]  # sorted, as FrameCache.batch returns them
-        raw, priors = frames.batch(part, policy.config.chunk_size, with_prior)
-        raw.pop("hint.target_xy", None)
-        with torch.inference_mode():
-            batch = pre(raw)
-            if injector is not None:
-                with injector, injector.step(priors):
-                    chunk = policy.predict_action_chunk(batch)
-            else:
-                chunk = policy.predict_action_chunk(batch)
-        pred, true = post(chunk).numpy(), raw["action"].numpy()
-        for j, t in enumerate(part):
-            o = 5 * arm_of[int(t)]
-            errors.append(np.linalg.norm(pred[j, LEAD, o : o + 2] - true[j, LEAD, o : o + 2]))
+    for j, t in enumerate(idx):
+        o = 5 * arm_of[int(t)]
+        errors.append(np.linalg.norm(pred[j, LEAD, o : o + 2] - true[j, LEAD, o : o + 2]))
     e = np.array(errors) * 1000
     print(
         f"{args.run}: {len(e)} grasps, x-y error of the grasp point: median {np.median(e):.1f} mm, "

@@ -47,13 +47,20 @@ def test_dataset_round_trip_through_lerobot(collected):
     assert frame["task"].startswith(("Spell", "Use", "Put", "Arrange", "Write"))
 
 
-def test_ee_action_space_stores_the_expert_ee_command(collected, tmp_path):
+@pytest.fixture(scope="module")
+def collected_ee(collected, tmp_path_factory):
+    _, cfg, _ = collected
+    root = tmp_path_factory.mktemp("bench_ee") / "spell"
+    collect(root, CollectConfig(**(cfg.__dict__ | {"action_space": "ee"})), progress=False)
+    return root
+
+
+def test_ee_action_space_stores_the_expert_ee_command(collected, collected_ee):
     from hint.bench.collect import action_space_of
     from hint.data.schema import open_dataset
 
     joint_root, cfg, _ = collected
-    root = tmp_path / "ee"
-    collect(root, CollectConfig(**(cfg.__dict__ | {"action_space": "ee"})), progress=False)
+    root = collected_ee
     ee, joint = open_dataset(root), open_dataset(joint_root)
     names = ee.features["action"]["names"]
     assert ee.features["action"]["shape"] == (10,) and names[:5] == [
@@ -77,6 +84,32 @@ def test_ee_action_space_stores_the_expert_ee_command(collected, tmp_path):
     assert np.median(lag) < 0.005
     with pytest.raises(ValueError, match="stores ee actions"):
         collect(root, cfg, progress=False)
+
+
+def test_replaying_the_stored_ee_actions_reproduces_the_episode(collected_ee):
+    """A policy acting in the ee space gets the expert's own motion from the expert's
+    recorded actions: the env's IK path executes them exactly as the collection did, so a
+    closed-loop failure is the policy's, not the action interface's."""
+    from hint.bench.env import HintBenchEnv
+    from hint.data.schema import open_dataset
+
+    hf = open_dataset(collected_ee).hf_dataset.with_format("numpy")
+    actions, poses = np.asarray(hf["action"]), np.asarray(hf["observation.ee_pose"])
+    record = json.loads((collected_ee / "meta" / EPISODES_FILE).read_text().splitlines()[0])
+    env = HintBenchEnv(task="spelling", split="id", action_space="ee", image_size=64)
+    obs, _ = env.reset(seed=record["seed"])
+    drift = []
+    try:
+        for t, action in enumerate(actions):
+            drift.append(np.abs(obs["ee_pose"] - poses[t])[[0, 1, 2, 5, 6, 7]].max())
+            obs, *_ = env.step(action)
+        score = env.judge.score().as_dict()
+    finally:
+        env.close()
+    # the collection ran the expert's joint command, the replay its ee command through the
+    # IK: the two agree to the IK's tolerance, far below a centimetre
+    assert max(drift) < 1e-3, f"the replayed ee pose drifted {max(drift) * 1e3:.2f} mm"
+    assert score["credits"] == record["score"]["credits"] and score["full_success"]
 
 
 def test_rerun_resumes_without_rewriting(collected):

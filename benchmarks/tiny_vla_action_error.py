@@ -1,0 +1,89 @@
+"""How well a trained tiny_vla fits its own demonstrations, by manipulation pattern.
+
+Open loop on the run's training frames (its frame cache), for a random sample of frames:
+the error of the moving arm's 1st and 5th chunk action against the demonstration, split
+into x-y and height (z), grouped by the ground-truth pattern of the frame (the dataset's
+``hint.pattern``). The 5th action is the last one hint's runtime executes before
+re-planning. ``ee`` runs only:
+
+    .venv/bin/python benchmarks/tiny_vla_action_error.py OUT/runs/sorting_base
+
+The moving arm is the one whose demonstrated target moves more over the 5 actions.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+from pathlib import Path
+
+import numpy as np
+import torch
+
+from hint.bench.ik import EE_DIM_PER_ARM
+from hint.patterns.vocabulary import BIMANUAL
+from tiny_vla_grasp_error import OpenLoop
+
+STEPS = 5
+
+
+def pattern_labels(cache: Path) -> np.ndarray:
+    """``hint.pattern`` per frame of the dataset the cache was decoded from."""
+    import pandas as pd
+
+    root = Path(json.loads((cache / "cache.json").read_text())["dataset"])
+    files = sorted((root / "data").glob("*/*.parquet"))
+    if not files:
+        raise SystemExit(f"no parquet files under {root / 'data'}")
+    labels = pd.concat(pd.read_parquet(f, columns=["hint.pattern"]) for f in files)
+    return np.stack(labels["hint.pattern"].to_numpy()).astype(int).reshape(-1)  # scalar or (1,)
+
+
+def arm_errors(pred: np.ndarray, true: np.ndarray) -> np.ndarray:
+    """(n, chunk, A) predicted and demonstrated chunks -> (n, 4) moving-arm errors in
+    metres: x-y and |z| at action 1, then at action STEPS."""
+    n, arms = len(pred), pred.shape[-1] // EE_DIM_PER_ARM
+    p = pred[:, :STEPS].reshape(n, STEPS, arms, EE_DIM_PER_ARM)
+    t = true[:, :STEPS].reshape(n, STEPS, arms, EE_DIM_PER_ARM)
+    moving = np.linalg.norm(t[:, -1, :, :3] - t[:, 0, :, :3], axis=-1).argmax(1)
+    d = (p - t)[np.arange(n), :, moving]  # (n, STEPS, EE_DIM_PER_ARM)
+    xy, z = np.linalg.norm(d[..., :2], axis=-1), np.abs(d[..., 2])
+    return np.stack([xy[:, 0], z[:, 0], xy[:, -1], z[:, -1]], axis=1)
+
+
+def main() -> None:
+    ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawTextHelpFormatter)
+    ap.add_argument("run", type=Path, help="a `hint train-policy --policy tiny_vla` run folder")
+    ap.add_argument(
+        "--cache", type=Path, default=None, help="frame cache (RUN/cache or RUN/cache/0)"
+    )
+    ap.add_argument("--frames", type=int, default=1200, help="frames to sample (1200)")
+    ap.add_argument("--seed", type=int, default=0)
+    ap.add_argument("--threads", type=int, default=1)
+    args = ap.parse_args()
+    torch.set_num_threads(args.threads)
+    probe = OpenLoop(args.run, args.cache)
+    labels = pattern_labels(probe.cache)
+    ends = np.asarray(probe.frames.episode_end)
+    if len(labels) != len(ends):
+        raise SystemExit(f"{probe.cache} has {len(ends)} frames, its dataset {len(labels)}")
+    # frames with STEPS demonstrated actions left in their episode (no padded targets)
+    pool = np.flatnonzero(np.arange(len(ends)) + STEPS <= ends)
+    rng = np.random.default_rng(args.seed)
+    idx = np.sort(rng.choice(pool, min(args.frames, len(pool)), replace=False))
+    pred, true = probe.predict(idx)
+    err = arm_errors(pred, true) * 1000
+    print(f"{args.run} ({len(idx)} training frames; moving arm, median mm)")
+    print("| pattern | frames | x-y, action 1 | z, action 1 | x-y, action 5 | z, action 5 |")
+    print("|---|---:|---:|---:|---:|---:|")
+    names = {p.id: p.name for p in BIMANUAL.patterns}
+    for p in np.unique(labels[idx]):
+        m = labels[idx] == p
+        cols = " | ".join(f"{v:.1f}" for v in np.median(err[m], axis=0))
+        print(f"| {p} {names.get(int(p), '?')} | {m.sum()} | {cols} |")
+    cols = " | ".join(f"{v:.1f}" for v in np.median(err, axis=0))
+    print(f"| all | {len(idx)} | {cols} |")
+
+
+if __name__ == "__main__":
+    main()
