@@ -13,7 +13,6 @@ The moving arm is the one whose demonstrated target moves more over the 5 action
 
 from __future__ import annotations
 
-import argparse
 import json
 from pathlib import Path
 
@@ -22,7 +21,7 @@ import torch
 
 from hint.bench.ik import EE_DIM_PER_ARM
 from hint.patterns.vocabulary import BIMANUAL
-from tiny_vla_grasp_error import OpenLoop
+from tiny_vla_grasp_error import OpenLoop, run_parser
 
 STEPS = 5
 
@@ -52,14 +51,9 @@ def arm_errors(pred: np.ndarray, true: np.ndarray) -> np.ndarray:
 
 
 def main() -> None:
-    ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawTextHelpFormatter)
-    ap.add_argument("run", type=Path, help="a `hint train-policy --policy tiny_vla` run folder")
-    ap.add_argument(
-        "--cache", type=Path, default=None, help="frame cache (RUN/cache or RUN/cache/0)"
-    )
+    ap = run_parser(__doc__)
     ap.add_argument("--frames", type=int, default=1200, help="frames to sample (1200)")
     ap.add_argument("--seed", type=int, default=0)
-    ap.add_argument("--threads", type=int, default=1)
     args = ap.parse_args()
     torch.set_num_threads(args.threads)
     probe = OpenLoop(args.run, args.cache)

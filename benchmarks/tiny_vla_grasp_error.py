@@ -82,14 +82,20 @@ class OpenLoop:
         return np.concatenate(preds), np.concatenate(trues)
 
 
-def main() -> None:
-    ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawTextHelpFormatter)
+def run_parser(doc: str) -> argparse.ArgumentParser:
+    """The open-loop probes' shared arguments: RUN, --cache, --threads."""
+    ap = argparse.ArgumentParser(description=doc, formatter_class=argparse.RawTextHelpFormatter)
     ap.add_argument("run", type=Path, help="a `hint train-policy --policy tiny_vla` run folder")
     ap.add_argument(
         "--cache", type=Path, default=None, help="frame cache (RUN/cache or RUN/cache/0)"
     )
-    ap.add_argument("--frames", type=int, default=120, help="grasps to probe (120)")
     ap.add_argument("--threads", type=int, default=1)
+    return ap
+
+
+def main() -> None:
+    ap = run_parser(__doc__)
+    ap.add_argument("--frames", type=int, default=120, help="grasps to probe (120)")
     args = ap.parse_args()
     torch.set_num_threads(args.threads)
     probe = OpenLoop(args.run, args.cache)

@@ -88,8 +88,8 @@ def test_ee_action_space_stores_the_expert_ee_command(collected, collected_ee):
 
 def test_replaying_the_stored_ee_actions_reproduces_the_episode(collected_ee):
     """A policy acting in the ee space gets the expert's own motion from the expert's
-    recorded actions: the env's IK path executes them exactly as the collection did, so a
-    closed-loop failure is the policy's, not the action interface's."""
+    recorded actions: the env's IK path executes them as the collection did (to the IK's
+    tolerance), so a closed-loop failure is the policy's, not the action interface's."""
     from hint.bench.env import HintBenchEnv
     from hint.data.schema import open_dataset
 

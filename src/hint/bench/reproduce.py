@@ -92,7 +92,8 @@ class Experiment:
     # (std 7 cm), and relative actions need the height exactly (the grasp height is a fixed
     # table height, so its offset is grasp_z - z). On the fifth run's own training frames
     # the base's first action was 10 mm off in z in every phase, against 2 mm in x-y while
-    # descending (docs/results.md); 0.1 keeps the regulariser at 7 mm
+    # descending (benchmarks/tiny_vla_action_error.py, benchmarks/README.md); 0.1 keeps
+    # the regulariser at 7 mm
     state_noise: float = 0.1
     # offsets from the measured end effector (re-planning every step): with world targets
     # the arm stopped 1-2 cm off the object on its own training frames (docs/results.md)
