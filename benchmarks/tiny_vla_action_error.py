@@ -20,6 +20,7 @@ import numpy as np
 import torch
 
 from hint.bench.ik import EE_DIM_PER_ARM
+from hint.data.schema import PATTERN_KEY, open_dataset
 from hint.patterns.vocabulary import BIMANUAL
 from tiny_vla_grasp_error import OpenLoop, run_parser
 
@@ -28,14 +29,9 @@ STEPS = 5
 
 def pattern_labels(cache: Path) -> np.ndarray:
     """``hint.pattern`` per frame of the dataset the cache was decoded from."""
-    import pandas as pd
-
-    root = Path(json.loads((cache / "cache.json").read_text())["dataset"])
-    files = sorted((root / "data").glob("*/*.parquet"))
-    if not files:
-        raise SystemExit(f"no parquet files under {root / 'data'}")
-    labels = pd.concat(pd.read_parquet(f, columns=["hint.pattern"]) for f in files)
-    return np.stack(labels["hint.pattern"].to_numpy()).astype(int).reshape(-1)  # scalar or (1,)
+    root = json.loads((cache / "cache.json").read_text())["dataset"]
+    hf = open_dataset(root).hf_dataset.with_format("numpy")
+    return np.asarray(hf[PATTERN_KEY]).astype(int).reshape(-1)
 
 
 def arm_errors(pred: np.ndarray, true: np.ndarray) -> np.ndarray:

@@ -17,6 +17,9 @@ from pathlib import Path
 import numpy as np
 import torch
 
+from hint.bench.ik import EE_DIM_PER_ARM
+from hint.data.schema import TARGET_XY_KEY
+
 LEAD = 3  # frames before the gripper command drops below half open
 
 
@@ -24,7 +27,7 @@ def grasp_frames(action: np.ndarray, episode_end: np.ndarray, limit: int) -> lis
     """(frame, arm) pairs LEAD frames before a demonstrated grasp (ee layout: 5 per arm)."""
     out = []
     for t in range(len(action) - LEAD):
-        for arm, col in enumerate(range(4, action.shape[1], 5)):
+        for arm, col in enumerate(range(EE_DIM_PER_ARM - 1, action.shape[1], EE_DIM_PER_ARM)):
             if action[t, col] > 0.5 > action[t + LEAD, col] and t + LEAD < episode_end[t]:
                 out.append((t, arm))
     return out[:limit]
@@ -69,7 +72,7 @@ class OpenLoop:
             raw, priors = self.frames.batch(
                 idx[i : i + batch], self.policy.config.chunk_size, self.with_prior
             )
-            raw.pop("hint.target_xy", None)
+            raw.pop(TARGET_XY_KEY, None)  # a training-only input
             with torch.inference_mode():
                 inputs = self.pre(raw)
                 if self.injector is not None:
@@ -106,7 +109,7 @@ def main() -> None:
     pred, true = probe.predict(idx)
     errors = []
     for j, t in enumerate(idx):
-        o = 5 * arm_of[int(t)]
+        o = EE_DIM_PER_ARM * arm_of[int(t)]
         errors.append(np.linalg.norm(pred[j, LEAD, o : o + 2] - true[j, LEAD, o : o + 2]))
     e = np.array(errors) * 1000
     print(
