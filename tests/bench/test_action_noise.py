@@ -44,6 +44,23 @@ def test_noisy_execution_spares_the_gripper_scales_contact_and_wraps_yaw():
     assert not np.allclose(other, NoisyExecution(noise, 2, 0.1, seed=3).perturb(cmd, 1))
 
 
+def test_contact_tau_lets_the_approach_offset_fade_out_while_grasping():
+    noise = ActionNoise(xy=0.02, z=0.004, yaw=0.3, contact_tau=0.3)
+    cmd = np.array([0.1, 0.4, 0.2, 0.5, 1.0], dtype=np.float32)
+    ex = NoisyExecution(noise, 1, 0.1, seed=5)
+    for _ in range(10):  # approach: full noise
+        ex.perturb(cmd, pattern=1)
+    n0 = ex.n.copy()
+    assert np.abs(n0[:2]).max() > 1e-3
+    offsets = [ex.perturb(cmd, pattern=2) - cmd for _ in range(9)]  # the 0.9 s descent
+    decay = np.exp(-0.1 / 0.3)
+    for k, off in enumerate(offsets):  # the approach's offset, fading, and nothing new
+        np.testing.assert_allclose(off[:3], decay**k * n0[:3], atol=1e-6)
+    assert np.abs(ex.n[:2]).max() < 0.06 * np.abs(n0[:2]).max()  # ~5% left at the close
+    ex.perturb(cmd, pattern=6)  # the carry draws new noise again
+    assert not np.allclose(ex.n, decay**10 * n0, atol=1e-4)
+
+
 @pytest.mark.parametrize(
     "kwargs, match",
     [
@@ -51,6 +68,7 @@ def test_noisy_execution_spares_the_gripper_scales_contact_and_wraps_yaw():
         ({"yaw": float("nan")}, "yaw must be"),
         ({"tau": 0.0}, "tau must be"),
         ({"contact_scale": 1.5}, "contact_scale"),
+        ({"contact_tau": -0.1}, "contact_tau"),
     ],
 )
 def test_bad_noise_settings_are_refused(kwargs, match):
@@ -95,3 +113,13 @@ def test_noisy_collect_records_clean_labels_off_the_path(tmp_path):
     assert rec["action_noise"] == noise.as_dict()
     with pytest.raises(ValueError, match="action noise"):
         collect(noisy_root, CollectConfig(**base, action_space="ee"), progress=False)
+    # a log written before contact_tau existed lacks it and still counts as the default
+    log = noisy_root / "meta" / EPISODES_FILE
+    legacy = [json.loads(line) for line in log.read_text().splitlines()]
+    for r in legacy:
+        del r["action_noise"]["contact_tau"]
+    log.write_text("".join(json.dumps(r) + "\n" for r in legacy))
+    collect(noisy_root, CollectConfig(**base, action_space="ee", noise=noise), progress=False)
+    with pytest.raises(ValueError, match="action noise"):
+        fading = ActionNoise(xy=0.015, z=0.003, yaw=0.08, contact_tau=0.3)
+        collect(noisy_root, CollectConfig(**base, action_space="ee", noise=fading), progress=False)

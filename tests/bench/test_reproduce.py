@@ -106,6 +106,11 @@ def test_eval_cells_seeds_and_ablations_follow_the_issue(tmp_path):
             if any(EXPERIMENT.action_noise):
                 noise = _args_after(c.argv, "--action-noise")[:3]
                 assert [float(x) for x in noise] == list(EXPERIMENT.action_noise)
+                tau = EXPERIMENT.action_noise_contact_tau
+                if tau > 0:
+                    assert float(_arg(c.argv, "--action-noise-contact-tau")) == tau
+                else:
+                    assert "--action-noise-contact-tau" not in c.argv
             else:
                 assert "--action-noise" not in c.argv
     assert len({c.key for c in cmds}) == len(cmds)
@@ -191,10 +196,19 @@ def test_results_file_reports_the_cells_and_checks_the_targets(tmp_path):
     ood = rows["OOD: HINT IS above base on sorting/ood/mixed"]
     assert ood[1] == "base 0.0%, hint 25.0%" and ood[2] == "met, within noise (95% CIs overlap)"
     # recovery noise, when the recipe collects with it, is named in the training distribution
-    assert "--action-noise" not in text
-    noisy = dataclasses.replace(EXPERIMENT, action_noise=(0.012, 0.003, 0.06))
-    text = write_results(noisy, out, tmp_path / "noisy.md", ["sorting"]).read_text()
+    clean = dataclasses.replace(EXPERIMENT, action_noise=(0.0, 0.0, 0.0))
+    text = write_results(clean, out, tmp_path / "clean.md", ["sorting"]).read_text()
+    assert "--action-noise" not in text and "recovery noise" not in text
+    scaled = dataclasses.replace(
+        EXPERIMENT, action_noise=(0.012, 0.003, 0.06), action_noise_contact_tau=0.0
+    )
+    text = write_results(scaled, out, tmp_path / "scaled.md", ["sorting"]).read_text()
     assert "recovery noise (`--action-noise 0.012 0.003 0.06`)" in text and "12 mm x-y" in text
+    assert "0.3x while grasping" in text
+    fading = dataclasses.replace(scaled, action_noise_contact_tau=0.3)
+    text = write_results(fading, out, tmp_path / "fading.md", ["sorting"]).read_text()
+    assert "`--action-noise 0.012 0.003 0.06 --action-noise-contact-tau 0.3`" in text
+    assert "fading out with a 0.3 s time constant while grasping" in text
 
 
 def test_reproduce_dry_run_and_bad_input(tmp_path, capsys):

@@ -15,6 +15,12 @@ only ``contact_scale`` of the noise is executed: the expert's gripper command
 is timed, not state-conditioned, so a close recorded with the hand 1-2 cm off
 the object would be a wrong label. The approach and the carry get all of it.
 
+``contact_tau > 0`` replaces that scaling: during patterns 2-5 no new noise is
+drawn and the offset the approach left relaxes to zero with that time constant.
+Each descent then starts off the path, as a policy's does, and its clean labels
+re-centre the hand before the timed close, which therefore still closes on the
+object (0.3 s: about 5% of the offset is left after the 0.9 s descent).
+
 Measured: it did not help the CPU reference policy (HINT-Bench sorting, fourth run:
 both tiny_vla policies got worse; docs/bench.md), so the experiment keeps it off.
 """
@@ -39,6 +45,7 @@ class ActionNoise:
     yaw: float = 0.0  # rad
     tau: float = 0.5  # s; correlation time of the OU process
     contact_scale: float = 0.3  # fraction executed during patterns 2-5 (see the module doc)
+    contact_tau: float = 0.0  # s; > 0: the offset decays during patterns 2-5 instead
 
     def __post_init__(self) -> None:
         for name in ("xy", "z", "yaw"):
@@ -47,6 +54,10 @@ class ActionNoise:
                 raise ValueError(f"action noise {name} must be a finite std >= 0, got {v}")
         if not (np.isfinite(self.tau) and self.tau > 0):
             raise ValueError(f"action noise tau must be > 0 seconds, got {self.tau}")
+        if not (np.isfinite(self.contact_tau) and self.contact_tau >= 0):
+            raise ValueError(
+                f"action noise contact_tau must be >= 0 seconds (0: off), got {self.contact_tau}"
+            )
         if not 0 <= self.contact_scale <= 1:
             raise ValueError(
                 f"action noise contact_scale must be in [0, 1], got {self.contact_scale}"
@@ -83,8 +94,12 @@ class NoisyExecution:
         self.n = self.std * self.rng.standard_normal(self.std.shape)
 
     def perturb(self, ee_command: np.ndarray, pattern: int) -> np.ndarray:
-        scale = self.noise.contact_scale if pattern in CONTACT_PATTERNS else 1.0
+        contact, relax = pattern in CONTACT_PATTERNS, self.noise.contact_tau > 0
+        scale = self.noise.contact_scale if contact and not relax else 1.0
         out = np.asarray(ee_command, dtype=np.float64) + scale * self.n
         out[3::EE_DIM_PER_ARM] = wrap_angle(out[3::EE_DIM_PER_ARM])
-        self.n = ou_step(self.n, self.std, self.dt, self.noise.tau, self.rng)
+        if contact and relax:  # no new noise: the offset left by the approach fades out
+            self.n = np.exp(-self.dt / self.noise.contact_tau) * self.n
+        else:
+            self.n = ou_step(self.n, self.std, self.dt, self.noise.tau, self.rng)
         return out.astype(np.float32)

@@ -31,7 +31,9 @@ def cmd_collect(args) -> int:
         seed=args.seed,
         image_size=args.image_size,
         action_space=args.action_space,
-        noise=ActionNoise(xy, z, yaw, args.action_noise_tau),
+        noise=ActionNoise(
+            xy, z, yaw, args.action_noise_tau, contact_tau=args.action_noise_contact_tau
+        ),
     )
     summary = collect(args.out, cfg)
     print(
@@ -111,6 +113,16 @@ def add_bench_parser(sub) -> None:
         default=0.5,
         metavar="S",
         help="correlation time of that noise in seconds (default: 0.5)",
+    )
+    col.add_argument(
+        "--action-noise-contact-tau",
+        type=float,
+        default=0.0,
+        metavar="S",
+        help="while descending, closing and inserting, draw no new noise and let the offset "
+        "decay with this time constant, so grasps start off the path and their labels "
+        "re-centre the hand before it closes (e.g. 0.3; default 0: execute 0.3x the noise "
+        "there instead)",
     )
     col.set_defaults(func=cmd_collect)
 

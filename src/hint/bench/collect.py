@@ -176,7 +176,8 @@ def collect(out: str | Path, cfg: CollectConfig, progress: bool = True) -> dict:
                 f"{root} stores {have} actions; collecting {cfg.action_space} actions into it "
                 "would mix them; choose a new --out"
             )
-        had = log[0].get("action_noise", ActionNoise().as_dict())
+        # logs written before a field existed hold its default
+        had = {**ActionNoise().as_dict(), **log[0].get("action_noise", {})}
         if had != cfg.noise.as_dict():
             raise ValueError(
                 f"{root} was collected with action noise {had}; collecting with "

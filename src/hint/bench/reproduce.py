@@ -102,6 +102,7 @@ class Experiment:
     # off. The fourth sorting run collected with (0.012, 0.003, 0.06) and both policies got
     # worse on easy sorting (HINT Sub.SR 3/24 -> 0/24; base 0/24 both; docs/bench.md)
     action_noise: tuple[float, float, float] = (0.0, 0.0, 0.0)
+    action_noise_contact_tau: float = 0.0  # s; > 0: the offset fades out while grasping
     # a short, higher-lr router schedule (the paper's 50 epochs do not fit a CPU session);
     # `hint router train` alone keeps the paper's defaults
     router_epochs: int = 1
@@ -231,6 +232,8 @@ def commands(
             argv += ["--action-space", exp.action_space, "--out", str(p.data(name))]
             if any(exp.action_noise):
                 argv += ["--action-noise", *(str(x) for x in exp.action_noise)]
+                if exp.action_noise_contact_tau > 0:
+                    argv += ["--action-noise-contact-tau", str(exp.action_noise_contact_tau)]
             cmds.append(Command(f"collect-{name}", "collect", task, tuple(argv), threads=1))
         for d in plan.data:
             name = d.name(task)

@@ -208,13 +208,18 @@ def write_results(exp: Experiment, out: Path, dest: Path, tasks) -> Path:
         from hint.bench.action_noise import ActionNoise
 
         xy, z, yaw = exp.action_noise
-        keep = ActionNoise.contact_scale  # `hint bench collect` has no flag for it
+        tau_c = exp.action_noise_contact_tau
+        flags = f"--action-noise {xy} {z} {yaw}"
+        if tau_c > 0:
+            flags += f" --action-noise-contact-tau {tau_c}"
+            grasping = f"fading out with a {tau_c:g} s time constant while grasping"
+        else:  # `hint bench collect` has no flag for the scale
+            grasping = f"{ActionNoise.contact_scale:g}x while grasping"
         lines += [
-            "Scripted-expert episodes, collected with recovery noise (`--action-noise "
-            f"{xy} {z} {yaw}`): the executed ee command drifts off the expert's path "
-            f"(Ornstein-Uhlenbeck, stds {1000 * xy:g} mm x-y, {1000 * z:g} mm z, {yaw:g} rad "
-            f"yaw; {keep:g}x while grasping) and `action` records the clean command "
-            "(docs/bench.md).",
+            f"Scripted-expert episodes, collected with recovery noise (`{flags}`): the "
+            "executed ee command drifts off the expert's path (Ornstein-Uhlenbeck, stds "
+            f"{1000 * xy:g} mm x-y, {1000 * z:g} mm z, {yaw:g} rad yaw; {grasping}) and "
+            "`action` records the clean command (docs/bench.md).",
             "",
         ]
     lines += _table(
