@@ -98,11 +98,15 @@ class Experiment:
     # offsets from the measured end effector (re-planning every step): with world targets
     # the arm stopped 1-2 cm off the object on its own training frames (docs/results.md)
     relative_actions: bool = True
-    # recovery demonstrations (`hint bench collect --action-noise`, x-y m, z m, yaw rad):
-    # off. The fourth sorting run collected with (0.012, 0.003, 0.06) and both policies got
-    # worse on easy sorting (HINT Sub.SR 3/24 -> 0/24; base 0/24 both; docs/bench.md)
-    action_noise: tuple[float, float, float] = (0.0, 0.0, 0.0)
-    action_noise_contact_tau: float = 0.0  # s; > 0: the offset fades out while grasping
+    # recovery demonstrations (`hint bench collect --action-noise`, x-y m, z m, yaw rad).
+    # The fourth run (0.012, 0.003, 0.06, scaled 0.3x while grasping, absolute actions and
+    # state noise 0.5) made both policies worse. The sixth run's policies hovered ~1 cm off
+    # the item and closed beside it: the clean expert aligns before it descends, so no
+    # demonstration re-centres during a descent. From the seventh run the approach is noisy
+    # and the offset fades out during the descent (contact tau), so grasps start off-centre
+    # and their labels re-centre the hand before the close
+    action_noise: tuple[float, float, float] = (0.01, 0.004, 0.05)
+    action_noise_contact_tau: float = 0.3  # s; > 0: the offset fades out while grasping
     # a short, higher-lr router schedule (the paper's 50 epochs do not fit a CPU session);
     # `hint router train` alone keeps the paper's defaults
     router_epochs: int = 1
