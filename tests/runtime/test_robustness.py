@@ -1,6 +1,8 @@
-"""Long runs and crashing episodes."""
+"""Long runs, crashing episodes and reruns."""
 
+import dataclasses
 import gc
+import json
 import os
 
 import numpy as np
@@ -117,3 +119,37 @@ def test_a_crashing_episode_is_reported_and_the_others_complete(tmp_path, monkey
     assert again[0].as_dict() == ok.as_dict()
     assert "policy failed to load on seed 1" in again[1].error
     assert "exited with code 3" in again[2].error
+
+
+def test_a_rerun_after_retraining_is_refused_instead_of_mixing_two_models(tmp_path):
+    import shutil
+
+    from runtime_fixtures import build_act_checkpoint
+    from safetensors.torch import load_file, save_file
+
+    from hint.eval.runner import checkpoint_digest
+
+    ckpt = build_act_checkpoint(tmp_path / "act", 32)
+    cfg = EvalConfig(task="sorting", planner="oracle", image_size=32, policy=str(ckpt), max_steps=3)
+    cfg = dataclasses.replace(cfg, episodes=1, video=False)
+    out = tmp_path / "eval"
+    (rec,) = run_eval(cfg, out, progress=False)
+    assert rec.error is None and rec.weights == {"policy": checkpoint_digest(str(ckpt))}
+    (again,) = run_eval(cfg, out, progress=False)  # same weights: the episode is reused
+    assert again.as_dict() == rec.as_dict()
+    # a copy of the same checkpoint has the same digest (it hashes contents, not paths/times)
+    shutil.copytree(ckpt, tmp_path / "copy")
+    assert checkpoint_digest(str(tmp_path / "copy")) == rec.weights["policy"]
+    # "retrained": other weights saved to the same folder
+    weights = ckpt / "model.safetensors"
+    tensors = load_file(weights)
+    name = next(iter(tensors))
+    tensors[name] = tensors[name] + 0.01
+    save_file(tensors, weights)
+    assert checkpoint_digest(str(ckpt)) != rec.weights["policy"]
+    with pytest.raises(ValueError, match=r"other policy weights.*new --out"):
+        run_eval(cfg, out, progress=False)
+    (kept,) = (out / "trials").rglob("0.json")  # the old result is kept, not overwritten
+    assert json.loads(kept.read_text())["weights"] == rec.weights
+    (fresh,) = run_eval(cfg, tmp_path / "eval2", progress=False)
+    assert fresh.error is None and fresh.weights["policy"] == checkpoint_digest(str(ckpt))

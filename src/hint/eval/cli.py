@@ -18,7 +18,9 @@ examples:
   hint eval --rereport runs/eval/results.json --out runs/eval2
 
 Every episode is written to OUT/trials/... as soon as it ends; a rerun skips
-finished episodes and retries crashed ones. The report (OUT/report.md,
+finished episodes and retries crashed ones. Each record holds a digest of the
+policy and router checkpoints, and a rerun whose weights changed (retrained into
+the same folder) stops with an error instead of mixing two models. The report (OUT/report.md,
 results.json, plots, videos) covers every trial in OUT, so base and HINT runs
 into the same folder are compared side by side.
 """

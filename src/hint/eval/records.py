@@ -65,6 +65,9 @@ class TrialRecord:
     error: str | None = None  # set when the episode crashed; outcome fields are then empty
     video: str | None = None  # path of the episode video, relative to the report folder
     wall_s: float = 0.0
+    # "policy" / "router" -> digest of its checkpoint files (hint.eval.runner.weight_digests):
+    # a rerun into the same folder reuses an episode only when they still match
+    weights: dict[str, str] = field(default_factory=dict)
 
     def as_dict(self) -> dict:
         return asdict(self)

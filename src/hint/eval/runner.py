@@ -3,13 +3,15 @@
 Each episode runs in its own worker process when ``workers > 1`` (spawned, so
 MuJoCo's GL context and torch threads start clean) and writes
 ``trials/<cell>/<method>/<seed>.json`` as soon as it ends: a rerun skips
-finished episodes (and retries crashed ones), and an episode whose worker
+finished episodes (and retries crashed ones; it refuses ones run with other
+policy or router weights, ``weight_digests``), and an episode whose worker
 crashes (an exception, or the process dying) is recorded as failed with its
 error while the others complete.
 """
 
 from __future__ import annotations
 
+import hashlib
 import json
 import os
 import time
@@ -240,6 +242,7 @@ def run_trial(
         seed=seed,
         method=cfg.method,
         policy=cfg.policy,
+        weights=weight_digests(cfg),
         instruction=v.instruction,
         plan=[{"object": s.object, "goal": s.goal, "dexterous": s.dexterous} for s in v.plan],
         decisions=[],
@@ -361,6 +364,36 @@ def _slug(method: str) -> str:
 # ------------------------------------------------------------------ many episodes
 
 
+_FULL_HASH_BYTES = 64 << 20  # larger files (a pi0.5 checkpoint): size + first/last MiB
+
+
+def checkpoint_digest(spec: str) -> str | None:
+    """Content digest of a checkpoint folder or file, None for "expert", "oracle" or a
+    "module:factory" spec. Retrained weights saved to the same path get a new digest."""
+    path = Path(spec)
+    if not path.exists():
+        return None
+    files = sorted(f for f in path.rglob("*") if f.is_file()) if path.is_dir() else [path]
+    h = hashlib.sha256()
+    for f in files:
+        size = f.stat().st_size
+        h.update(f"{f.relative_to(path) if path.is_dir() else f.name}:{size}".encode())
+        with f.open("rb") as fh:
+            if size <= _FULL_HASH_BYTES:
+                h.update(fh.read())
+            else:
+                h.update(fh.read(1 << 20))
+                fh.seek(-(1 << 20), os.SEEK_END)
+                h.update(fh.read())
+    return h.hexdigest()[:16]
+
+
+def weight_digests(cfg: EvalConfig) -> dict[str, str]:
+    """What an episode's result depends on besides the config: the learned weights."""
+    out = {"policy": checkpoint_digest(cfg.policy), "router": checkpoint_digest(cfg.router)}
+    return {k: v for k, v in out.items() if v is not None}
+
+
 def _trial_path(out: Path, cfg: EvalConfig, seed: int) -> Path:
     return (
         out
@@ -443,9 +476,20 @@ def run_eval(
 
     out = Path(out)
     todo, records = [], {}
+    weights = weight_digests(cfg)
     for seed in cfg.seeds():
         p = _trial_path(out, cfg, seed)
         old = TrialRecord.from_dict(json.loads(p.read_text())) if p.exists() else None
+        # records written before weights were recorded have none: they cannot be checked
+        if old is not None and old.weights and old.weights != weights:
+            changed = sorted(
+                k for k in {*old.weights, *weights} if old.weights.get(k) != weights.get(k)
+            )
+            raise ValueError(
+                f"{p} was run with other {' and '.join(changed)} weights (retrained since?); "
+                "reusing it would mix two models in one result. Evaluate into a new --out, "
+                f"or move {p.parent} away to run these episodes again"
+            )
         if old is not None and old.error is None:
             records[seed] = old  # finished: reused
         else:
