@@ -21,8 +21,10 @@ Each descent then starts off the path, as a policy's does, and its clean labels
 re-centre the hand before the timed close, which therefore still closes on the
 object (0.3 s: about 5% of the offset is left after the 0.9 s descent).
 
-Measured: it did not help the CPU reference policy (HINT-Bench sorting, fourth run:
-both tiny_vla policies got worse; docs/bench.md), so the experiment keeps it off.
+Measured (HINT-Bench sorting, CPU reference policy; docs/bench.md): the scaled
+variant made both tiny_vla policies worse (fourth run); the fading variant is the
+experiment's recipe since the seventh run, where both did a little better than on
+clean data (within noise).
 """
 
 from __future__ import annotations

@@ -20,9 +20,9 @@ examples:
 Every episode is written to OUT/trials/... as soon as it ends; a rerun skips
 finished episodes and retries crashed ones. Each record holds a digest of the
 policy and router checkpoints, and a rerun whose weights changed (retrained into
-the same folder) stops with an error instead of mixing two models. The report (OUT/report.md,
-results.json, plots, videos) covers every trial in OUT, so base and HINT runs
-into the same folder are compared side by side.
+the same folder) stops with an error instead of mixing two models. The report
+(OUT/report.md, results.json, plots, videos) covers every trial in OUT, so base
+and HINT runs into the same folder are compared side by side.
 """
 
 
