@@ -43,3 +43,22 @@ def test_demo_runs_hint_and_base_on_the_same_seed_into_one_report(tmp_path):
     assert len(list((out / "videos").glob("*.mp4"))) == 1  # the HINT episode's
     results = json.loads((out / "results.json").read_text())
     assert {r["seed"] for r in results["records"]} == {20_000}
+    # new base weights: the old base trial is named and left out, HINT's is reused
+    import shutil
+
+    from safetensors.torch import load_file, save_file
+
+    new = tmp_path / "new_checkpoints"
+    shutil.copytree(find_checkpoints(None), new)
+    weights = new / POLICY[False] / "model.safetensors"
+    tensors = load_file(weights)
+    name = next(iter(tensors))
+    save_file({**tensors, name: tensors[name] + 0.01}, weights)
+    lines.clear()
+    recs = run_demo(out, episodes=1, workers=1, max_steps=15, checkpoints=new, echo=lines.append)
+    assert recs[0].error is None
+    text = "\n".join(lines)
+    assert "left out of the report: 1 base trial(s) run with other checkpoints" in text
+    report = (out / "report.md").read_text()
+    assert "| hint |" in report and "| base |" not in report
+    assert len(list((out / "trials").rglob("*.json"))) == 2  # nothing deleted

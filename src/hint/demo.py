@@ -16,6 +16,7 @@ The reference checkpoints (``checkpoints/`` in the repository) come from
 
 from __future__ import annotations
 
+import dataclasses
 import os
 import time
 from pathlib import Path
@@ -91,7 +92,7 @@ def run_demo(
     """Run the episodes, write the report, print the table; returns this run's records."""
     from hint.eval.cli import load_trials
     from hint.eval.report import write_report
-    from hint.eval.runner import EvalConfig, run_eval
+    from hint.eval.runner import EvalConfig, run_eval, weight_digests
     from hint.machine import machine_info, machine_line
 
     if episodes < 1:
@@ -131,6 +132,21 @@ def run_demo(
         "checkpoints": str(root),
     }
     everything = load_trials(out)  # this run and any earlier one in the folder (base / hint)
+    # an earlier run of the other method counts only if it used today's checkpoints
+    other = dataclasses.replace(cfg, policy=str(root / POLICY[not hint]), hint=not hint)
+    stale = [
+        r
+        for r in everything
+        if r.method == other.method and r.weights and r.weights != weight_digests(other)
+    ]
+    if stale:
+        everything = [r for r in everything if not any(r is x for x in stale)]
+        flag = "--no-hint " if other.method == "base" else ""
+        echo(
+            f"left out of the report: {len(stale)} {other.method} trial(s) run with other "
+            f"checkpoints than {root}; they stay in {out / 'trials'} (move their "
+            f"{other.method} folder away and run `hint demo {flag}--out {out}` to compare)"
+        )
     report = write_report(everything, out, meta)
     echo("")
     echo(outcome_table(everything))
