@@ -134,11 +134,8 @@ def run_demo(
     everything = load_trials(out)  # this run and any earlier one in the folder (base / hint)
     # an earlier run of the other method counts only if it used today's checkpoints
     other = dataclasses.replace(cfg, policy=str(root / POLICY[not hint]), hint=not hint)
-    stale = [
-        r
-        for r in everything
-        if r.method == other.method and r.weights and r.weights != weight_digests(other)
-    ]
+    want = weight_digests(other)  # hashes the checkpoint files: once, not per record
+    stale = [r for r in everything if r.method == other.method and r.weights not in ({}, want)]
     if stale:
         everything = [r for r in everything if not any(r is x for x in stale)]
         flag = "--no-hint " if other.method == "base" else ""
