@@ -219,9 +219,14 @@ def _commitment_dict(frame: int, c, resolve) -> dict:
 
 
 def run_trial(
-    cfg: EvalConfig, seed: int, out_dir: str | Path | None = None, progress: bool = False
+    cfg: EvalConfig,
+    seed: int,
+    out_dir: str | Path | None = None,
+    progress: bool = False,
+    weights: dict[str, str] | None = None,
 ) -> TrialRecord:
-    """One HINT-Bench episode with ``cfg``'s policy (and HINT unless ``cfg.hint`` is False)."""
+    """One HINT-Bench episode with ``cfg``'s policy (and HINT unless ``cfg.hint`` is False).
+    ``weights``: ``weight_digests(cfg)`` when the caller has it already (``run_eval``)."""
     from hint.bench.facts import scene_facts
     from hint.bench.oracle import ScenePatternOracle
     from hint.runtime.policy import PolicyInput
@@ -242,7 +247,7 @@ def run_trial(
         seed=seed,
         method=cfg.method,
         policy=cfg.policy,
-        weights=weight_digests(cfg),
+        weights=weight_digests(cfg) if weights is None else weights,
         instruction=v.instruction,
         plan=[{"object": s.object, "goal": s.goal, "dexterous": s.dexterous} for s in v.plan],
         decisions=[],
@@ -423,7 +428,9 @@ def _failed(cfg: EvalConfig, seed: int, error: str) -> TrialRecord:
     )
 
 
-def _worker(cfg_dict: dict, seed: int, out: str, path: str, threads: int = 1) -> None:
+def _worker(
+    cfg_dict: dict, seed: int, out: str, path: str, weights: dict[str, str], threads: int = 1
+) -> None:
     """Child process: run one episode and write its record (or its error)."""
     import torch
 
@@ -435,7 +442,7 @@ def _worker(cfg_dict: dict, seed: int, out: str, path: str, threads: int = 1) ->
     torch.set_num_threads(threads)
     cfg = EvalConfig(**{**cfg_dict, "ablations": tuple(cfg_dict["ablations"])})
     try:
-        rec = run_trial(cfg, seed, out)
+        rec = run_trial(cfg, seed, out, weights=weights)
     except Exception as e:  # reported as a failed trial, not lost
         rec = _failed(cfg, seed, _describe(e))
     _write(Path(path), rec)
@@ -503,7 +510,7 @@ def run_eval(
     if workers <= 1:
         for seed in todo:
             try:
-                rec = run_trial(cfg, seed, out, progress=progress)
+                rec = run_trial(cfg, seed, out, progress=progress, weights=weights)
             except Exception as e:
                 rec = _failed(cfg, seed, _describe(e))
             _write(_trial_path(out, cfg, seed), rec)
@@ -523,7 +530,14 @@ def run_eval(
                 proc = ctx.Process(
                     target=_worker,
                     daemon=True,
-                    args=(cfg_dict, seed, str(out), str(_trial_path(out, cfg, seed)), threads),
+                    args=(
+                        cfg_dict,
+                        seed,
+                        str(out),
+                        str(_trial_path(out, cfg, seed)),
+                        weights,
+                        threads,
+                    ),
                 )
                 proc.start()
                 running[seed] = proc
