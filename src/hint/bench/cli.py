@@ -21,8 +21,13 @@ def _common(p: argparse.ArgumentParser) -> None:
 def cmd_collect(args) -> int:
     from hint.bench.action_noise import ActionNoise
     from hint.bench.collect import CollectConfig, collect
+    from hint.bench.takeover import Takeover
 
     xy, z, yaw = args.action_noise
+    try:
+        takeover = Takeover(args.takeover_policy, tuple(args.takeover_steps))
+    except (ValueError, FileNotFoundError) as e:
+        raise SystemExit(f"hint bench collect: {e}") from None
     cfg = CollectConfig(
         task=args.task,
         split=args.split,
@@ -34,6 +39,7 @@ def cmd_collect(args) -> int:
         noise=ActionNoise(
             xy, z, yaw, args.action_noise_tau, contact_tau=args.action_noise_contact_tau
         ),
+        takeover=takeover,
     )
     summary = collect(args.out, cfg)
     print(
@@ -123,6 +129,24 @@ def add_bench_parser(sub) -> None:
         "decay with this time constant, so grasps start off the path and their labels "
         "re-centre the hand before it closes (e.g. 0.3; default 0: execute 0.3x the noise "
         "there instead)",
+    )
+    col.add_argument(
+        "--takeover-policy",
+        default=None,
+        metavar="CKPT",
+        help="on-policy recovery data (DAgger-style): this LeRobot ee-action policy "
+        "(a pretrained_model folder) drives each episode first, with raw images and the "
+        "episode instruction; then the expert takes over from the state it reached and "
+        "only the expert's frames are recorded (default: off)",
+    )
+    col.add_argument(
+        "--takeover-steps",
+        nargs=2,
+        type=int,
+        default=(10, 150),
+        metavar=("LO", "HI"),
+        help="the takeover policy drives a uniformly drawn LO..HI control steps per episode, "
+        "the same for the same seed (default: 10 150)",
     )
     col.set_defaults(func=cmd_collect)
 

@@ -17,6 +17,12 @@ IK solution of that same command. ``action_space_of(features)`` reads it back.
 plus correlated noise while ``action`` keeps the clean command: recovery
 demonstrations (``hint.bench.action_noise``). The expert plans from its own
 clean command, so every recorded label leads back to its path.
+
+``takeover=Takeover(policy)`` (``--takeover-policy``) lets a learned policy drive
+the first steps of each episode and records only the expert's frames after it
+takes over from the state the policy reached: on-policy recovery data
+(``hint.bench.takeover``). Each episode's log record says how long the policy
+drove and what was left of the plan.
 """
 
 from __future__ import annotations
@@ -31,8 +37,9 @@ from tqdm import tqdm
 
 from hint.bench.action_noise import ActionNoise, NoisyExecution
 from hint.bench.env import HintBenchEnv
-from hint.bench.expert import ScriptedExpert
+from hint.bench.expert import ScriptedExpert, resume_plan
 from hint.bench.scene import VIEWS, mask_box
+from hint.bench.takeover import PolicyDriver, Takeover
 from hint.data.schema import (
     EE_FIELDS,
     EE_POSE_KEY,
@@ -78,6 +85,7 @@ class CollectConfig:
     repo_id: str | None = None
     action_space: str = "joint"  # what `action` stores: joint targets or the ee command
     noise: ActionNoise = field(default_factory=ActionNoise)  # on the executed command; off
+    takeover: Takeover = field(default_factory=Takeover)  # a policy drives first; off
 
     def __post_init__(self) -> None:
         if self.action_space not in ("joint", "ee"):
@@ -100,12 +108,34 @@ def _append_log(root: Path, record: dict) -> None:
 
 
 def record_episode(
-    env: HintBenchEnv, seed: int, action_space: str = "joint", noise: ActionNoise | None = None
+    env: HintBenchEnv,
+    seed: int,
+    action_space: str = "joint",
+    noise: ActionNoise | None = None,
+    takeover: tuple[Takeover, PolicyDriver] | None = None,
 ):
-    """Run the expert once; returns (frames, success, info)."""
+    """Run the expert once (after the takeover policy, if any); returns (frames, success, info)."""
     env.reset(seed=seed)
     scene, variant = env.scene, env.variant
-    expert = ScriptedExpert(scene, variant, dt=env.dt)
+    obs = env.observe()
+    info: dict = {}
+    ran = 0
+    if takeover is None:
+        expert = ScriptedExpert(scene, variant, dt=env.dt)
+    else:
+        spec, driver = takeover
+        obs, ran = driver.drive(env, spec.switch_step(seed), obs)
+        order_free = getattr(env.task_spec, "plan_order_free", False)
+        plan, held = resume_plan(scene, variant, order_free=order_free)
+        info["policy_prefix"] = {
+            "steps": ran,
+            "cycles": len(env.judge.cycles),
+            "left": [s.index for s in plan],
+            "held": held,
+        }
+        if not plan or ran >= env.max_steps:  # nothing left for the expert to show
+            return [], False, {"score": env.judge.score().as_dict(), "retries": {}, **info}
+        expert = ScriptedExpert(scene, variant, dt=env.dt, plan=plan, held=held)
     noisy = (
         NoisyExecution(noise, len(env.robot.arms), env.dt, seed)
         if noise and noise.enabled
@@ -113,9 +143,8 @@ def record_episode(
     )
     vocab = env.task_spec.entity_vocabulary()
     names = variant.entity_names()
-    obs = env.observe()
     frames = []
-    for _ in range(env.max_steps):
+    for _ in range(env.max_steps - ran):
         st = expert.step()
         seg = env.last_segmentation
         target = st.target
@@ -142,7 +171,8 @@ def record_episode(
         if st.done or truncated:
             break
     score = env.judge.score()
-    return frames, bool(score.full_success), {"score": score.as_dict(), "retries": expert.retries}
+    info = {"score": score.as_dict(), "retries": expert.retries, **info}
+    return frames, bool(score.full_success), info
 
 
 def collect(out: str | Path, cfg: CollectConfig, progress: bool = True) -> dict:
@@ -160,6 +190,7 @@ def collect(out: str | Path, cfg: CollectConfig, progress: bool = True) -> dict:
         max_steps=cfg.max_steps,
         ground_truth=True,
     )
+    takeover = cfg.takeover.as_dict()
     log = _read_log(root)
     done = sum(1 for r in log if r["written"])
     if log:  # resuming: the same task, split and setting, or the dataset would be a mix
@@ -183,6 +214,12 @@ def collect(out: str | Path, cfg: CollectConfig, progress: bool = True) -> dict:
                 f"{root} was collected with action noise {had}; collecting with "
                 f"{cfg.noise.as_dict()} into it would mix them; choose a new --out"
             )
+        had = log[0].get("takeover", {"policy": None})
+        if not Takeover.same_data(had, takeover):
+            raise ValueError(
+                f"{root} was collected with takeover {had}; collecting with {takeover} "
+                "into it would mix them (another policy, or retrained weights); choose a new --out"
+            )
     info_file = root / "meta" / "info.json"
     if info_file.is_file():
         total = int(json.loads(info_file.read_text()).get("total_episodes", 0))
@@ -201,6 +238,7 @@ def collect(out: str | Path, cfg: CollectConfig, progress: bool = True) -> dict:
     )
     ee_names = ee_action_names(a.side for a in env.robot.arms)
     features[EE_POSE_KEY] = {"dtype": "float32", "shape": (len(ee_names),), "names": ee_names}
+    driver = (cfg.takeover, PolicyDriver(cfg.takeover.policy)) if cfg.takeover.enabled else None
     next_seed = cfg.seed + len(log)
     written, failed = done, 0
     # LeRobotDataset.create needs a folder that does not exist yet, so the records of
@@ -215,11 +253,12 @@ def collect(out: str | Path, cfg: CollectConfig, progress: bool = True) -> dict:
     while written < cfg.episodes:
         seed = next_seed
         next_seed += 1
-        frames, success, info = record_episode(env, seed, cfg.action_space, cfg.noise)
+        frames, success, info = record_episode(env, seed, cfg.action_space, cfg.noise, driver)
         record = {
             "seed": seed,
             "action_space": cfg.action_space,
             "action_noise": cfg.noise.as_dict(),
+            "takeover": takeover,
             "written": success,
             "frames": len(frames),
             "instruction": env.variant.instruction,
@@ -258,4 +297,6 @@ def collect(out: str | Path, cfg: CollectConfig, progress: bool = True) -> dict:
         bar.set_postfix(failed=failed)
     bar.close()
     env.close()
+    if driver is not None:
+        driver[1].close()
     return {"episodes": written, "failed_this_run": failed, "root": str(root)}

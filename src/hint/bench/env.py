@@ -35,6 +35,13 @@ ACTION_SPACES = ("joint", "ee")
 TASK_STRING_MAX = 512
 
 
+def _ee_bounds(n_arms: int) -> tuple[np.ndarray, np.ndarray]:
+    """The ee action space per arm: x, y, z (m, robot workspace), yaw (rad), gripper."""
+    lo = np.tile(np.array([-0.45, 0.15, 0.0, -np.pi, 0.0], np.float32), n_arms)
+    hi = np.tile(np.array([0.45, 0.95, 0.45, np.pi, 1.0], np.float32), n_arms)
+    return lo, hi
+
+
 @functools.cache
 def _joint_action_bounds(robot: str) -> tuple[np.ndarray, np.ndarray]:
     """Actuator control ranges per arm joint, gripper in [0, 1] (one model compile per robot)."""
@@ -126,9 +133,7 @@ class HintBenchEnv(gym.Env):
         if self.action_kind == "joint":
             lo, hi = _joint_action_bounds(self.robot.name)
             return spaces.Box(lo.copy(), hi.copy(), dtype=np.float32)
-        lo = np.tile(np.array([-0.45, 0.15, 0.0, -np.pi, 0.0], np.float32), len(sides))
-        hi = np.tile(np.array([0.45, 0.95, 0.45, np.pi, 1.0], np.float32), len(sides))
-        return spaces.Box(lo, hi, dtype=np.float32)
+        return spaces.Box(*_ee_bounds(len(sides)), dtype=np.float32)
 
     # ---------------------------------------------------------------- api
     def reset(self, *, seed: int | None = None, options: dict | None = None):
@@ -154,12 +159,10 @@ class HintBenchEnv(gym.Env):
             )
         if not np.all(np.isfinite(action)):
             raise ValueError("action contains NaN or inf")
-        if self.action_kind == "ee":  # an angle, not a range: a policy adding offsets may pass pi
-            action = action.copy()
-            action[3::EE_DIM_PER_ARM] = wrap_angle(action[3::EE_DIM_PER_ARM])
-        action = np.clip(action, self.action_space.low, self.action_space.high)
         if self.action_kind == "ee":
-            action = self.ee_to_joint(action)
+            action = self.ee_to_joint(self.clip_ee(action))
+        else:
+            action = np.clip(action, self.action_space.low, self.action_space.high)
         self.scene.apply_joint_action(action)
         self.scene.step_physics(self.substeps)
         self._t += 1
@@ -192,6 +195,13 @@ class HintBenchEnv(gym.Env):
             self.scene = None
 
     # ------------------------------------------------------------ helpers
+    def clip_ee(self, action: np.ndarray) -> np.ndarray:
+        """An ee action inside the ee action space (whatever this env's own action space is)."""
+        action = np.asarray(action, dtype=np.float32).copy()
+        # an angle, not a range: a policy adding offsets may pass pi
+        action[3::EE_DIM_PER_ARM] = wrap_angle(action[3::EE_DIM_PER_ARM])
+        return np.clip(action, *_ee_bounds(len(self.robot.arms)))
+
     def ee_to_joint(self, action: np.ndarray) -> np.ndarray:
         """The joint targets (14) for an ee action (10), solved from the measured joints."""
         sides = tuple(a.side for a in self.robot.arms)

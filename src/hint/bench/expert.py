@@ -12,11 +12,16 @@ active target, so the labels are exact by construction:
 
 A grasp that did not lift the object is retried (up to ``max_retries``) from a
 fresh free move, so the labels stay truthful about what the arm is doing.
+
+The expert plans from the arms' measured poses, so it can also take over an
+episode mid-way (``resume_plan``: the subtasks not done yet, and the one whose
+object an arm already holds, which then starts with the lift and carry). That is
+how on-policy recovery data is collected (``hint.bench.takeover``).
 """
 
 from __future__ import annotations
 
-from collections.abc import Callable
+from collections.abc import Callable, Sequence
 from dataclasses import dataclass, field
 
 import numpy as np
@@ -81,9 +86,20 @@ class ScriptedExpert:
     """Pick-and-place (and insert) expert for any HINT-Bench variant."""
 
     def __init__(
-        self, scene: Scene, variant: Variant, dt: float = 0.1, config: ExpertConfig = ExpertConfig()
+        self,
+        scene: Scene,
+        variant: Variant,
+        dt: float = 0.1,
+        config: ExpertConfig = ExpertConfig(),
+        plan: Sequence[Subtask] | None = None,
+        held: int | None = None,
     ):
+        """``plan``: the subtasks to execute (default: the variant's whole plan); ``held``:
+        the index of the first of them when its arm already holds its object (a takeover)."""
         self.scene, self.variant, self.dt, self.cfg = scene, variant, dt, config
+        plan = tuple(variant.plan if plan is None else plan)
+        if held is not None and (not plan or plan[0].index != held):
+            raise ValueError(f"held subtask {held} must be the first of the plan to execute")
         self.ik = EndEffectorIK(scene.robot)
         self.sides = tuple(a.side for a in scene.robot.arms)
         self.ik.sync({s: scene.data.qpos[scene.arms[s].qpos] for s in self.sides})
@@ -93,11 +109,13 @@ class ScriptedExpert:
             xyz, R = scene.ee_pose(s)
             self.cmd[s] = (xyz, tool_yaw(R, self.ik.heading[s]))
         self.grip = {s: 1.0 for s in self.sides}
+        if held is not None:
+            self.grip[plan[0].arm] = 0.0
         self.queue: list[Move] = []
         self.retries: dict[int, int] = {}  # subtask -> grasps retried
-        for i, sub in enumerate(variant.plan):
-            nxt = variant.plan[i + 1] if i + 1 < len(variant.plan) else None
-            self.queue += self._subtask_moves(sub, nxt)
+        for i, sub in enumerate(plan):
+            nxt = plan[i + 1] if i + 1 < len(plan) else None
+            self.queue += self._subtask_moves(sub, nxt, held=i == 0 and held is not None)
         self._move: Move | None = None
         self._t = 0.0
         self._start: dict[str, Pose] = {}
@@ -133,7 +151,7 @@ class ScriptedExpert:
     def _park(self, side: str) -> Callable[[], Pose]:
         return lambda: (np.array(self.cfg.park[side], dtype=float), 0.0)
 
-    def _subtask_moves(self, sub: Subtask, nxt: Subtask | None) -> list[Move]:
+    def _subtask_moves(self, sub: Subtask, nxt: Subtask | None, held: bool = False) -> list[Move]:
         cfg, s, obj, goal = self.cfg, sub.arm, sub.object, sub.goal
         other = [x for x in self.sides if x != s]
         pre = PRE_LEFT if s == "left" else PRE_RIGHT
@@ -195,8 +213,7 @@ class ScriptedExpert:
             return f
 
         def holding() -> bool:
-            p, (e, _) = self._pos(obj), self.scene.ee_pose(s)
-            return p[2] > 0.03 and np.linalg.norm(p[:2] - e[:2]) < 0.04
+            return self.holds(self.scene, s, obj)
 
         def retry(extra: list[Move]) -> list[Move] | None:
             if holding() or self.retries.get(sub.index, 0) >= cfg.max_retries:
@@ -244,15 +261,35 @@ class ScriptedExpert:
             )
 
         park_others = {o: self._park(o) for o in other}
-        first_pick = pick()
-        first_pick[0] = Move(
-            FREE,
-            sub.index,
-            obj,
-            {s: above_obj, **park_others},
-            {s: (1.0, 1.0), **{o: (1.0, 1.0) for o in other}},
-            lambda d: max(1.0, d / cfg.free_speed),
-        )
+        if held:  # taking over with the object in hand: lift it (parking the other arm), carry
+            yaw_box["g"] = self.cmd[s][1]
+            note_grasp()
+
+            def lift_from_here() -> Pose:
+                xyz, yaw = self.cmd[s]
+                return np.array([xyz[0], xyz[1], max(xyz[2], cfg.carry_height)]), yaw
+
+            first_pick = [
+                Move(
+                    TRANSPORT,
+                    sub.index,
+                    goal,
+                    {s: lift_from_here, **park_others},
+                    {s: (0.0, 0.0), **{o: (1.0, 1.0) for o in other}},
+                    lambda d: max(0.7, d / cfg.carry_speed),
+                    check=lambda: retry([]),
+                )
+            ]
+        else:
+            first_pick = pick()
+            first_pick[0] = Move(
+                FREE,
+                sub.index,
+                obj,
+                {s: above_obj, **park_others},
+                {s: (1.0, 1.0), **{o: (1.0, 1.0) for o in other}},
+                lambda d: max(1.0, d / cfg.free_speed),
+            )
         moves = [*first_pick, carry()]
         release = cfg.release_clearance if sub.release_dz is None else sub.release_dz
         if sub.dexterous:
@@ -299,6 +336,13 @@ class ScriptedExpert:
             moves.append(Move(FREE, nxt.index, nxt.object, {s: up}, {s: (1.0, 1.0)}, 0.5))
         return moves
 
+    # ------------------------------------------------------------ takeover
+    @staticmethod
+    def holds(scene: Scene, side: str, name: str) -> bool:
+        """Arm ``side`` holds entity ``name`` up off the table (the retry check's rule)."""
+        p, (e, _) = scene.entity_pose(name)[0], scene.ee_pose(side)
+        return bool(p[2] > 0.03 and np.linalg.norm(p[:2] - e[:2]) < 0.04)
+
     # ----------------------------------------------------------------- run
     def _begin(self, move: Move) -> None:
         self._move, self._t = move, 0.0
@@ -344,3 +388,22 @@ class ScriptedExpert:
             not self.queue and self._t >= self._T - 1e-9 and move.check is None
         )
         return ExpertStep(action, ee, move.label, move.subtask, move.target, done)
+
+
+def resume_plan(
+    scene: Scene, variant: Variant, order_free: bool = False
+) -> tuple[tuple[Subtask, ...], int | None]:
+    """What is left of ``variant.plan`` in the scene as it is now, for an expert taking over.
+
+    A subtask is done when its object lies in its goal. Returns the subtasks left, in plan
+    order, and the index of the one whose object its arm holds (None: no arm holds one).
+    With ``order_free`` (tasks whose subtasks may run in any order, like sorting) a held
+    object's subtask moves to the front; otherwise it counts only when it is next, and an
+    object held out of order is put down by the expert's next free move.
+    """
+    left = tuple(s for s in variant.plan if receptacle_at(scene, s.object) != s.goal)
+    held = [s for s in left if ScriptedExpert.holds(scene, s.arm, s.object)]
+    if not held or (not order_free and held[0] is not left[0]):
+        return left, None
+    first = held[0]
+    return (first, *(s for s in left if s is not first)), first.index

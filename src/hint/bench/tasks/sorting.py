@@ -41,6 +41,7 @@ def _instruction_preposition(kind: str) -> str:
 class SortingTask:
     name = "sorting"
     settings = ("easy", "mixed")
+    plan_order_free = True  # items may be sorted in any order (the score is per item)
 
     @staticmethod
     def entity_vocabulary() -> list[str]:

@@ -1,0 +1,105 @@
+"""On-policy recovery data: a learned policy drives, then the expert takes over.
+
+Recovery noise (``hint.bench.action_noise``) shows the policy states beside the
+expert's path; a cloned policy in closed loop drifts further and into states of
+its own (hovering a centimetre off an item, closing beside it, carrying the
+wrong item). DAgger's answer is to label the states the policy itself reaches.
+The scripted expert plans from the arms' measured poses and the objects' poses,
+so it can be started anywhere: ``Takeover`` lets a policy checkpoint drive each
+episode for a random number of control steps, then a fresh ``ScriptedExpert``
+finishes what is left of the plan (``hint.bench.expert.resume_plan``) and only
+its frames are recorded, so every label is the expert's. The policy's steps are
+not recorded (they have no expert label).
+
+One switch per episode, at a step drawn uniformly from ``steps`` (seeded by the
+episode seed, so a rerun visits the same states). The policy runs without
+HINT's interface (raw images, the episode instruction): the base policy's
+states, which are the ones a base and a HINT policy trained on these episodes
+must both recover from.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+from pathlib import Path
+
+import numpy as np
+
+
+@dataclass(frozen=True)
+class Takeover:
+    policy: str | None = None  # a LeRobot checkpoint (pretrained_model folder); None: off
+    steps: tuple[int, int] = (10, 150)  # the policy drives for lo..hi control steps
+
+    def __post_init__(self) -> None:
+        lo, hi = self.steps
+        if not 0 <= lo <= hi:
+            raise ValueError(f"takeover steps must satisfy 0 <= lo <= hi, got {self.steps}")
+        if self.policy is not None and not Path(self.policy).is_dir():
+            raise FileNotFoundError(
+                f"takeover policy {self.policy!r} is not a folder; pass a checkpoint's "
+                "pretrained_model folder (config.json + model.safetensors)"
+            )
+
+    @property
+    def enabled(self) -> bool:
+        return self.policy is not None
+
+    def switch_step(self, seed: int) -> int:
+        """How many steps the policy drives in the episode of ``seed`` (reproducible)."""
+        lo, hi = self.steps
+        return int(np.random.default_rng([seed, 0x7A4E]).integers(lo, hi + 1))
+
+    @staticmethod
+    def same_data(a: dict, b: dict) -> bool:
+        """Two ``as_dict`` records make the same kind of episodes: both off, or the same
+        weights and step range (the checkpoint may have moved to another folder)."""
+        if a.get("policy") is None or b.get("policy") is None:
+            return a.get("policy") is None and b.get("policy") is None
+        return (a.get("weights"), a.get("steps")) == (b.get("weights"), b.get("steps"))
+
+    def as_dict(self) -> dict:
+        """What a dataset records about it (the weights' digest: retrained = different data)."""
+        if not self.enabled:
+            return {"policy": None}
+        from hint.eval.runner import checkpoint_digest
+
+        return {
+            "policy": str(self.policy),
+            "weights": checkpoint_digest(self.policy),
+            "steps": list(self.steps),
+        }
+
+
+class PolicyDriver:
+    """Runs a LeRobot ee-action policy in a HINT-Bench env (any action space) for k steps."""
+
+    def __init__(self, path: str, device: str = "cpu"):
+        from hint.runtime.policy import LeRobotPolicy
+
+        self.policy = LeRobotPolicy.from_pretrained(path, device=device, attention=False)
+        if self.policy.action_space != "ee":
+            raise ValueError(
+                f"the takeover policy at {path} outputs {self.policy.action_space} actions; "
+                "takeover collection needs an ee-action policy (train with --action-space ee)"
+            )
+
+    def drive(self, env, steps: int, obs: dict) -> tuple[dict, int]:
+        """Let the policy act for up to ``steps`` steps from ``obs``; returns (obs, steps run)."""
+        from hint.bench.scene import VIEWS
+        from hint.runtime.agent import policy_extras, to_observation
+        from hint.runtime.policy import PolicyInput
+
+        self.policy.reset()
+        ran = 0
+        while ran < steps:
+            o = to_observation(obs, VIEWS)
+            ee = self.policy.act(PolicyInput(o.images, o.state, o.task, extras=policy_extras(o)))
+            obs, _, terminated, truncated, _ = env.step(env.ee_to_joint(env.clip_ee(ee)))
+            ran += 1
+            if terminated or truncated:
+                break
+        return obs, ran
+
+    def close(self) -> None:
+        self.policy.close()

@@ -1,0 +1,185 @@
+import json
+import shutil
+
+import numpy as np
+import pytest
+import torch
+
+from hint.bench.expert import ScriptedExpert, resume_plan
+from hint.bench.robot import ALOHA_VIPERX
+from hint.bench.scene import Scene
+from hint.bench.scoring import receptacle_at
+from hint.bench.takeover import PolicyDriver, Takeover
+from hint.bench.tasks.sorting import SortingTask
+
+VIEWS = ("global", "left_wrist", "right_wrist")
+
+
+def build_ee_tiny_vla(root, seed=0, action_space="ee"):
+    """A random tiny_vla with relative ee actions saved with its processors (the recipe's
+    policy, at test size); its offsets are a few mm, so it moves the arms a little."""
+    from lerobot.configs.types import FeatureType, PolicyFeature
+
+    from hint.data.schema import EE_POSE_KEY
+    from hint.policies.tiny_vla import TinyVLAConfig, TinyVLAPolicy
+    from hint.policies.tiny_vla.processor_tiny_vla import make_tiny_vla_pre_post_processors
+
+    ee = action_space == "ee"
+    feats = {
+        f"observation.images.{v}": PolicyFeature(FeatureType.VISUAL, (3, 48, 48)) for v in VIEWS
+    }
+    feats["observation.state"] = PolicyFeature(FeatureType.STATE, (14,))
+    if ee:
+        feats[EE_POSE_KEY] = PolicyFeature(FeatureType.STATE, (10,))
+    cfg = TinyVLAConfig(
+        input_features=feats,
+        output_features={"action": PolicyFeature(FeatureType.ACTION, (10 if ee else 14,))},
+        image_size=48,
+        patch_size=6,
+        dim_model=32,
+        n_heads=2,
+        dim_feedforward=64,
+        stem_channels=8,
+        chunk_size=4,
+        n_action_steps=1,
+        action_space=action_space,
+        relative_actions=ee,
+        relative_action_steps=2,
+        device="cpu",
+    )
+    torch.manual_seed(seed)
+    policy = TinyVLAPolicy(cfg)
+    stats = {
+        k: {"mean": np.zeros((3, 1, 1), np.float32), "std": np.ones((3, 1, 1), np.float32)}
+        for k in cfg.image_features
+    }
+    for k, n in (("observation.state", 14), (EE_POSE_KEY, 10)):
+        stats[k] = {"mean": np.zeros(n, np.float32), "std": np.ones(n, np.float32)}
+    n = cfg.action_feature.shape[0]
+    stats["action"] = {"mean": np.zeros(n, np.float32), "std": np.full(n, 0.003, np.float32)}
+    pre, post = make_tiny_vla_pre_post_processors(cfg, dataset_stats=stats)
+    for part in (policy, pre, post):
+        part.save_pretrained(root)
+    return root
+
+
+def _place(scene, name, xyz):
+    jnt = scene.model.joint(scene.entities[name].body + "/free")
+    adr = jnt.qposadr[0]
+    scene.data.qpos[adr : adr + 3] = xyz
+    scene.data.qvel[jnt.dofadr[0] : jnt.dofadr[0] + 6] = 0
+
+
+def _run(scene, expert, steps, until=None):
+    for _ in range(steps):
+        st = expert.step()
+        scene.apply_joint_action(st.action)
+        scene.step_physics(50)
+        if st.done or (until is not None and until()):
+            return True
+    return False
+
+
+@pytest.fixture
+def scene_variant():
+    v = SortingTask().sample(3, "id", "easy")
+    sc = Scene(ALOHA_VIPERX, v.placements)
+    sc.step_physics(50)
+    yield sc, v
+    sc.close()
+
+
+def test_resume_plan_leaves_out_sorted_items(scene_variant):
+    sc, v = scene_variant
+    assert resume_plan(sc, v) == (v.plan, None)
+    first = v.plan[0]
+    g = sc.entity_pose(first.goal)[0]
+    _place(sc, first.object, [g[0], g[1], g[2] + 0.03])
+    sc.step_physics(200)
+    assert receptacle_at(sc, first.object) == first.goal
+    assert resume_plan(sc, v) == (v.plan[1:], None)
+
+
+def test_expert_takes_over_with_an_item_in_hand_and_finishes_the_plan(scene_variant):
+    sc, v = scene_variant
+    second = v.plan[1]
+    # someone (here: an expert told to do subtask 1 first) picks up the plan's second item
+    picker = ScriptedExpert(sc, v, plan=[second])
+    assert _run(sc, picker, 60, until=lambda: ScriptedExpert.holds(sc, second.arm, second.object))
+    # sorting's items go in any order: the held one is finished first, without letting go
+    left, held = resume_plan(sc, v, order_free=True)
+    assert held == second.index and left[0] is second and set(left) == set(v.plan)
+    # an ordered task would not skip ahead: the expert's next free move puts it down
+    assert resume_plan(sc, v, order_free=False) == (v.plan, None)
+    expert = ScriptedExpert(sc, v, plan=left, held=held)
+    first = expert.step()
+    assert first.label == 6 and first.target == second.goal  # lift and carry, gripper closed
+    assert first.ee_action[4 if second.arm == "left" else 9] == 0.0
+    assert _run(sc, expert, 500)
+    assert [receptacle_at(sc, s.object) for s in v.plan] == [s.goal for s in v.plan]
+    assert expert.retries == {}  # it kept the grasp it was handed
+
+
+def test_held_must_be_the_first_subtask(scene_variant):
+    sc, v = scene_variant
+    with pytest.raises(ValueError, match="first of the plan"):
+        ScriptedExpert(sc, v, plan=v.plan, held=v.plan[1].index)
+
+
+@pytest.mark.parametrize(
+    ("kw", "err", "match"),
+    [
+        (dict(policy=None, steps=(5, 2)), ValueError, "lo <= hi"),
+        (dict(policy="/no/such/ckpt"), FileNotFoundError, "pretrained_model"),
+    ],
+)
+def test_bad_takeover_settings_are_refused(kw, err, match):
+    with pytest.raises(err, match=match):
+        Takeover(**kw)
+
+
+def test_switch_step_is_seeded_and_in_range():
+    t = Takeover(steps=(10, 20))
+    draws = [t.switch_step(s) for s in range(200)]
+    assert draws == [t.switch_step(s) for s in range(200)]
+    assert min(draws) == 10 and max(draws) == 20
+
+
+def test_driver_refuses_a_joint_action_policy(tmp_path):
+    build_ee_tiny_vla(tmp_path / "joint", action_space="joint")
+    with pytest.raises(ValueError, match="ee-action policy"):
+        PolicyDriver(str(tmp_path / "joint"))
+
+
+def test_takeover_collect_records_only_the_expert_after_the_policy(tmp_path):
+    from hint.bench.collect import EPISODES_FILE, CollectConfig, collect
+    from hint.data.schema import EE_POSE_KEY, open_dataset
+
+    ckpt = build_ee_tiny_vla(tmp_path / "ckpt")
+    base = dict(task="sorting", setting="easy", episodes=1, seed=5, image_size=48)
+    base |= dict(action_space="ee", max_steps=600)
+    takeover = Takeover(str(ckpt), steps=(6, 6))
+    collect(tmp_path / "plain", CollectConfig(**base), progress=False)
+    collect(tmp_path / "taken", CollectConfig(**base, takeover=takeover), progress=False)
+    rec = json.loads((tmp_path / "taken" / "meta" / EPISODES_FILE).read_text().splitlines()[0])
+    assert rec["written"] and rec["score"]["full_success"]
+    assert rec["policy_prefix"] == {"steps": 6, "cycles": 0, "left": [0, 1, 2, 3], "held": None}
+    assert rec["takeover"]["policy"] == str(ckpt) and len(rec["takeover"]["weights"]) == 16
+    plain, taken = open_dataset(tmp_path / "plain"), open_dataset(tmp_path / "taken")
+    assert len(taken) == rec["frames"] and rec["frames"] + 6 <= 600
+    # the first recorded frame is where the policy left the arms, not the reset pose
+    moved = taken[0][EE_POSE_KEY] - plain[0][EE_POSE_KEY]
+    assert float(moved.abs().max()) > 1e-3
+    # and the expert's first label plans from there: the hand's own pose, gripper open
+    assert torch.allclose(
+        taken[0]["action"][[0, 1, 5, 6]], taken[0][EE_POSE_KEY][[0, 1, 5, 6]], atol=0.02
+    )
+    # the same weights from another folder resume it; other weights would mix two policies
+    elsewhere = tmp_path / "elsewhere"
+    shutil.copytree(ckpt, elsewhere)
+    more = CollectConfig(**(base | dict(episodes=1)), takeover=Takeover(str(elsewhere), (6, 6)))
+    assert collect(tmp_path / "taken", more, progress=False)["episodes"] == 1
+    other = build_ee_tiny_vla(tmp_path / "other", seed=1)
+    again = CollectConfig(**(base | dict(episodes=2)), takeover=Takeover(str(other), (6, 6)))
+    with pytest.raises(ValueError, match="takeover"):
+        collect(tmp_path / "taken", again, progress=False)
