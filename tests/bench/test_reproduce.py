@@ -211,6 +211,75 @@ def test_results_file_reports_the_cells_and_checks_the_targets(tmp_path):
     assert "fading out with a 0.3 s time constant while grasping" in text
 
 
+def test_dataset_seeds_are_the_written_episodes():
+    from hint.bench.results import seed_ranges
+
+    assert seed_ranges([3, 0, 1, 2, 5, 7, 8]) == "0-3, 5, 7-8"
+    assert seed_ranges([24]) == "24"
+
+
+def test_results_name_the_seeds_a_set_really_holds(tmp_path):
+    from hint.bench.collect import EPISODES_FILE
+
+    meta = tmp_path / "out" / "data" / "sorting_id_easy" / "meta"
+    meta.mkdir(parents=True)
+    recs = [{"seed": s, "written": s != 24} for s in range(26)]  # seed 24: a failed expert run
+    (meta / EPISODES_FILE).write_text("".join(json.dumps(r) + "\n" for r in recs))
+    (meta / "info.json").write_text(json.dumps({"total_episodes": 25, "total_frames": 99}))
+    text = write_results(EXPERIMENT, tmp_path / "out", tmp_path / "r.md", ["sorting"]).read_text()
+    assert "| sorting | id | easy | 25 | 0-23, 25 | 99 |" in text
+
+
+def _with_takeover(exp, policy):
+    """The recipe plus on-policy sets of both sorting settings, driven by ``policy``."""
+    from hint.bench.reproduce import DataSpec
+
+    sorting = exp.plan("sorting")
+    extra = (
+        DataSpec("id", "easy", 20, 100, takeover=True),
+        DataSpec("id", "mixed", 20, 1100, takeover=True),
+    )
+    plan = dataclasses.replace(sorting, data=sorting.data + extra)
+    tasks = tuple(plan if p.task == "sorting" else p for p in exp.tasks)
+    return dataclasses.replace(exp, tasks=tasks, takeover_policy=policy, takeover_steps=(5, 40))
+
+
+def test_takeover_sets_are_collected_with_the_policy_and_trained_on_by_every_variant(tmp_path):
+    ckpt = tmp_path / "rollout"
+    ckpt.mkdir()
+    exp = _with_takeover(EXPERIMENT, str(ckpt))
+    cmds = commands(exp, tmp_path / "out", ["sorting"])
+    col = {c.key: c for c in cmds if c.stage == "collect"}
+    taken = {k: c for k, c in col.items() if k.endswith("_takeover")}
+    assert set(taken) == {"collect-sorting_id_easy_takeover", "collect-sorting_id_mixed_takeover"}
+    for c in taken.values():
+        assert _arg(c.argv, "--takeover-policy") == str(ckpt)
+        assert _args_after(c.argv, "--takeover-steps") == ["5", "40"]
+    assert all("--takeover-policy" not in c.argv for k, c in col.items() if k not in taken)
+    renders = {c.key for c in cmds if c.stage == "render"}
+    assert {
+        "render-sorting_id_easy_takeover.prior",
+        "render-sorting_id_mixed_takeover.hint",
+    } <= renders
+    for c in (c for c in cmds if c.stage == "train"):
+        names = [Path(d).name.rsplit(".", 1)[0] for d in _args_after(c.argv, "--dataset")]
+        assert names[2:] == ["sorting_id_easy_takeover", "sorting_id_mixed_takeover"]
+    # the router keeps training on the plain expert set of its setting
+    router = next(c for c in cmds if c.stage == "router")
+    assert _arg(router.argv, "--dataset").endswith("sorting_id_easy")
+    # a relative policy path is the repository's (a committed checkpoint)
+    rel = _with_takeover(EXPERIMENT, "checkpoints/tiny_vla_sorting_base")
+    recipe = next(c for c in commands(rel, tmp_path, ["sorting"]) if c.key in taken)
+    assert Path(_arg(recipe.argv, "--takeover-policy")).is_dir()
+    with pytest.raises(ValueError, match="no takeover_policy"):
+        commands(_with_takeover(EXPERIMENT, None), tmp_path, ["sorting"])
+    text = write_results(exp, tmp_path / "out", tmp_path / "r.md", ["sorting"]).read_text()
+    assert "| sorting | id | easy (takeover) | pending (20) | 100-119 |" in text
+    assert f"`--takeover-policy {ckpt} --takeover-steps 5 40`" in text
+    plain = write_results(EXPERIMENT, tmp_path / "out", tmp_path / "p.md", ["sorting"])
+    assert "--takeover-policy" not in plain.read_text()
+
+
 def test_reproduce_dry_run_and_bad_input(tmp_path, capsys):
     assert main(["bench", "reproduce", "--out", str(tmp_path), "--task", "peg", "--dry-run"]) == 0
     text = capsys.readouterr().out
@@ -280,3 +349,8 @@ def test_export_copies_the_reference_checkpoints_with_their_metrics(tmp_path):
     assert (dest / POLICY[False] / "loss.png").stat().st_size > 1000
     readme = (dest / "README.md").read_text()
     assert "tiny_vla `hint` for sorting" in readme and "float16" in readme
+    assert "takeover" not in readme
+    # a recipe's takeover policy is a committed checkpoint the export leaves alone
+    rel = _with_takeover(EXPERIMENT, "checkpoints/takeover/sorting_base")
+    readme = (export_checkpoints(rel, out, dest)[0].parent / "README.md").read_text()
+    assert "`takeover/sorting_base/` is not written by the export" in readme

@@ -32,6 +32,7 @@ from pathlib import Path
 
 STAGES = ("collect", "render", "train", "router", "eval", "export", "report")
 REFERENCE_TASK = "sorting"  # the reference policies `hint demo` uses
+REPO = Path(__file__).resolve().parents[3]  # a source checkout: checkpoints/ lives here
 
 
 @dataclass(frozen=True)
@@ -42,9 +43,13 @@ class DataSpec:
     setting: str | None
     episodes: int
     seed: int
+    # on-policy recovery episodes: the experiment's takeover policy drives first, the
+    # expert finishes from where it got to (hint bench collect --takeover-policy)
+    takeover: bool = False
 
     def name(self, task: str) -> str:
-        return "_".join(x for x in (task, self.split, self.setting) if x)
+        parts = (task, self.split, self.setting, "takeover" if self.takeover else None)
+        return "_".join(x for x in parts if x)
 
 
 @dataclass(frozen=True)
@@ -107,6 +112,12 @@ class Experiment:
     # and their labels re-centre the hand before the close
     action_noise: tuple[float, float, float] = (0.01, 0.004, 0.05)
     action_noise_contact_tau: float = 0.3  # s; > 0: the offset fades out while grasping
+    # the policy that drives the takeover data sets (DataSpec.takeover) before the expert
+    # takes over; relative paths are the repository's (a committed checkpoint)
+    # e.g. "checkpoints/tiny_vla_sorting_base"; keep a copy elsewhere under checkpoints/ if
+    # the recipe uses it, so that its data do not change when the reference is replaced
+    takeover_policy: str | None = None
+    takeover_steps: tuple[int, int] = (10, 150)
     # a short, higher-lr router schedule (the paper's 50 epochs do not fit a CPU session);
     # `hint router train` alone keeps the paper's defaults
     router_epochs: int = 1
@@ -115,6 +126,12 @@ class Experiment:
     router_lr: float = 1e-3
     eval_seed: int = 10_000  # eval scenes are never training scenes (those start at 0 / 1000)
     variants: tuple[str, ...] = ("base", "hint")
+
+    def takeover_path(self) -> Path:
+        if self.takeover_policy is None:
+            raise ValueError("the experiment has takeover data sets but no takeover_policy")
+        path = Path(self.takeover_policy)
+        return path if path.is_absolute() else REPO / path
 
     def plan(self, task: str) -> TaskPlan:
         for p in self.tasks:
@@ -238,6 +255,9 @@ def commands(
                 argv += ["--action-noise", *(str(x) for x in exp.action_noise)]
                 if exp.action_noise_contact_tau > 0:
                     argv += ["--action-noise-contact-tau", str(exp.action_noise_contact_tau)]
+            if d.takeover:
+                argv += ["--takeover-policy", str(exp.takeover_path())]
+                argv += ["--takeover-steps", *(str(x) for x in exp.takeover_steps)]
             cmds.append(Command(f"collect-{name}", "collect", task, tuple(argv), threads=1))
         for d in plan.data:
             name = d.name(task)
@@ -258,7 +278,7 @@ def commands(
     r_task, r_setting = exp.router_data
     if r_task in tasks:
         plan = exp.plan(r_task)
-        spec = next(d for d in plan.data if d.setting == r_setting)
+        spec = next(d for d in plan.data if d.setting == r_setting and not d.takeover)
         argv = ["router", "train", "--dataset", str(p.data(spec.name(r_task)))]
         argv += ["--out", str(p.run("router")), "--epochs", str(exp.router_epochs)]
         argv += ["--warmup-epochs", str(exp.router_warmup_epochs)]
@@ -463,6 +483,14 @@ def _checkpoints_readme(exp: Experiment, p: Paths, folders: list[Path]) -> str:
         "Each folder also holds its `metrics.json` (the training metrics) and `loss.png`.",
         "",
     ]
+    if exp.takeover_policy is not None and not Path(exp.takeover_policy).is_absolute():
+        lines += [
+            f"`{Path(exp.takeover_policy).relative_to('checkpoints')}/` is not written by the "
+            "export: it is the policy that drives the experiment's takeover data sets "
+            "(`hint bench collect --takeover-policy`, docs/bench.md), kept so that the "
+            "recipe's data do not change when the reference checkpoints above are replaced.",
+            "",
+        ]
     return "\n".join(lines)
 
 

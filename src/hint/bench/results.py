@@ -10,6 +10,7 @@ from __future__ import annotations
 
 import json
 import time
+from collections.abc import Sequence
 from pathlib import Path
 
 from hint.bench.reproduce import Experiment, Paths, read_log, task_variants
@@ -108,6 +109,28 @@ def _table(header, rows, align: str | None = None) -> list[str]:
     return [md_table(header, rows, align or "l" * len(header)), ""]
 
 
+def seed_ranges(seeds: Sequence[int]) -> str:
+    """``[0, 1, 2, 4]`` -> ``"0-2, 4"``."""
+    out: list[str] = []
+    for s in sorted(seeds):
+        if out and s == int(out[-1].rsplit("-", 1)[-1]) + 1:
+            out[-1] = f"{out[-1].split('-')[0]}-{s}"
+        else:
+            out.append(str(s))
+    return ", ".join(out)
+
+
+def _written_seeds(root: Path) -> list[int] | None:
+    """The seeds of the episodes a `hint bench collect` folder holds (failed runs skipped)."""
+    from hint.bench.collect import EPISODES_FILE
+
+    log = root / "meta" / EPISODES_FILE
+    if not log.is_file():
+        return None
+    recs = [json.loads(line) for line in log.read_text().splitlines() if line.strip()]
+    return [r["seed"] for r in recs if r.get("written")]
+
+
 def _dataset_rows(exp: Experiment, out: Path, tasks) -> list[list]:
     p = Paths(out)
     rows = []
@@ -115,13 +138,14 @@ def _dataset_rows(exp: Experiment, out: Path, tasks) -> list[list]:
         for d in exp.plan(task).data:
             info = p.data(d.name(task)) / "meta" / "info.json"
             meta = json.loads(info.read_text()) if info.is_file() else {}
+            seeds = _written_seeds(p.data(d.name(task)))
             rows.append(
                 [
                     task,
                     d.split,
-                    d.setting or "--",
+                    (d.setting or "--") + (" (takeover)" if d.takeover else ""),
                     meta.get("total_episodes", f"pending ({d.episodes})"),
-                    f"{d.seed}-{d.seed + d.episodes - 1}",
+                    seed_ranges(seeds) if seeds else f"{d.seed}-{d.seed + d.episodes - 1}",
                     meta.get("total_frames", "--"),
                 ]
             )
@@ -220,6 +244,16 @@ def write_results(exp: Experiment, out: Path, dest: Path, tasks) -> Path:
             "executed ee command drifts off the expert's path (Ornstein-Uhlenbeck, stds "
             f"{1000 * xy:g} mm x-y, {1000 * z:g} mm z, {yaw:g} rad yaw; {grasping}) and "
             "`action` records the clean command (docs/bench.md).",
+            "",
+        ]
+    if any(d.takeover for t in tasks for d in exp.plan(t).data):
+        lo, hi = exp.takeover_steps
+        lines += [
+            "Sets marked `takeover` are on-policy recovery episodes (`--takeover-policy "
+            f"{exp.takeover_policy} --takeover-steps {lo} {hi}`): that policy drives each "
+            f"episode for {lo}-{hi} control steps (raw images, the episode instruction), then "
+            "the expert finishes what is left of the plan from the state it reached, and only "
+            "the expert's frames are recorded (docs/bench.md).",
             "",
         ]
     lines += _table(
