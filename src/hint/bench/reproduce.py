@@ -113,9 +113,9 @@ class Experiment:
     action_noise: tuple[float, float, float] = (0.01, 0.004, 0.05)
     action_noise_contact_tau: float = 0.3  # s; > 0: the offset fades out while grasping
     # the policy that drives the takeover data sets (DataSpec.takeover) before the expert
-    # takes over; relative paths are the repository's (a committed checkpoint)
-    # e.g. "checkpoints/tiny_vla_sorting_base"; keep a copy elsewhere under checkpoints/ if
-    # the recipe uses it, so that its data do not change when the reference is replaced
+    # takes over; a relative path is the repository's. A recipe should point at a copy
+    # under checkpoints/ (not the reference folders, which `--stage export` replaces), so
+    # that its data stay the same
     takeover_policy: str | None = None
     takeover_steps: tuple[int, int] = (10, 150)
     # a short, higher-lr router schedule (the paper's 50 epochs do not fit a CPU session);
@@ -483,9 +483,10 @@ def _checkpoints_readme(exp: Experiment, p: Paths, folders: list[Path]) -> str:
         "Each folder also holds its `metrics.json` (the training metrics) and `loss.png`.",
         "",
     ]
-    if exp.takeover_policy is not None and not Path(exp.takeover_policy).is_absolute():
+    driver = Path(exp.takeover_policy) if exp.takeover_policy else None
+    if driver is not None and driver.parts[:1] == ("checkpoints",):
         lines += [
-            f"`{Path(exp.takeover_policy).relative_to('checkpoints')}/` is not written by the "
+            f"`{driver.relative_to('checkpoints')}/` is not written by the "
             "export: it is the policy that drives the experiment's takeover data sets "
             "(`hint bench collect --takeover-policy`, docs/bench.md), kept so that the "
             "recipe's data do not change when the reference checkpoints above are replaced.",
