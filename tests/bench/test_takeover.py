@@ -148,7 +148,7 @@ def test_switch_step_is_seeded_and_in_range():
 def test_driver_refuses_a_joint_action_policy(tmp_path):
     build_ee_tiny_vla(tmp_path / "joint", action_space="joint")
     with pytest.raises(ValueError, match="ee-action policy"):
-        PolicyDriver(str(tmp_path / "joint"))
+        PolicyDriver(Takeover(str(tmp_path / "joint")))
 
 
 def test_takeover_collect_records_only_the_expert_after_the_policy(tmp_path):

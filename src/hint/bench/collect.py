@@ -95,8 +95,9 @@ class CollectConfig:
             raise ValueError("action noise needs action_space='ee' (use --action-space ee)")
 
 
-def _read_log(root: Path) -> list[dict]:
-    path = root / "meta" / EPISODES_FILE
+def read_episode_log(root: str | Path) -> list[dict]:
+    """The records of ``meta/hint_episodes.jsonl`` (every seed tried; [] when none)."""
+    path = Path(root) / "meta" / EPISODES_FILE
     if not path.is_file():
         return []
     return [json.loads(line) for line in path.read_text().splitlines() if line.strip()]
@@ -112,7 +113,7 @@ def record_episode(
     seed: int,
     action_space: str = "joint",
     noise: ActionNoise | None = None,
-    takeover: tuple[Takeover, PolicyDriver] | None = None,
+    driver: PolicyDriver | None = None,
 ):
     """Run the expert once (after the takeover policy, if any); returns (frames, success, info)."""
     env.reset(seed=seed)
@@ -120,11 +121,10 @@ def record_episode(
     obs = env.observe()
     info: dict = {}
     ran = 0
-    if takeover is None:
+    if driver is None:
         expert = ScriptedExpert(scene, variant, dt=env.dt)
     else:
-        spec, driver = takeover
-        obs, ran = driver.drive(env, spec.switch_step(seed), obs)
+        obs, ran = driver.drive(env, driver.spec.switch_step(seed), obs)
         order_free = getattr(env.task_spec, "plan_order_free", False)
         plan, held = resume_plan(scene, variant, order_free=order_free)
         info["policy_prefix"] = {
@@ -191,7 +191,7 @@ def collect(out: str | Path, cfg: CollectConfig, progress: bool = True) -> dict:
         ground_truth=True,
     )
     takeover = cfg.takeover.as_dict()
-    log = _read_log(root)
+    log = read_episode_log(root)
     done = sum(1 for r in log if r["written"])
     if log:  # resuming: the same task, split and setting, or the dataset would be a mix
         v = log[0]["variant"]
@@ -238,7 +238,7 @@ def collect(out: str | Path, cfg: CollectConfig, progress: bool = True) -> dict:
     )
     ee_names = ee_action_names(a.side for a in env.robot.arms)
     features[EE_POSE_KEY] = {"dtype": "float32", "shape": (len(ee_names),), "names": ee_names}
-    driver = (cfg.takeover, PolicyDriver(cfg.takeover.policy)) if cfg.takeover.enabled else None
+    driver = PolicyDriver(cfg.takeover) if cfg.takeover.enabled else None
     next_seed = cfg.seed + len(log)
     written, failed = done, 0
     # LeRobotDataset.create needs a folder that does not exist yet, so the records of
@@ -298,5 +298,5 @@ def collect(out: str | Path, cfg: CollectConfig, progress: bool = True) -> dict:
     bar.close()
     env.close()
     if driver is not None:
-        driver[1].close()
+        driver.close()
     return {"episodes": written, "failed_this_run": failed, "root": str(root)}

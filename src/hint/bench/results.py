@@ -122,13 +122,10 @@ def seed_ranges(seeds: Sequence[int]) -> str:
 
 def _written_seeds(root: Path) -> list[int] | None:
     """The seeds of the episodes a `hint bench collect` folder holds (failed runs skipped)."""
-    from hint.bench.collect import EPISODES_FILE
+    from hint.bench.collect import read_episode_log
 
-    log = root / "meta" / EPISODES_FILE
-    if not log.is_file():
-        return None
-    recs = [json.loads(line) for line in log.read_text().splitlines() if line.strip()]
-    return [r["seed"] for r in recs if r.get("written")]
+    recs = read_episode_log(root)
+    return [r["seed"] for r in recs if r.get("written")] or None
 
 
 def _dataset_rows(exp: Experiment, out: Path, tasks) -> list[list]:

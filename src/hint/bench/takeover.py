@@ -72,11 +72,14 @@ class Takeover:
 
 
 class PolicyDriver:
-    """Runs a LeRobot ee-action policy in a HINT-Bench env (any action space) for k steps."""
+    """Runs a takeover's LeRobot ee-action policy in a HINT-Bench env (any action space)."""
 
-    def __init__(self, path: str, device: str = "cpu"):
+    def __init__(self, spec: Takeover, device: str = "cpu"):
         from hint.runtime.policy import LeRobotPolicy
 
+        if not spec.enabled:
+            raise ValueError("the takeover has no policy to drive with")
+        self.spec, path = spec, spec.policy
         self.policy = LeRobotPolicy.from_pretrained(path, device=device, attention=False)
         if self.policy.action_space != "ee":
             raise ValueError(
