@@ -138,8 +138,8 @@ def test_failed_first_runs_are_logged_once_the_dataset_exists(tmp_path, monkeypa
 
     def fail_first(env, seed, *rest):
         calls.append(seed)
-        frames, success, info = real(env, seed, *rest)
-        return frames, success and len(calls) > 1, info
+        segments, success, info = real(env, seed, *rest)
+        return segments, success and len(calls) > 1, info
 
     monkeypatch.setattr(collect_mod, "record_episode", fail_first)
     root = tmp_path / "ds"

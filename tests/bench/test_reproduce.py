@@ -51,10 +51,13 @@ def test_base_and_hint_train_on_the_same_episodes_with_the_same_budget(tmp_path)
         "train-peg_hint",
     }
     base, hint = train["train-sorting_base"], train["train-sorting_hint"]
+    # every collected set of the task, in the recipe's order, each as its variant's render
+    sets = [d.name("sorting") for d in EXPERIMENT.plan("sorting").data]
+    assert sets[:2] == ["sorting_id_easy", "sorting_id_mixed"]
     strip = [Path(d).name.rsplit(".", 1) for d in _args_after(base, "--dataset")]
-    assert strip == [["sorting_id_easy", "prior"], ["sorting_id_mixed", "prior"]]
+    assert strip == [[s, "prior"] for s in sets]
     strip = [Path(d).name.rsplit(".", 1) for d in _args_after(hint, "--dataset")]
-    assert strip == [["sorting_id_easy", "hint"], ["sorting_id_mixed", "hint"]]
+    assert strip == [[s, "hint"] for s in sets]
     # backbone-matched: the same budget and training options for both variants
     flags = ("--steps", "--batch", "--action-space", "--threads", "--keypoints", "--target-loss")
     for flag in (*flags, "--state-noise"):
@@ -230,8 +233,17 @@ def test_results_name_the_seeds_a_set_really_holds(tmp_path):
     assert "| sorting | id | easy | 25 | 0-23, 25 | 99 |" in text
 
 
+def _plain(exp):
+    """The recipe without takeover sets or takeover policy."""
+    tasks = tuple(
+        dataclasses.replace(p, data=tuple(d for d in p.data if not d.takeover)) for p in exp.tasks
+    )
+    return dataclasses.replace(exp, tasks=tasks, takeover_policy=None)
+
+
 def _with_takeover(exp, policy):
-    """The recipe plus on-policy sets of both sorting settings, driven by ``policy``."""
+    """The recipe with exactly these on-policy sets of both sorting settings (whatever
+    takeover sets the recipe has), driven by ``policy``."""
     from hint.bench.reproduce import DataSpec
 
     sorting = exp.plan("sorting")
@@ -239,7 +251,8 @@ def _with_takeover(exp, policy):
         DataSpec("id", "easy", 20, 100, takeover=True),
         DataSpec("id", "mixed", 20, 1100, takeover=True),
     )
-    plan = dataclasses.replace(sorting, data=sorting.data + extra)
+    plain = tuple(d for d in sorting.data if not d.takeover)
+    plan = dataclasses.replace(sorting, data=plain + extra)
     tasks = tuple(plan if p.task == "sorting" else p for p in exp.tasks)
     return dataclasses.replace(exp, tasks=tasks, takeover_policy=policy, takeover_steps=(5, 40))
 
@@ -276,8 +289,17 @@ def test_takeover_sets_are_collected_with_the_policy_and_trained_on_by_every_var
     text = write_results(exp, tmp_path / "out", tmp_path / "r.md", ["sorting"]).read_text()
     assert "| sorting | id | easy (takeover) | pending (20) | 100-119 |" in text
     assert f"`--takeover-policy {ckpt} --takeover-steps 5 40`" in text
-    plain = write_results(EXPERIMENT, tmp_path / "out", tmp_path / "p.md", ["sorting"])
+    plain = write_results(_plain(EXPERIMENT), tmp_path / "out", tmp_path / "p.md", ["sorting"])
     assert "--takeover-policy" not in plain.read_text()
+    # several switches per episode: the flags reach the collect command and the results
+    multi = dataclasses.replace(exp, takeover_switches=3, takeover_expert_steps=(15, 40))
+    for c in (c for c in commands(multi, tmp_path / "out", ["sorting"]) if c.key in taken):
+        assert _arg(c.argv, "--takeover-switches") == "3"
+        assert _args_after(c.argv, "--takeover-expert-steps") == ["15", "40"]
+    assert all("--takeover-switches" not in c.argv for c in cmds)
+    text = write_results(multi, tmp_path / "out", tmp_path / "m.md", ["sorting"]).read_text()
+    assert "--takeover-switches 3 --takeover-expert-steps 15 40" in text
+    assert "Each expert segment is its own dataset episode" in text
 
 
 def test_reproduce_dry_run_and_bad_input(tmp_path, capsys):
@@ -349,6 +371,8 @@ def test_export_copies_the_reference_checkpoints_with_their_metrics(tmp_path):
     assert (dest / POLICY[False] / "loss.png").stat().st_size > 1000
     readme = (dest / "README.md").read_text()
     assert "tiny_vla `hint` for sorting" in readme and "float16" in readme
+    # a recipe without takeover sets names no takeover policy
+    readme = (export_checkpoints(_plain(EXPERIMENT), out, dest)[0].parent / "README.md").read_text()
     assert "takeover" not in readme
     # a recipe's takeover policy is a committed checkpoint the export leaves alone
     rel = _with_takeover(EXPERIMENT, "checkpoints/takeover/sorting_base")

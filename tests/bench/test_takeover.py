@@ -131,6 +131,9 @@ def test_held_must_be_the_first_subtask(scene_variant):
     [
         (dict(policy=None, steps=(5, 2)), ValueError, "lo <= hi"),
         (dict(policy="/no/such/ckpt"), FileNotFoundError, "pretrained_model"),
+        (dict(switches=0), ValueError, "switches must be >= 1"),
+        (dict(switches=2, expert_steps=(0, 5)), ValueError, "at least 1 step"),
+        (dict(switches=2, expert_steps=(9, 5)), ValueError, "expert_steps must satisfy"),
     ],
 )
 def test_bad_takeover_settings_are_refused(kw, err, match):
@@ -143,6 +146,21 @@ def test_switch_step_is_seeded_and_in_range():
     draws = [t.switch_step(s) for s in range(200)]
     assert draws == [t.switch_step(s) for s in range(200)]
     assert min(draws) == 10 and max(draws) == 20
+
+
+def test_a_multi_switch_schedule_alternates_and_keeps_the_first_drive():
+    one, three = Takeover(steps=(10, 20)), Takeover(steps=(10, 20), switches=3)
+    for seed in range(50):
+        plan = three.schedule(seed)
+        assert plan == three.schedule(seed) and len(plan) == 3
+        # the first drive is the one-switch episode's, so both start from the same state
+        assert plan[0][0] == one.switch_step(seed) and one.schedule(seed)[0][1] is None
+        assert all(10 <= d <= 20 for d, _ in plan)
+        assert all(20 <= r <= 60 for _, r in plan[:-1]) and plan[-1][1] is None
+    # a one-switch record is the same as one logged before switches existed
+    old = {"policy": "a", "weights": "w", "steps": [10, 20]}
+    assert Takeover.same_data(old, {**old, "policy": "b"})
+    assert not Takeover.same_data(old, {**old, "switches": 3, "expert_steps": [20, 60]})
 
 
 def test_driver_refuses_a_joint_action_policy(tmp_path):
@@ -183,3 +201,41 @@ def test_takeover_collect_records_only_the_expert_after_the_policy(tmp_path):
     again = CollectConfig(**(base | dict(episodes=2)), takeover=Takeover(str(other), (6, 6)))
     with pytest.raises(ValueError, match="takeover"):
         collect(tmp_path / "taken", again, progress=False)
+
+
+def test_multi_switch_collect_writes_one_dataset_episode_per_expert_segment(tmp_path):
+    from hint.bench.collect import CollectConfig, collect, read_episode_log
+    from hint.data.schema import EE_POSE_KEY, open_dataset
+
+    ckpt = build_ee_tiny_vla(tmp_path / "ckpt")
+    base = dict(task="sorting", setting="easy", episodes=1, seed=5, image_size=48)
+    base |= dict(action_space="ee", max_steps=600)
+    takeover = Takeover(str(ckpt), steps=(6, 6), switches=3, expert_steps=(15, 15))
+    root = tmp_path / "taken"
+    assert collect(root, CollectConfig(**base, takeover=takeover), progress=False)["episodes"] == 1
+    (rec,) = read_episode_log(root)
+    assert rec["written"] and rec["score"]["full_success"]
+    assert [d["steps"] for d in rec["policy_drives"]] == [6, 6, 6]
+    assert rec["policy_prefix"] == rec["policy_drives"][0]
+    assert rec["takeover"]["switches"] == 3 and rec["takeover"]["expert_steps"] == [15, 15]
+    # two 15-step segments between the drives, then the expert to the end of the task
+    segs = rec["segments"]
+    assert segs[:2] == [15, 15] and len(segs) == 3 and sum(segs) == rec["frames"]
+    ds = open_dataset(root)
+    assert ds.meta.total_episodes == 3 and len(ds) == rec["frames"]
+    # each segment starts where the policy left the arms, not where the expert stopped
+    for k in (1, 2):
+        start = int(ds.meta.episodes[k]["dataset_from_index"])
+        jump = ds[start][EE_POSE_KEY] - ds[start - 1][EE_POSE_KEY]
+        assert float(jump.abs().max()) > 1e-3
+        assert int(ds[start]["episode_index"]) == k and int(ds[start]["frame_index"]) == 0
+    # resuming counts rollouts (log) against dataset episodes (segments); a one-switch
+    # takeover would mix two kinds of data
+    more = CollectConfig(**(base | dict(episodes=2)), takeover=takeover)
+    assert collect(root, more, progress=False)["episodes"] == 2
+    log = read_episode_log(root)
+    assert log[-1]["episode_index"] == 3
+    assert open_dataset(root).meta.total_episodes == 3 + len(log[-1]["segments"])
+    single = CollectConfig(**(base | dict(episodes=3)), takeover=Takeover(str(ckpt), (6, 6)))
+    with pytest.raises(ValueError, match="takeover"):
+        collect(root, single, progress=False)

@@ -88,10 +88,12 @@ def ou_step(n: np.ndarray, std: np.ndarray, dt: float, tau: float, rng) -> np.nd
 class NoisyExecution:
     """Per-episode noise state: ``perturb(ee_command, pattern)`` -> the command to execute."""
 
-    def __init__(self, noise: ActionNoise, arms: int, dt: float, seed: int):
+    def __init__(self, noise: ActionNoise, arms: int, dt: float, seed: int, stream: int = 0):
         self.noise, self.dt = noise, dt
         self.std = noise.std(arms)
-        self.rng = np.random.default_rng([seed, 0x0DA7])  # reproducible per episode seed
+        # reproducible per episode seed; stream k > 0: the k-th expert segment of a takeover
+        key = [seed, 0x0DA7] + ([stream] if stream else [])
+        self.rng = np.random.default_rng(key)
         # start from the stationary distribution, so the first steps are as noisy as the rest
         self.n = self.std * self.rng.standard_normal(self.std.shape)
 

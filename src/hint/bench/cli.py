@@ -25,7 +25,12 @@ def cmd_collect(args) -> int:
 
     xy, z, yaw = args.action_noise
     try:
-        takeover = Takeover(args.takeover_policy, tuple(args.takeover_steps))
+        takeover = Takeover(
+            args.takeover_policy,
+            tuple(args.takeover_steps),
+            switches=args.takeover_switches,
+            expert_steps=tuple(args.takeover_expert_steps),
+        )
     except (ValueError, FileNotFoundError) as e:
         raise SystemExit(f"hint bench collect: {e}") from None
     cfg = CollectConfig(
@@ -145,8 +150,27 @@ def add_bench_parser(sub) -> None:
         type=int,
         default=(10, 150),
         metavar=("LO", "HI"),
-        help="the takeover policy drives a uniformly drawn LO..HI control steps per episode, "
+        help="the takeover policy drives a uniformly drawn LO..HI control steps per drive, "
         "the same for the same seed (default: 10 150)",
+    )
+    col.add_argument(
+        "--takeover-switches",
+        type=int,
+        default=1,
+        metavar="N",
+        help="policy drives per episode: drive, expert records --takeover-expert-steps, "
+        "drive again from there, ...; after the N-th drive the expert finishes the task. "
+        "Each expert segment is written as its own dataset episode, so --episodes counts "
+        "rollouts (default: 1)",
+    )
+    col.add_argument(
+        "--takeover-expert-steps",
+        nargs=2,
+        type=int,
+        default=(20, 60),
+        metavar=("LO", "HI"),
+        help="with --takeover-switches > 1: expert steps recorded between two drives, "
+        "uniformly drawn (default: 20 60)",
     )
     col.set_defaults(func=cmd_collect)
 

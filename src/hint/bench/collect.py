@@ -22,7 +22,10 @@ clean command, so every recorded label leads back to its path.
 the first steps of each episode and records only the expert's frames after it
 takes over from the state the policy reached: on-policy recovery data
 (``hint.bench.takeover``). Each episode's log record says how long the policy
-drove and what was left of the plan.
+drove and what was left of the plan. With ``switches > 1`` the policy and the
+expert alternate, and each expert segment becomes its own dataset episode (the
+log record lists their lengths in ``segments``); ``episodes`` still counts
+rollouts.
 """
 
 from __future__ import annotations
@@ -103,6 +106,12 @@ def read_episode_log(root: str | Path) -> list[dict]:
     return [json.loads(line) for line in path.read_text().splitlines() if line.strip()]
 
 
+def _dataset_episodes(record: dict) -> int:
+    """How many dataset episodes a log record wrote (a multi-switch takeover writes one per
+    expert segment)."""
+    return len(record.get("segments", [None])) if record["written"] else 0
+
+
 def _append_log(root: Path, record: dict) -> None:
     with open(root / "meta" / EPISODES_FILE, "a") as f:
         f.write(json.dumps(record) + "\n")
@@ -115,36 +124,68 @@ def record_episode(
     noise: ActionNoise | None = None,
     driver: PolicyDriver | None = None,
 ):
-    """Run the expert once (after the takeover policy, if any); returns (frames, success, info)."""
+    """Run the expert once (after the takeover policy's drives, if any).
+
+    Returns (segments, success, info): ``segments`` holds one list of frames per
+    expert segment, each to be written as its own dataset episode (one segment
+    without a multi-switch takeover).
+    """
     env.reset(seed=seed)
-    scene, variant = env.scene, env.variant
     obs = env.observe()
-    info: dict = {}
-    ran = 0
-    if driver is None:
-        expert = ScriptedExpert(scene, variant, dt=env.dt)
-    else:
-        obs, ran = driver.drive(env, driver.spec.switch_step(seed), obs)
-        order_free = getattr(env.task_spec, "plan_order_free", False)
-        plan, held = resume_plan(scene, variant, order_free=order_free)
-        info["policy_prefix"] = {
-            "steps": ran,
-            "cycles": len(env.judge.cycles),
-            "left": [s.index for s in plan],
-            "held": held,
-        }
-        if not plan or ran >= env.max_steps:  # nothing left for the expert to show
-            return [], False, {"score": env.judge.score().as_dict(), "retries": {}, **info}
-        expert = ScriptedExpert(scene, variant, dt=env.dt, plan=plan, held=held)
-    noisy = (
-        NoisyExecution(noise, len(env.robot.arms), env.dt, seed)
-        if noise and noise.enabled
-        else None
-    )
+    schedule = driver.spec.schedule(seed) if driver is not None else [(0, None)]
+    segments: list[list[dict]] = []
+    drives: list[dict] = []
+    retries: dict[int, int] = {}
+    used = 0  # control steps so far (the policy's and the expert's)
+    for k, (drive, record) in enumerate(schedule):
+        if driver is None:
+            expert = ScriptedExpert(env.scene, env.variant, dt=env.dt)
+        else:
+            obs, ran = driver.drive(env, min(drive, env.max_steps - used), obs)
+            used += ran
+            order_free = getattr(env.task_spec, "plan_order_free", False)
+            plan, held = resume_plan(env.scene, env.variant, order_free=order_free)
+            drives.append(
+                {
+                    "steps": ran,
+                    "cycles": len(env.judge.cycles),
+                    "left": [s.index for s in plan],
+                    "held": held,
+                }
+            )
+            if not plan or used >= env.max_steps:  # nothing left for the expert to show
+                break
+            expert = ScriptedExpert(env.scene, env.variant, dt=env.dt, plan=plan, held=held)
+        limit = env.max_steps - used if record is None else min(record, env.max_steps - used)
+        # each expert segment has its own seeded noise (segment 0: the plain episode's)
+        noisy = (
+            NoisyExecution(noise, len(env.robot.arms), env.dt, seed, stream=k)
+            if noise and noise.enabled
+            else None
+        )
+        frames, obs, finished = _expert_segment(env, expert, obs, limit, action_space, noisy)
+        used += len(frames)
+        if frames:
+            segments.append(frames)
+        for sub, n in expert.retries.items():
+            retries[sub] = retries.get(sub, 0) + n
+        if finished or used >= env.max_steps:
+            break
+    info: dict = {"score": env.judge.score().as_dict(), "retries": retries}
+    if drives:
+        info["policy_prefix"] = drives[0]
+        if driver.spec.switches > 1:
+            info["policy_drives"] = drives
+    success = bool(env.judge.score().full_success) and bool(segments)
+    return segments, success, info
+
+
+def _expert_segment(env, expert, obs, limit, action_space, noisy):
+    """Record up to ``limit`` expert steps from ``obs``; returns (frames, obs, finished)."""
     vocab = env.task_spec.entity_vocabulary()
-    names = variant.entity_names()
+    names = env.variant.entity_names()
     frames = []
-    for _ in range(env.max_steps - ran):
+    for _ in range(limit):
         st = expert.step()
         seg = env.last_segmentation
         target = st.target
@@ -169,10 +210,8 @@ def record_episode(
         )
         obs, _, _, truncated, _ = env.step(executed)
         if st.done or truncated:
-            break
-    score = env.judge.score()
-    info = {"score": score.as_dict(), "retries": expert.retries, **info}
-    return frames, bool(score.full_success), info
+            return frames, obs, bool(st.done)
+    return frames, obs, False
 
 
 def collect(out: str | Path, cfg: CollectConfig, progress: bool = True) -> dict:
@@ -192,7 +231,8 @@ def collect(out: str | Path, cfg: CollectConfig, progress: bool = True) -> dict:
     )
     takeover = cfg.takeover.as_dict()
     log = read_episode_log(root)
-    done = sum(1 for r in log if r["written"])
+    done = sum(1 for r in log if r["written"])  # episodes (seeds) written
+    stored = sum(_dataset_episodes(r) for r in log)  # dataset episodes they became
     if log:  # resuming: the same task, split and setting, or the dataset would be a mix
         v = log[0]["variant"]
         want = (cfg.task, cfg.split, env.setting)
@@ -225,9 +265,9 @@ def collect(out: str | Path, cfg: CollectConfig, progress: bool = True) -> dict:
         total = int(json.loads(info_file.read_text()).get("total_episodes", 0))
         if total == 0 and done == 0:  # crashed inside the very first episode
             shutil.rmtree(root)
-        elif total != done:
+        elif total != stored:
             raise RuntimeError(
-                f"{root}: the dataset has {total} episodes but {EPISODES_FILE} lists {done} "
+                f"{root}: the dataset has {total} episodes but {EPISODES_FILE} lists {stored} "
                 "written; it was not made by `hint bench collect`, was edited, or a crash hit "
                 "between writing an episode and logging it; use a new --out folder"
             )
@@ -253,18 +293,20 @@ def collect(out: str | Path, cfg: CollectConfig, progress: bool = True) -> dict:
     while written < cfg.episodes:
         seed = next_seed
         next_seed += 1
-        frames, success, info = record_episode(env, seed, cfg.action_space, cfg.noise, driver)
+        segments, success, info = record_episode(env, seed, cfg.action_space, cfg.noise, driver)
         record = {
             "seed": seed,
             "action_space": cfg.action_space,
             "action_noise": cfg.noise.as_dict(),
             "takeover": takeover,
             "written": success,
-            "frames": len(frames),
+            "frames": sum(len(f) for f in segments),
             "instruction": env.variant.instruction,
             "variant": env.variant_info(),
             **info,
         }
+        if cfg.takeover.switches > 1:  # one dataset episode per expert segment
+            record["segments"] = [len(f) for f in segments]
         if success:
             if (root / "meta" / "info.json").is_file():
                 ds = LeRobotDataset.resume(repo_id, root=root)
@@ -280,11 +322,13 @@ def collect(out: str | Path, cfg: CollectConfig, progress: bool = True) -> dict:
                 (root / "meta" / ENTITIES_FILE).write_text(
                     json.dumps({str(i): n for i, n in enumerate(vocab)}, indent=1)
                 )
-            for f in frames:
-                ds.add_frame(f)
-            ds.save_episode()
+            record["episode_index"] = stored  # the first of its segments
+            for frames in segments:
+                for f in frames:
+                    ds.add_frame(f)
+                ds.save_episode()
+                stored += 1
             ds.finalize()
-            record["episode_index"] = written
             written += 1
             bar.update(1)
         else:

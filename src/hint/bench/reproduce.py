@@ -118,6 +118,8 @@ class Experiment:
     # that its data stay the same
     takeover_policy: str | None = None
     takeover_steps: tuple[int, int] = (10, 150)
+    takeover_switches: int = 1  # > 1: policy and expert alternate (--takeover-switches)
+    takeover_expert_steps: tuple[int, int] = (20, 60)  # expert steps between two drives
     # a short, higher-lr router schedule (the paper's 50 epochs do not fit a CPU session);
     # `hint router train` alone keeps the paper's defaults
     router_epochs: int = 1
@@ -258,6 +260,9 @@ def commands(
             if d.takeover:
                 argv += ["--takeover-policy", str(exp.takeover_path())]
                 argv += ["--takeover-steps", *(str(x) for x in exp.takeover_steps)]
+                if exp.takeover_switches > 1:
+                    argv += ["--takeover-switches", str(exp.takeover_switches)]
+                    argv += ["--takeover-expert-steps", *map(str, exp.takeover_expert_steps)]
             cmds.append(Command(f"collect-{name}", "collect", task, tuple(argv), threads=1))
         for d in plan.data:
             name = d.name(task)

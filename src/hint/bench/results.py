@@ -136,12 +136,16 @@ def _dataset_rows(exp: Experiment, out: Path, tasks) -> list[list]:
             info = p.data(d.name(task)) / "meta" / "info.json"
             meta = json.loads(info.read_text()) if info.is_file() else {}
             seeds = _written_seeds(p.data(d.name(task)))
+            episodes = meta.get("total_episodes", f"pending ({d.episodes})")
+            if seeds and meta and meta.get("total_episodes") != len(seeds):
+                # a multi-switch takeover writes one dataset episode per expert segment
+                episodes = f"{episodes} ({len(seeds)} rollouts)"
             rows.append(
                 [
                     task,
                     d.split,
                     (d.setting or "--") + (" (takeover)" if d.takeover else ""),
-                    meta.get("total_episodes", f"pending ({d.episodes})"),
+                    episodes,
                     seed_ranges(seeds) if seeds else f"{d.seed}-{d.seed + d.episodes - 1}",
                     meta.get("total_frames", "--"),
                 ]
@@ -245,12 +249,25 @@ def write_results(exp: Experiment, out: Path, dest: Path, tasks) -> Path:
         ]
     if any(d.takeover for t in tasks for d in exp.plan(t).data):
         lo, hi = exp.takeover_steps
+        n, (elo, ehi) = exp.takeover_switches, exp.takeover_expert_steps
+        flags = f"--takeover-policy {exp.takeover_policy} --takeover-steps {lo} {hi}"
+        if n > 1:
+            flags += f" --takeover-switches {n} --takeover-expert-steps {elo} {ehi}"
+            how = (
+                f"drives for {lo}-{hi} control steps (raw images, the episode instruction), "
+                f"the expert records {elo}-{ehi} steps from the state it reached, and so on "
+                f"{n} times; then the expert finishes the plan. Each expert segment is its "
+                "own dataset episode, and the policy's steps are not recorded"
+            )
+        else:
+            how = (
+                f"drives each episode for {lo}-{hi} control steps (raw images, the episode "
+                "instruction), then the expert finishes what is left of the plan from the "
+                "state it reached, and only the expert's frames are recorded"
+            )
         lines += [
-            "Sets marked `takeover` are on-policy recovery episodes (`--takeover-policy "
-            f"{exp.takeover_policy} --takeover-steps {lo} {hi}`): that policy drives each "
-            f"episode for {lo}-{hi} control steps (raw images, the episode instruction), then "
-            "the expert finishes what is left of the plan from the state it reached, and only "
-            "the expert's frames are recorded (docs/bench.md).",
+            f"Sets marked `takeover` are on-policy recovery episodes (`{flags}`): that policy "
+            f"{how} (docs/bench.md).",
             "",
         ]
     lines += _table(

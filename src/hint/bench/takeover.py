@@ -11,11 +11,18 @@ finishes what is left of the plan (``hint.bench.expert.resume_plan``) and only
 its frames are recorded, so every label is the expert's. The policy's steps are
 not recorded (they have no expert label).
 
-One switch per episode, at a step drawn uniformly from ``steps`` (seeded by the
-episode seed, so a rerun visits the same states). The policy runs without
-HINT's interface (raw images, the episode instruction): the base policy's
-states, which are the ones a base and a HINT policy trained on these episodes
-must both recover from.
+By default one switch per episode, at a step drawn uniformly from ``steps``
+(seeded by the episode seed, so a rerun visits the same states). After a switch
+the expert is back on its own path within about a second, so one switch gives
+few off-path labels. ``switches=N`` alternates: the policy drives, the expert
+records ``expert_steps`` (drawn) steps, the policy drives again from there, ...,
+and after the N-th drive the expert finishes the task. Each expert segment is
+its own dataset episode, so no action chunk reaches across the policy's
+unrecorded steps (the chunk's tail is padded and masked at a segment's end).
+
+The policy runs without HINT's interface (raw images, the episode instruction):
+the base policy's states, which are the ones a base and a HINT policy trained
+on these episodes must both recover from.
 """
 
 from __future__ import annotations
@@ -30,11 +37,18 @@ import numpy as np
 class Takeover:
     policy: str | None = None  # a LeRobot checkpoint (pretrained_model folder); None: off
     steps: tuple[int, int] = (10, 150)  # the policy drives for lo..hi control steps
+    switches: int = 1  # policy drives per episode; the expert finishes after the last
+    expert_steps: tuple[int, int] = (20, 60)  # recorded expert steps between two drives
 
     def __post_init__(self) -> None:
-        lo, hi = self.steps
-        if not 0 <= lo <= hi:
-            raise ValueError(f"takeover steps must satisfy 0 <= lo <= hi, got {self.steps}")
+        for name in ("steps", "expert_steps"):
+            lo, hi = getattr(self, name)
+            if not 0 <= lo <= hi:
+                raise ValueError(f"takeover {name} must satisfy 0 <= lo <= hi, got {(lo, hi)}")
+        if self.expert_steps[0] < 1:
+            raise ValueError("takeover expert_steps must record at least 1 step (lo >= 1)")
+        if self.switches < 1:
+            raise ValueError(f"takeover switches must be >= 1, got {self.switches}")
         if self.policy is not None and not Path(self.policy).is_dir():
             raise FileNotFoundError(
                 f"takeover policy {self.policy!r} is not a folder; pass a checkpoint's "
@@ -45,18 +59,33 @@ class Takeover:
     def enabled(self) -> bool:
         return self.policy is not None
 
+    def schedule(self, seed: int) -> list[tuple[int, int | None]]:
+        """The episode of ``seed`` (reproducible): per switch, (steps the policy drives,
+        expert steps recorded after it); None for the last: the expert finishes."""
+        rng = np.random.default_rng([seed, 0x7A4E])
+        out: list[tuple[int, int | None]] = []
+        (lo, hi), (elo, ehi) = self.steps, self.expert_steps
+        for k in range(self.switches):
+            drive = int(rng.integers(lo, hi + 1))
+            last = k == self.switches - 1
+            out.append((drive, None if last else int(rng.integers(elo, ehi + 1))))
+        return out
+
     def switch_step(self, seed: int) -> int:
-        """How many steps the policy drives in the episode of ``seed`` (reproducible)."""
-        lo, hi = self.steps
-        return int(np.random.default_rng([seed, 0x7A4E]).integers(lo, hi + 1))
+        """How many steps the policy drives first in the episode of ``seed``."""
+        return self.schedule(seed)[0][0]
 
     @staticmethod
     def same_data(a: dict, b: dict) -> bool:
         """Two ``as_dict`` records make the same kind of episodes: both off, or the same
-        weights and step range (the checkpoint may have moved to another folder)."""
+        weights and schedule (the checkpoint may have moved to another folder)."""
         if a.get("policy") is None or b.get("policy") is None:
             return a.get("policy") is None and b.get("policy") is None
-        return (a.get("weights"), a.get("steps")) == (b.get("weights"), b.get("steps"))
+
+        def kind(r: dict) -> tuple:  # logs from before switches existed made one switch
+            return (r.get("weights"), r.get("steps"), r.get("switches", 1), r.get("expert_steps"))
+
+        return kind(a) == kind(b)
 
     def as_dict(self) -> dict:
         """What a dataset records about it (the weights' digest: retrained = different data)."""
@@ -64,11 +93,14 @@ class Takeover:
             return {"policy": None}
         from hint.eval.runner import checkpoint_digest
 
-        return {
+        out = {
             "policy": str(self.policy),
             "weights": checkpoint_digest(self.policy),
             "steps": list(self.steps),
         }
+        if self.switches > 1:  # one switch keeps the record it had before switches existed
+            out |= {"switches": self.switches, "expert_steps": list(self.expert_steps)}
+        return out
 
 
 class PolicyDriver:
