@@ -239,3 +239,15 @@ def test_multi_switch_collect_writes_one_dataset_episode_per_expert_segment(tmp_
     single = CollectConfig(**(base | dict(episodes=3)), takeover=Takeover(str(ckpt), (6, 6)))
     with pytest.raises(ValueError, match="takeover"):
         collect(root, single, progress=False)
+
+
+def test_collect_cli_refuses_switches_without_a_policy(tmp_path):
+    from hint.cli import main
+
+    argv = ["bench", "collect", "--task", "sorting", "--episodes", "1", "--out", str(tmp_path)]
+    with pytest.raises(SystemExit, match="needs --takeover-policy"):
+        main([*argv, "--takeover-switches", "3"])
+    with pytest.raises(SystemExit, match="expert_steps"):
+        main([*argv, "--takeover-policy", str(tmp_path), "--takeover-switches", "2",
+              "--takeover-expert-steps", "9", "5"])  # fmt: skip
+    assert not any(tmp_path.iterdir())  # nothing written

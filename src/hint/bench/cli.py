@@ -24,6 +24,8 @@ def cmd_collect(args) -> int:
     from hint.bench.takeover import Takeover
 
     xy, z, yaw = args.action_noise
+    if args.takeover_policy is None and args.takeover_switches != 1:
+        raise SystemExit("hint bench collect: --takeover-switches needs --takeover-policy CKPT")
     try:
         takeover = Takeover(
             args.takeover_policy,
