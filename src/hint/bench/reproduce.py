@@ -115,8 +115,8 @@ class Experiment:
     # the policy that drives the takeover data sets (DataSpec.takeover) before the expert
     # takes over; a relative path is the repository's. A recipe should point at a copy
     # under checkpoints/ (not the reference folders, which `--stage export` replaces), so
-    # that its data stay the same
-    takeover_policy: str | None = None
+    # that its data stay the same. From the eighth run: the seventh run's base policy
+    takeover_policy: str | None = "checkpoints/takeover/tiny_vla_sorting_base_run7"
     takeover_steps: tuple[int, int] = (10, 150)
     takeover_switches: int = 1  # > 1: policy and expert alternate (--takeover-switches)
     takeover_expert_steps: tuple[int, int] = (20, 60)  # expert steps between two drives
@@ -152,7 +152,14 @@ EXPERIMENT = Experiment(
     tasks=(
         TaskPlan(
             "sorting",
-            data=(DataSpec("id", "easy", 25, 0), DataSpec("id", "mixed", 25, 1000)),
+            data=(
+                DataSpec("id", "easy", 25, 0),
+                DataSpec("id", "mixed", 25, 1000),
+                # on-policy recovery episodes (from the eighth run): the base policy drives,
+                # then the expert finishes from the states it reached
+                DataSpec("id", "easy", 20, 100, takeover=True),
+                DataSpec("id", "mixed", 20, 1100, takeover=True),
+            ),
             cells=(Cell("id", "easy", 20), Cell("id", "mixed", 20), Cell("ood", "mixed", 10)),
             max_steps=500,
         ),
