@@ -171,13 +171,13 @@ def record_episode(
             retries[sub] = retries.get(sub, 0) + n
         if finished or used >= env.max_steps:
             break
-    info: dict = {"score": env.judge.score().as_dict(), "retries": retries}
+    score = env.judge.score()
+    info: dict = {"score": score.as_dict(), "retries": retries}
     if drives:
         info["policy_prefix"] = drives[0]
         if driver.spec.switches > 1:
             info["policy_drives"] = drives
-    success = bool(env.judge.score().full_success) and bool(segments)
-    return segments, success, info
+    return segments, bool(score.full_success) and bool(segments), info
 
 
 def _expert_segment(env, expert, obs, limit, action_space, noisy):
