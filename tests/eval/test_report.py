@@ -162,3 +162,26 @@ def test_crashed_trial_without_a_plan_uses_its_variant():
     o = aggregate([r])["cells_table"][0]["outcomes"]
     assert o["SubSR"]["opportunities"] == m and o["IS"]["opportunities"] == 2 * m
     assert o["crashed_without_plan"] == 0
+
+
+def test_a_cell_pooling_two_models_is_refused(tmp_path):
+    a = record(seed=0, weights={"policy": "aaaa", "router": "rrrr"})
+    b = record(seed=1, weights={"policy": "bbbb", "router": "rrrr"})
+    old = record(seed=2)  # written before digests were recorded: cannot be checked, kept
+    other_cell = record(seed=0, split="ood", weights={"policy": "bbbb", "router": "rrrr"})
+    other_method = record(seed=1, method="base", weights={"policy": "cccc"})
+    tables = aggregate([a, old, other_cell, other_method])  # one model per row of each cell
+    assert [(r["method"], r["cell"]) for r in tables["cells_table"]] == [
+        ("base", "sorting/id/mixed"),
+        ("hint", "sorting/id/mixed"),
+        ("hint", "sorting/ood/mixed"),
+    ]
+    with pytest.raises(
+        ValueError,
+        match=r"sorting/id/mixed hint: the trials come from different weights "
+        r"\(policy aaaa, router rrrr \(seeds 0\); policy bbbb, router rrrr \(seeds 1\)\)",
+    ):
+        aggregate([a, b, old])
+    with pytest.raises(ValueError, match="different weights"):
+        write_report([a, b], tmp_path, plots=False)
+    assert not (tmp_path / "report.md").exists()

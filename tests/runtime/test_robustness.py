@@ -149,7 +149,11 @@ def test_a_rerun_after_retraining_is_refused_instead_of_mixing_two_models(tmp_pa
     assert checkpoint_digest(str(ckpt)) != rec.weights["policy"]
     with pytest.raises(ValueError, match=r"other policy weights.*new --out"):
         run_eval(cfg, out, progress=False)
+    # other seeds too: the report would pool them with the old episode in one row
+    with pytest.raises(ValueError, match=r"0\.json was run with other policy weights"):
+        run_eval(dataclasses.replace(cfg, seed=7), out, progress=False)
     (kept,) = (out / "trials").rglob("0.json")  # the old result is kept, not overwritten
     assert json.loads(kept.read_text())["weights"] == rec.weights
+    assert not (kept.parent / "7.json").exists()  # refused before the episode ran
     (fresh,) = run_eval(cfg, tmp_path / "eval2", progress=False)
     assert fresh.error is None and fresh.weights["policy"] == checkpoint_digest(str(ckpt))

@@ -19,8 +19,9 @@ examples:
 
 Every episode is written to OUT/trials/... as soon as it ends; a rerun skips
 finished episodes and retries crashed ones. Each record holds a digest of the
-policy and router checkpoints, and a rerun whose weights changed (retrained into
-the same folder) stops with an error instead of mixing two models. The report
+policy and router checkpoints: a run into an OUT whose episodes of the same
+cell and method came from other weights (retrained into the same folder) stops
+with an error instead of mixing two models, and so does a report. The report
 (OUT/report.md, results.json, plots, videos) covers every trial in OUT, so base
 and HINT runs into the same folder are compared side by side.
 """

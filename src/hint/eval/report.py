@@ -192,6 +192,24 @@ def perception_counts(trials: Sequence[TrialRecord]) -> dict | None:
     }
 
 
+def _refuse_mixed_weights(method: str, cell: str, trials: Sequence[TrialRecord]) -> None:
+    """One row of one cell is one model: its trials must share their weight digests."""
+    seeds: dict[tuple, list[int]] = {}
+    for r in trials:
+        if r.weights:  # crashed before loading, or written before digests were recorded
+            seeds.setdefault(tuple(sorted(r.weights.items())), []).append(r.seed)
+    if len(seeds) > 1:
+        kinds = "; ".join(
+            f"{', '.join(f'{k} {v}' for k, v in w)} (seeds {', '.join(map(str, sorted(s)))})"
+            for w, s in seeds.items()
+        )
+        raise ValueError(
+            f"{cell} {method}: the trials come from different weights ({kinds}); pooling them "
+            "would mix two models in one result. Move one model's trial files out of the "
+            "folder (OUT/trials/<cell>/<method>/) and report again"
+        )
+
+
 def aggregate(records: Sequence[TrialRecord], meta: Mapping | None = None) -> dict:
     """Every table of the report as plain data (what results.json stores under "tables")."""
     meta = dict(meta or {})
@@ -203,6 +221,8 @@ def aggregate(records: Sequence[TrialRecord], meta: Mapping | None = None) -> di
     unresolved = [r for r in records if r.commitments and not resolve_entities(r)]
     methods, cells = ordered(records)
     groups = _group(records)
+    for (m, c), trials in groups.items():
+        _refuse_mixed_weights(m, c, trials)
     table = []
     for m in methods:
         for c in cells:

@@ -399,6 +399,21 @@ def weight_digests(cfg: EvalConfig) -> dict[str, str]:
     return {k: v for k, v in out.items() if v is not None}
 
 
+def _refuse_other_weights(folder: Path, weights: dict[str, str]) -> None:
+    """Raise if an episode in ``folder`` (one cell and method) was run with other weights."""
+    for p in sorted(folder.glob("*.json")):
+        old = json.loads(p.read_text()).get("weights") or {}
+        # records written before weights were recorded have none: they cannot be checked
+        if old and old != weights:
+            changed = sorted(k for k in {*old, *weights} if old.get(k) != weights.get(k))
+            raise ValueError(
+                f"{p} was run with other {' and '.join(changed)} weights (retrained since?); "
+                "the report pools every episode of a cell and method, so running here would "
+                "mix two models in one result. Evaluate into a new --out, or move "
+                f"{folder} away to run these episodes again"
+            )
+
+
 def _trial_path(out: Path, cfg: EvalConfig, seed: int) -> Path:
     return (
         out
@@ -484,19 +499,12 @@ def run_eval(
     out = Path(out)
     todo, records = [], {}
     weights = weight_digests(cfg)
+    # every episode of this cell and method already in OUT, not only this run's seeds: the
+    # report pools them all into one row, so one from other weights would mix two models
+    _refuse_other_weights(_trial_path(out, cfg, 0).parent, weights)
     for seed in cfg.seeds():
         p = _trial_path(out, cfg, seed)
         old = TrialRecord.from_dict(json.loads(p.read_text())) if p.exists() else None
-        # records written before weights were recorded have none: they cannot be checked
-        if old is not None and old.weights and old.weights != weights:
-            changed = sorted(
-                k for k in {*old.weights, *weights} if old.weights.get(k) != weights.get(k)
-            )
-            raise ValueError(
-                f"{p} was run with other {' and '.join(changed)} weights (retrained since?); "
-                "reusing it would mix two models in one result. Evaluate into a new --out, "
-                f"or move {p.parent} away to run these episodes again"
-            )
         if old is not None and old.error is None:
             records[seed] = old  # finished: reused
         else:
