@@ -238,29 +238,33 @@ def _plain(exp):
     tasks = tuple(
         dataclasses.replace(p, data=tuple(d for d in p.data if not d.takeover)) for p in exp.tasks
     )
-    return dataclasses.replace(exp, tasks=tasks, takeover_policy=None)
+    return dataclasses.replace(exp, tasks=tasks)
 
 
-def _with_takeover(exp, policy):
-    """The recipe with exactly these on-policy sets of both sorting settings (whatever
-    takeover sets the recipe has), driven by ``policy``."""
+def _with_takeover(exp, *specs):
+    """The recipe with exactly these on-policy sets (whatever takeover sets the recipe
+    has): for each spec, 20 easy and 20 mixed sorting episodes."""
     from hint.bench.reproduce import DataSpec
 
     sorting = exp.plan("sorting")
-    extra = (
-        DataSpec("id", "easy", 20, 100, takeover=True),
-        DataSpec("id", "mixed", 20, 1100, takeover=True),
+    extra = tuple(
+        DataSpec("id", setting, 20, seed + 200 * i, takeover=spec)
+        for i, spec in enumerate(specs)
+        for setting, seed in (("easy", 100), ("mixed", 1100))
     )
     plain = tuple(d for d in sorting.data if not d.takeover)
     plan = dataclasses.replace(sorting, data=plain + extra)
     tasks = tuple(plan if p.task == "sorting" else p for p in exp.tasks)
-    return dataclasses.replace(exp, tasks=tasks, takeover_policy=policy, takeover_steps=(5, 40))
+    return dataclasses.replace(exp, tasks=tasks)
 
 
 def test_takeover_sets_are_collected_with_the_policy_and_trained_on_by_every_variant(tmp_path):
+    from hint.bench.reproduce import TakeoverSpec
+
     ckpt = tmp_path / "rollout"
     ckpt.mkdir()
-    exp = _with_takeover(EXPERIMENT, str(ckpt))
+    spec = TakeoverSpec(str(ckpt), steps=(5, 40))
+    exp = _with_takeover(EXPERIMENT, spec)
     cmds = commands(exp, tmp_path / "out", ["sorting"])
     col = {c.key: c for c in cmds if c.stage == "collect"}
     taken = {k: c for k, c in col.items() if k.endswith("_takeover")}
@@ -281,18 +285,18 @@ def test_takeover_sets_are_collected_with_the_policy_and_trained_on_by_every_var
     router = next(c for c in cmds if c.stage == "router")
     assert _arg(router.argv, "--dataset").endswith("sorting_id_easy")
     # a relative policy path is the repository's (a committed checkpoint)
-    rel = _with_takeover(EXPERIMENT, "checkpoints/tiny_vla_sorting_base")
+    rel = _with_takeover(EXPERIMENT, TakeoverSpec("checkpoints/tiny_vla_sorting_base"))
     recipe = next(c for c in commands(rel, tmp_path, ["sorting"]) if c.key in taken)
     assert Path(_arg(recipe.argv, "--takeover-policy")).is_dir()
-    with pytest.raises(ValueError, match="no takeover_policy"):
-        commands(_with_takeover(EXPERIMENT, None), tmp_path, ["sorting"])
+    with pytest.raises(ValueError, match="takeover set 'takeover' has no policy"):
+        commands(_with_takeover(EXPERIMENT, TakeoverSpec("")), tmp_path, ["sorting"])
     text = write_results(exp, tmp_path / "out", tmp_path / "r.md", ["sorting"]).read_text()
     assert "| sorting | id | easy (takeover) | pending (20) | 100-119 |" in text
     assert f"`--takeover-policy {ckpt} --takeover-steps 5 40`" in text
     plain = write_results(_plain(EXPERIMENT), tmp_path / "out", tmp_path / "p.md", ["sorting"])
     assert "--takeover-policy" not in plain.read_text()
     # several switches per episode: the flags reach the collect command and the results
-    multi = dataclasses.replace(exp, takeover_switches=3, takeover_expert_steps=(15, 40))
+    multi = _with_takeover(EXPERIMENT, dataclasses.replace(spec, switches=3, expert_steps=(15, 40)))
     for c in (c for c in commands(multi, tmp_path / "out", ["sorting"]) if c.key in taken):
         assert _arg(c.argv, "--takeover-switches") == "3"
         assert _args_after(c.argv, "--takeover-expert-steps") == ["15", "40"]
@@ -300,6 +304,49 @@ def test_takeover_sets_are_collected_with_the_policy_and_trained_on_by_every_var
     text = write_results(multi, tmp_path / "out", tmp_path / "m.md", ["sorting"]).read_text()
     assert "--takeover-switches 3 --takeover-expert-steps 15 40" in text
     assert "Each expert segment is its own dataset episode" in text
+
+
+def test_takeover_rounds_keep_their_own_policy_and_sets(tmp_path):
+    """A second round (another policy, several switches) adds its own sets beside the first
+    round's, whose commands do not change: its data stay reusable."""
+    from hint.bench.reproduce import Paths, TakeoverSpec, _checkpoints_readme, takeover_drivers
+
+    first = TakeoverSpec("checkpoints/takeover/first", steps=(5, 40))
+    second = TakeoverSpec("checkpoints/takeover/second", switches=4, name="takeover2")
+    one = _with_takeover(EXPERIMENT, first)
+    two = _with_takeover(EXPERIMENT, first, second)
+    col1 = {c.key: c.argv for c in commands(one, tmp_path / "out", ["sorting"])}
+    col2 = {c.key: c.argv for c in commands(two, tmp_path / "out", ["sorting"])}
+    added = {k for k in col2 if k not in col1}
+    assert {k for k in added if k.startswith("collect")} == {
+        "collect-sorting_id_easy_takeover2",
+        "collect-sorting_id_mixed_takeover2",
+    }
+    assert all(col2[k] == v for k, v in col1.items() if not k.startswith("train"))
+    for k in ("collect-sorting_id_easy_takeover", "collect-sorting_id_easy_takeover2"):
+        policy = "first" if k.endswith("takeover") else "second"
+        assert Path(_arg(col2[k], "--takeover-policy")).name == policy
+    assert _arg(col2["collect-sorting_id_mixed_takeover2"], "--takeover-switches") == "4"
+    assert "--takeover-switches" not in col2["collect-sorting_id_mixed_takeover"]
+    names = [Path(d).name for d in _args_after(col2["train-sorting_base"], "--dataset")]
+    assert names[-2:] == ["sorting_id_easy_takeover2.prior", "sorting_id_mixed_takeover2.prior"]
+    assert takeover_drivers(two) == [
+        Path("checkpoints/takeover/first"),
+        Path("checkpoints/takeover/second"),
+    ]
+    readme = _checkpoints_readme(two, Paths(tmp_path / "out"), [])
+    assert "`takeover/first/` is not written" in readme
+    assert "`takeover/second/` is not written" in readme
+    text = write_results(two, tmp_path / "out", tmp_path / "r.md", ["sorting"]).read_text()
+    assert "| sorting | id | mixed (takeover2) | pending (20) | 1300-1319 |" in text
+    assert (
+        "Sets marked `takeover` are on-policy recovery episodes (`--takeover-policy "
+        "checkpoints/takeover/first --takeover-steps 5 40`)" in text
+    )
+    assert (
+        "Sets marked `takeover2` are on-policy recovery episodes (`--takeover-policy "
+        "checkpoints/takeover/second --takeover-steps 10 150 --takeover-switches 4" in text
+    )
 
 
 def test_reproduce_dry_run_and_bad_input(tmp_path, capsys):
@@ -375,6 +422,8 @@ def test_export_copies_the_reference_checkpoints_with_their_metrics(tmp_path):
     readme = (export_checkpoints(_plain(EXPERIMENT), out, dest)[0].parent / "README.md").read_text()
     assert "takeover" not in readme
     # a recipe's takeover policy is a committed checkpoint the export leaves alone
-    rel = _with_takeover(EXPERIMENT, "checkpoints/takeover/sorting_base")
+    from hint.bench.reproduce import TakeoverSpec
+
+    rel = _with_takeover(EXPERIMENT, TakeoverSpec("checkpoints/takeover/sorting_base"))
     readme = (export_checkpoints(rel, out, dest)[0].parent / "README.md").read_text()
     assert "`takeover/sorting_base/` is not written by the export" in readme

@@ -36,6 +36,38 @@ REPO = Path(__file__).resolve().parents[3]  # a source checkout: checkpoints/ li
 
 
 @dataclass(frozen=True)
+class TakeoverSpec:
+    """How an on-policy recovery set is collected (``hint bench collect --takeover-*``):
+    ``policy`` drives, the expert finishes from where it got to (docs/bench.md)."""
+
+    # a relative path is the repository's. Point at a copy under checkpoints/takeover/
+    # (not the reference folders, which `--stage export` replaces), so that the recipe's
+    # data stay the same
+    policy: str
+    steps: tuple[int, int] = (10, 150)  # control steps the policy drives first
+    switches: int = 1  # > 1: policy and expert alternate (--takeover-switches)
+    expert_steps: tuple[int, int] = (20, 60)  # expert steps between two drives
+    # the data set's name suffix (sorting_id_easy_<name>) and its label in docs/results.md;
+    # sets collected differently need different names
+    name: str = "takeover"
+
+    def path(self) -> Path:
+        if not self.policy:
+            raise ValueError(f"takeover set {self.name!r} has no policy to drive it")
+        path = Path(self.policy)
+        return path if path.is_absolute() else REPO / path
+
+    def flags(self) -> list[str]:
+        """The ``hint bench collect`` options; one switch keeps the one-switch command."""
+        argv = ["--takeover-policy", str(self.path())]
+        argv += ["--takeover-steps", *map(str, self.steps)]
+        if self.switches > 1:
+            argv += ["--takeover-switches", str(self.switches)]
+            argv += ["--takeover-expert-steps", *map(str, self.expert_steps)]
+        return argv
+
+
+@dataclass(frozen=True)
 class DataSpec:
     """One demonstration set: ``episodes`` expert episodes from seed ``seed`` on."""
 
@@ -43,12 +75,11 @@ class DataSpec:
     setting: str | None
     episodes: int
     seed: int
-    # on-policy recovery episodes: the experiment's takeover policy drives first, the
-    # expert finishes from where it got to (hint bench collect --takeover-policy)
-    takeover: bool = False
+    # on-policy recovery episodes: a policy drives first, the expert finishes
+    takeover: TakeoverSpec | None = None
 
     def name(self, task: str) -> str:
-        parts = (task, self.split, self.setting, "takeover" if self.takeover else None)
+        parts = (task, self.split, self.setting, self.takeover.name if self.takeover else None)
         return "_".join(x for x in parts if x)
 
 
@@ -112,14 +143,6 @@ class Experiment:
     # and their labels re-centre the hand before the close
     action_noise: tuple[float, float, float] = (0.01, 0.004, 0.05)
     action_noise_contact_tau: float = 0.3  # s; > 0: the offset fades out while grasping
-    # the policy that drives the takeover data sets (DataSpec.takeover) before the expert
-    # takes over; a relative path is the repository's. A recipe should point at a copy
-    # under checkpoints/ (not the reference folders, which `--stage export` replaces), so
-    # that its data stay the same. From the eighth run: the seventh run's base policy
-    takeover_policy: str | None = "checkpoints/takeover/tiny_vla_sorting_base_run7"
-    takeover_steps: tuple[int, int] = (10, 150)
-    takeover_switches: int = 1  # > 1: policy and expert alternate (--takeover-switches)
-    takeover_expert_steps: tuple[int, int] = (20, 60)  # expert steps between two drives
     # a short, higher-lr router schedule (the paper's 50 epochs do not fit a CPU session);
     # `hint router train` alone keeps the paper's defaults
     router_epochs: int = 1
@@ -129,18 +152,15 @@ class Experiment:
     eval_seed: int = 10_000  # eval scenes are never training scenes (those start at 0 / 1000)
     variants: tuple[str, ...] = ("base", "hint")
 
-    def takeover_path(self) -> Path:
-        if self.takeover_policy is None:
-            raise ValueError("the experiment has takeover data sets but no takeover_policy")
-        path = Path(self.takeover_policy)
-        return path if path.is_absolute() else REPO / path
-
     def plan(self, task: str) -> TaskPlan:
         for p in self.tasks:
             if p.task == task:
                 return p
         raise ValueError(f"no task {task!r} in the experiment ({[p.task for p in self.tasks]})")
 
+
+# From the eighth sorting run: the seventh run's base policy drives for 10-150 steps, once
+RUN7_BASE_TAKEOVER = TakeoverSpec("checkpoints/takeover/tiny_vla_sorting_base_run7")
 
 # The paper: 50 sorting, 80 spelling, 150 peg demonstrations; 20 ID / 10 OOD trials;
 # the semantic-interface ablation on OOD spelling. Sorting demonstrations come from
@@ -157,8 +177,8 @@ EXPERIMENT = Experiment(
                 DataSpec("id", "mixed", 25, 1000),
                 # on-policy recovery episodes (from the eighth run): the base policy drives,
                 # then the expert finishes from the states it reached
-                DataSpec("id", "easy", 20, 100, takeover=True),
-                DataSpec("id", "mixed", 20, 1100, takeover=True),
+                DataSpec("id", "easy", 20, 100, takeover=RUN7_BASE_TAKEOVER),
+                DataSpec("id", "mixed", 20, 1100, takeover=RUN7_BASE_TAKEOVER),
             ),
             cells=(Cell("id", "easy", 20), Cell("id", "mixed", 20), Cell("ood", "mixed", 10)),
             max_steps=500,
@@ -232,6 +252,21 @@ def _render_of(variant: str) -> str:
     return "hint" if variant in ("hint", "highlight") else "prior"
 
 
+def takeover_specs(exp: Experiment, tasks: Sequence[str] | None = None) -> list[TakeoverSpec]:
+    """The distinct ways the experiment's takeover sets are collected, in recipe order."""
+    out: list[TakeoverSpec] = []
+    for plan in exp.tasks:
+        if tasks is None or plan.task in tasks:
+            out += [d.takeover for d in plan.data if d.takeover and d.takeover not in out]
+    return out
+
+
+def takeover_drivers(exp: Experiment) -> list[Path]:
+    """The policies that drive the takeover sets, as given (relative: the repository's)."""
+    paths = [Path(t.policy) for t in takeover_specs(exp)]
+    return [p for i, p in enumerate(paths) if p not in paths[:i]]
+
+
 def task_variants(exp: Experiment, plan: TaskPlan) -> list[str]:
     return [*exp.variants, *(a.variant for a in plan.ablations if a.variant not in exp.variants)]
 
@@ -264,12 +299,7 @@ def commands(
                 argv += ["--action-noise", *(str(x) for x in exp.action_noise)]
                 if exp.action_noise_contact_tau > 0:
                     argv += ["--action-noise-contact-tau", str(exp.action_noise_contact_tau)]
-            if d.takeover:
-                argv += ["--takeover-policy", str(exp.takeover_path())]
-                argv += ["--takeover-steps", *(str(x) for x in exp.takeover_steps)]
-                if exp.takeover_switches > 1:
-                    argv += ["--takeover-switches", str(exp.takeover_switches)]
-                    argv += ["--takeover-expert-steps", *map(str, exp.takeover_expert_steps)]
+            argv += d.takeover.flags() if d.takeover else []
             cmds.append(Command(f"collect-{name}", "collect", task, tuple(argv), threads=1))
         for d in plan.data:
             name = d.name(task)
@@ -495,11 +525,12 @@ def _checkpoints_readme(exp: Experiment, p: Paths, folders: list[Path]) -> str:
         "Each folder also holds its `metrics.json` (the training metrics) and `loss.png`.",
         "",
     ]
-    driver = Path(exp.takeover_policy) if exp.takeover_policy else None
-    if driver is not None and driver.parts[:1] == ("checkpoints",):
+    for driver in takeover_drivers(exp):
+        if driver.parts[:1] != ("checkpoints",):
+            continue
         lines += [
             f"`{driver.relative_to('checkpoints')}/` is not written by the "
-            "export: it is the policy that drives the experiment's takeover data sets "
+            "export: it is a policy that drives the experiment's takeover data sets "
             "(`hint bench collect --takeover-policy`, docs/bench.md), kept so that the "
             "recipe's data do not change when the reference checkpoints above are replaced.",
             "",

@@ -13,7 +13,7 @@ import time
 from collections.abc import Sequence
 from pathlib import Path
 
-from hint.bench.reproduce import Experiment, Paths, read_log, task_variants
+from hint.bench.reproduce import Experiment, Paths, read_log, takeover_specs, task_variants
 
 
 def _relative_action_steps() -> int:
@@ -144,7 +144,7 @@ def _dataset_rows(exp: Experiment, out: Path, tasks) -> list[list]:
                 [
                     task,
                     d.split,
-                    (d.setting or "--") + (" (takeover)" if d.takeover else ""),
+                    (d.setting or "--") + (f" ({d.takeover.name})" if d.takeover else ""),
                     episodes,
                     seed_ranges(seeds) if seeds else f"{d.seed}-{d.seed + d.episodes - 1}",
                     meta.get("total_frames", "--"),
@@ -247,10 +247,9 @@ def write_results(exp: Experiment, out: Path, dest: Path, tasks) -> Path:
             "`action` records the clean command (docs/bench.md).",
             "",
         ]
-    if any(d.takeover for t in tasks for d in exp.plan(t).data):
-        lo, hi = exp.takeover_steps
-        n, (elo, ehi) = exp.takeover_switches, exp.takeover_expert_steps
-        flags = f"--takeover-policy {exp.takeover_policy} --takeover-steps {lo} {hi}"
+    for spec in takeover_specs(exp, tasks):
+        (lo, hi), n, (elo, ehi) = spec.steps, spec.switches, spec.expert_steps
+        flags = f"--takeover-policy {spec.policy} --takeover-steps {lo} {hi}"
         if n > 1:
             flags += f" --takeover-switches {n} --takeover-expert-steps {elo} {ehi}"
             how = (
@@ -266,7 +265,7 @@ def write_results(exp: Experiment, out: Path, dest: Path, tasks) -> Path:
                 "state it reached, and only the expert's frames are recorded"
             )
         lines += [
-            f"Sets marked `takeover` are on-policy recovery episodes (`{flags}`): that policy "
+            f"Sets marked `{spec.name}` are on-policy recovery episodes (`{flags}`): that policy "
             f"{how} (docs/bench.md).",
             "",
         ]
