@@ -9,6 +9,11 @@ back on the expert's path. Errors are the moving arm's, in mm, at the chunk's 1s
 
     PYTHONPATH=src:benchmarks .venv/bin/python benchmarks/tiny_vla_takeover_error.py \\
         checkpoints/tiny_vla_sorting_base PLAIN.prior TAKEOVER.prior [--episodes 5]
+
+A HINT policy reads the highlighted renders (`hint data render`, no --prior) and gets the
+prior: `... checkpoints/tiny_vla_sorting_hint PLAIN.hint TAKEOVER.hint --variant hint`.
+With several switches per rollout every expert segment is its own dataset episode, so
+"after the switch" is after every switch.
 """
 
 from __future__ import annotations
@@ -21,7 +26,7 @@ from pathlib import Path
 import numpy as np
 import torch
 
-from hint.policies.tiny_vla.data import build_cache, inspect_dataset
+from hint.policies.tiny_vla.data import WITH_PRIOR, build_cache, inspect_dataset
 from tiny_vla_action_error import STEPS, arm_errors
 from tiny_vla_grasp_error import OpenLoop
 
@@ -47,6 +52,12 @@ def main() -> None:
     ap.add_argument("takeover", type=Path, help="takeover collection of the same seeds, --prior")
     ap.add_argument("--episodes", type=int, default=5, help="episodes of each (5)")
     ap.add_argument("--head", type=int, default=10, help="frames after the switch (10)")
+    ap.add_argument(
+        "--variant",
+        default="base",
+        choices=sorted(WITH_PRIOR),
+        help="the policy's training variant: whether it gets the prior (base)",
+    )
     ap.add_argument("--threads", type=int, default=2)
     args = ap.parse_args()
     torch.set_num_threads(args.threads)
@@ -54,7 +65,7 @@ def main() -> None:
         run = Path(tmp)  # the run layout OpenLoop reads, around the checkpoint
         (run / "checkpoints" / "last").mkdir(parents=True)
         (run / "checkpoints" / "last" / "pretrained_model").symlink_to(args.policy.resolve())
-        (run / "train_config.json").write_text(json.dumps({"variant": "base"}))
+        (run / "train_config.json").write_text(json.dumps({"variant": args.variant}))
         caches = {
             name: build_cache(inspect_dataset(ds), run / f"cache_{name}", 96, progress=False).folder
             for name, ds in (("plain", args.plain), ("takeover", args.takeover))
@@ -65,7 +76,9 @@ def main() -> None:
             ("takeover, all frames", "takeover", None),
             (f"takeover, first {args.head} frames after the switch", "takeover", args.head),
         ]
-        print(f"{args.policy}, {args.episodes} episodes each; moving arm, median mm")
+        print(
+            f"{args.policy} ({args.variant}), {args.episodes} episodes each; moving arm, median mm"
+        )
         print("| frames | n | x-y a1 | z a1 | x-y a5 | z a5 | x-y a5 p90 |")
         print("|---|---:|---:|---:|---:|---:|---:|")
         for label, name, head in rows:

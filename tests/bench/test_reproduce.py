@@ -309,7 +309,13 @@ def test_takeover_sets_are_collected_with_the_policy_and_trained_on_by_every_var
 def test_takeover_rounds_keep_their_own_policy_and_sets(tmp_path):
     """A second round (another policy, several switches) adds its own sets beside the first
     round's, whose commands do not change: its data stay reusable."""
-    from hint.bench.reproduce import Paths, TakeoverSpec, _checkpoints_readme, takeover_drivers
+    from hint.bench.reproduce import (
+        Paths,
+        TakeoverSpec,
+        _checkpoints_readme,
+        takeover_drivers,
+        takeover_specs,
+    )
 
     first = TakeoverSpec("checkpoints/takeover/first", steps=(5, 40))
     second = TakeoverSpec("checkpoints/takeover/second", switches=4, name="takeover2")
@@ -330,6 +336,7 @@ def test_takeover_rounds_keep_their_own_policy_and_sets(tmp_path):
     assert "--takeover-switches" not in col2["collect-sorting_id_mixed_takeover"]
     names = [Path(d).name for d in _args_after(col2["train-sorting_base"], "--dataset")]
     assert names[-2:] == ["sorting_id_easy_takeover2.prior", "sorting_id_mixed_takeover2.prior"]
+    assert takeover_specs(two) == [first, second]  # each once, though each has two sets
     assert takeover_drivers(two) == [
         Path("checkpoints/takeover/first"),
         Path("checkpoints/takeover/second"),
@@ -339,6 +346,8 @@ def test_takeover_rounds_keep_their_own_policy_and_sets(tmp_path):
     assert "`takeover/second/` is not written" in readme
     text = write_results(two, tmp_path / "out", tmp_path / "r.md", ["sorting"]).read_text()
     assert "| sorting | id | mixed (takeover2) | pending (20) | 1300-1319 |" in text
+    assert text.count("Sets marked `takeover` are") == 1  # once, though it has two sets
+    assert text.count("Sets marked `takeover2` are") == 1
     assert (
         "Sets marked `takeover` are on-policy recovery episodes (`--takeover-policy "
         "checkpoints/takeover/first --takeover-steps 5 40`)" in text

@@ -256,8 +256,9 @@ def takeover_specs(exp: Experiment, tasks: Sequence[str] | None = None) -> list[
     """The distinct ways the experiment's takeover sets are collected, in recipe order."""
     out: list[TakeoverSpec] = []
     for plan in exp.tasks:
-        if tasks is None or plan.task in tasks:
-            out += [d.takeover for d in plan.data if d.takeover and d.takeover not in out]
+        for d in plan.data:
+            if (tasks is None or plan.task in tasks) and d.takeover and d.takeover not in out:
+                out.append(d.takeover)
     return out
 
 
