@@ -336,6 +336,12 @@ def test_takeover_rounds_keep_their_own_policy_and_sets(tmp_path):
     assert "--takeover-switches" not in col2["collect-sorting_id_mixed_takeover"]
     names = [Path(d).name for d in _args_after(col2["train-sorting_base"], "--dataset")]
     assert names[-2:] == ["sorting_id_easy_takeover2.prior", "sorting_id_mixed_takeover2.prior"]
+    with pytest.raises(ValueError, match="several data sets are named sorting_id_easy_takeover"):
+        commands(
+            _with_takeover(EXPERIMENT, first, dataclasses.replace(second, name="takeover")),
+            tmp_path,
+            ["sorting"],
+        )
     assert takeover_specs(two) == [first, second]  # each once, though each has two sets
     assert takeover_drivers(two) == [
         Path("checkpoints/takeover/first"),

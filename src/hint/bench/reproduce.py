@@ -290,6 +290,13 @@ def commands(
     size = str(exp.image_size)
     for task in tasks:
         plan = exp.plan(task)
+        names = [d.name(task) for d in plan.data]
+        clash = sorted({n for n in names if names.count(n) > 1})
+        if clash:  # they would be collected into one folder
+            raise ValueError(
+                f"{task}: several data sets are named {', '.join(clash)}; give the takeover "
+                "sets of one split and setting different TakeoverSpec names"
+            )
         for d in plan.data:
             name = d.name(task)
             argv = ["bench", "collect", "--task", task, "--split", d.split]
