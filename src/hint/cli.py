@@ -59,6 +59,8 @@ def cmd_train_tiny_vla(args) -> int:
         "action_space": args.action_space,
         "alpha": args.alpha,
         "state_noise": args.state_noise,
+        "recovery_weight": args.recovery_weight,
+        "recovery_frames": args.recovery_frames,
         "target_loss_weight": args.target_loss,
         "keypoints": args.keypoints,
         "use_state": False if args.no_state else None,
@@ -110,6 +112,8 @@ def cmd_train_policy(args) -> int:
                 "action_space",
                 "cache",
                 "state_noise",
+                "recovery_weight",
+                "recovery_frames",
                 "target_loss",
                 "keypoints",
             )
@@ -500,6 +504,23 @@ def build_parser() -> argparse.ArgumentParser:
         help="tiny_vla: std of Gaussian noise on the normalised proprio input while training "
         "(default 0); makes the policy find objects in the image instead of extrapolating the "
         "demonstrated path from the arm's own position",
+    )
+    tp.add_argument(
+        "--recovery-weight",
+        type=float,
+        default=None,
+        metavar="W",
+        help="tiny_vla: draw the first --recovery-frames frames of every takeover episode "
+        "(`hint bench collect --takeover-policy`: the expert's answer to a state a policy "
+        "reached) W times as often as other frames (default 1: uniform); metrics.json "
+        "reports their share of the draws",
+    )
+    tp.add_argument(
+        "--recovery-frames",
+        type=int,
+        default=None,
+        metavar="K",
+        help="tiny_vla: how many frames after each takeover count as recovery (default 10)",
     )
     tp.add_argument(
         "--target-loss",

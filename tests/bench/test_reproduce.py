@@ -63,6 +63,13 @@ def test_base_and_hint_train_on_the_same_episodes_with_the_same_budget(tmp_path)
     for flag in (*flags, "--state-noise"):
         assert _arg(base, flag) == _arg(hint, flag) is not None
     assert "--relative-actions" in base and "--relative-actions" in hint
+    # the recipe draws frames uniformly; a recovery weight reaches every variant alike
+    assert "--recovery-weight" not in base
+    weighted = dataclasses.replace(EXPERIMENT, recovery_weight=4.0, recovery_frames=8)
+    for c in commands(weighted, tmp_path, ["sorting"], jobs=2):
+        if c.stage == "train":
+            assert _arg(c.argv, "--recovery-weight") == "4.0"
+            assert _arg(c.argv, "--recovery-frames") == "8"
     # every render a training run reads is produced by the render stage, from a collected set
     rendered = {_arg(c.argv, "--out") for c in cmds if c.stage == "render"}
     collected = {_arg(c.argv, "--out") for c in cmds if c.stage == "collect"}

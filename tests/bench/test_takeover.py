@@ -251,3 +251,45 @@ def test_collect_cli_refuses_switches_without_a_policy(tmp_path):
         main([*argv, "--takeover-policy", str(tmp_path), "--takeover-switches", "2",
               "--takeover-expert-steps", "9", "5"])  # fmt: skip
     assert not any(tmp_path.iterdir())  # nothing written
+
+
+def test_recovery_weighting_draws_the_first_frames_after_each_takeover_more_often(tmp_path):
+    """`hint train-policy --recovery-weight`: a takeover set is recognised from its collect
+    log (also through a render of it), and the first frames of each of its expert segments
+    get the weight in training."""
+    from hint.bench.collect import CollectConfig, collect, read_episode_log
+    from hint.data.render import RenderOptions, render_dataset
+    from hint.data.schema import DatasetSchemaError
+    from hint.policies.tiny_vla.data import build_cache, inspect_dataset, recovery_weights
+    from hint.policies.tiny_vla.train import TrainConfig, train_tiny_vla
+
+    ckpt = build_ee_tiny_vla(tmp_path / "ckpt")
+    base = dict(task="sorting", setting="easy", episodes=1, seed=5, image_size=48)
+    base |= dict(action_space="ee", max_steps=600)
+    takeover = Takeover(str(ckpt), steps=(6, 6), switches=3, expert_steps=(15, 15))
+    taken = tmp_path / "taken"
+    collect(taken, CollectConfig(**base, takeover=takeover), progress=False)
+    segs = read_episode_log(taken)[0]["segments"]
+    prior = RenderOptions(highlight=False, prior=True, grid=8)
+    rendered = render_dataset(taken, tmp_path / "taken.prior", prior, progress=False)
+    assert inspect_dataset(taken).takeover and inspect_dataset(rendered).takeover
+
+    cache = build_cache(inspect_dataset(rendered), tmp_path / "cache", 48, progress=False)
+    w = recovery_weights(cache.episode_end, True, 10, 4.0)
+    # each segment's first 10 frames (the expert's answer to where the policy left the arms)
+    heads = np.concatenate([np.arange(s) < 10 for s in segs])
+    assert np.array_equal(w == 4.0, heads) and np.all(w[~heads] == 1.0)
+    assert recovery_weights(cache.episode_end, False, 10, 4.0).tolist() == [1.0] * len(w)
+
+    small = dict(image_size=48, patch_size=6, chunk_size=4, n_action_steps=2, dim_model=32)
+    small |= dict(n_heads=2, dim_feedforward=64, stem_channels=8, n_vision_layers=1)
+    small |= dict(n_policy_layers=1, batch_size=8, warmup_steps=1, save_every=1000)
+    tc = TrainConfig(variant="base", steps=2, recovery_weight=4.0, **small)
+    m = train_tiny_vla(rendered, tmp_path / "run", tc, cache=tmp_path / "cache", progress=False)
+    k = int(heads.sum())
+    assert m["recovery_share"] == pytest.approx(4.0 * k / (len(w) + 3.0 * k), abs=1e-4)
+    # a render whose source (holding the collect log) is gone cannot be weighted
+    shutil.move(taken, tmp_path / "moved")
+    assert inspect_dataset(rendered).takeover is None
+    with pytest.raises(DatasetSchemaError, match="cannot tell"):
+        train_tiny_vla(rendered, tmp_path / "run2", tc, cache=tmp_path / "cache", progress=False)

@@ -235,6 +235,10 @@ def test_cli_trains_tiny_vla_and_keeps_the_lerobot_mode(datasets, tmp_path, caps
     assert "no lerobot-train arguments" in capsys.readouterr().err
     assert main(["train-policy", "--policy", "tiny_vla", "--dataset", str(out)]) == 2
     assert "needs --variant --out" in capsys.readouterr().err
+    # the recovery weight reaches the trainer (and is refused on sets without takeovers)
+    again = [*argv[:-5], str(tmp_path / "cli2"), "--recovery-weight", "3"]
+    assert main([*again, "--recovery-frames", "5"]) == 2
+    assert "none of the datasets has any" in capsys.readouterr().err
 
 
 @pytest.mark.slow
@@ -389,3 +393,25 @@ def test_relative_actions_without_the_ee_pose_column_are_refused(datasets, tmp_p
     tc = TrainConfig(variant="base", steps=1, relative_actions=True, **small)
     with pytest.raises(DatasetSchemaError, match=r"observation\.ee_pose"):
         train_tiny_vla(datasets["base"], tmp_path / "run", tc, progress=False)
+
+
+def test_recovery_weights_mark_the_first_frames_of_each_episode():
+    from hint.policies.tiny_vla.data import episode_positions, recovery_weights
+
+    ends = np.array([3, 3, 3, 7, 7, 7, 7, 8])  # episodes of 3, 4 and 1 frames
+    assert episode_positions(ends).tolist() == [0, 1, 2, 0, 1, 2, 3, 0]
+    assert recovery_weights(ends, True, 2, 5.0).tolist() == [5, 5, 1, 5, 5, 1, 1, 5]
+    assert recovery_weights(ends, False, 2, 5.0).tolist() == [1.0] * 8
+    with pytest.raises(ValueError, match="recovery_weight must be > 0"):
+        TrainConfig(recovery_weight=0.0)
+    with pytest.raises(ValueError, match="recovery_frames >= 1"):
+        TrainConfig(recovery_frames=0)
+
+
+def test_recovery_weight_without_takeover_sets_is_refused(datasets, tmp_path):
+    from hint.policies.tiny_vla.data import inspect_dataset
+
+    assert inspect_dataset(datasets["hint"]).takeover is False  # no collect log: not takeover
+    tc = TrainConfig(variant="hint", steps=1, recovery_weight=3.0, **SMALL)
+    with pytest.raises(DatasetSchemaError, match="none of the datasets has any"):
+        train_tiny_vla(datasets["hint"], tmp_path / "run", tc, progress=False)

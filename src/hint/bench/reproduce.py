@@ -143,6 +143,10 @@ class Experiment:
     # and their labels re-centre the hand before the close
     action_noise: tuple[float, float, float] = (0.01, 0.004, 0.05)
     action_noise_contact_tau: float = 0.3  # s; > 0: the offset fades out while grasping
+    # `hint train-policy --recovery-weight / --recovery-frames`: draw the first frames after
+    # every takeover more often (1: uniform, the runs so far)
+    recovery_weight: float = 1.0
+    recovery_frames: int = 10
     # a short, higher-lr router schedule (the paper's 50 epochs do not fit a CPU session);
     # `hint router train` alone keeps the paper's defaults
     router_epochs: int = 1
@@ -324,6 +328,9 @@ def commands(
             argv += ["--keypoints", str(exp.keypoints), "--target-loss", str(exp.target_loss)]
             argv += ["--state-noise", str(exp.state_noise)]
             argv += ["--relative-actions"] if exp.relative_actions else []
+            if exp.recovery_weight != 1:
+                argv += ["--recovery-weight", str(exp.recovery_weight)]
+                argv += ["--recovery-frames", str(exp.recovery_frames)]
             cmds.append(Command(f"train-{task}_{variant}", "train", task, tuple(argv), 1))
     r_task, r_setting = exp.router_data
     if r_task in tasks:

@@ -213,7 +213,14 @@ def write_results(exp: Experiment, out: Path, dest: Path, tasks) -> Path:
         + ". Base and HINT (and the ablation variants) train on "
         "the same demonstrations, with the same architecture, optimiser, schedule, seed and "
         f"budget ({exp.train_steps} steps, batch {exp.batch}; {exp.keypoints} keypoints per "
-        f"view, target loss {exp.target_loss}, state noise {exp.state_noise}); base reads a "
+        f"view, target loss {exp.target_loss}, state noise {exp.state_noise}"
+        + (
+            f", the first {exp.recovery_frames} frames after each takeover drawn "
+            f"{exp.recovery_weight:g}x as often"
+            if exp.recovery_weight != 1
+            else ""
+        )
+        + "); base reads a "
         "`--prior` render (raw pixels, re-encoded), HINT the highlight + prior render of the "
         "same episodes.",
         "- Closed loop: `hint eval` with the learned Pattern Router "

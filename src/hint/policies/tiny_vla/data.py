@@ -63,6 +63,23 @@ class DatasetInfo:
     action_space: str
     frames: int
     episodes: int
+    # on-policy recovery episodes (`hint bench collect --takeover-policy`): each dataset
+    # episode starts where a learned policy handed over. None: unknown (a render whose
+    # source dataset, which holds the collect log, is gone)
+    takeover: bool | None = False
+
+
+def _collected_with_takeover(root: Path, job: dict) -> bool | None:
+    """Whether ``root`` (or, for a render, its source) was collected with a takeover policy."""
+    from hint.bench.collect import read_episode_log
+
+    log = read_episode_log(root)
+    if not log and job:  # renders keep the source's path, not its log
+        source = Path(job.get("source", ""))
+        if not (source / "meta" / "info.json").is_file():
+            return None
+        log = read_episode_log(source)
+    return any((r.get("takeover") or {}).get("policy") for r in log)
 
 
 def inspect_dataset(root: str | Path) -> DatasetInfo:
@@ -85,7 +102,8 @@ def inspect_dataset(root: str | Path) -> DatasetInfo:
             f"'{root}' needs camera images, {STATE_KEY} and action (a `hint bench collect` dataset)"
         )
     marker = root / "meta" / RENDER_MARKER
-    opts = json.loads(marker.read_text())["job"]["options"] if marker.is_file() else {}
+    job = json.loads(marker.read_text())["job"] if marker.is_file() else {}
+    opts = job.get("options", {})
     priors = [PRIOR_PREFIX + c.removeprefix(IMAGE_PREFIX) for c in cameras]
     have = [p for p in priors if p in feats]
     grid = None
@@ -106,6 +124,7 @@ def inspect_dataset(root: str | Path) -> DatasetInfo:
         action_space=action_space_of(feats),
         frames=int(info["total_frames"]),
         episodes=int(info["total_episodes"]),
+        takeover=_collected_with_takeover(root, job),
     )
 
 
@@ -242,6 +261,26 @@ class ConcatFrames:
             )
         priors = {c: torch.cat([p[1][c] for p in parts]) for c in parts[0][1]}
         return batch, priors
+
+
+def episode_positions(episode_end: np.ndarray) -> np.ndarray:
+    """Each frame's index within its episode, from the exclusive episode ends per frame."""
+    ends = np.asarray(episode_end, dtype=np.int64)
+    i = np.arange(len(ends))
+    first = np.r_[True, ends[1:] != ends[:-1]] if len(ends) else np.zeros(0, bool)
+    return i - np.maximum.accumulate(np.where(first, i, 0))
+
+
+def recovery_weights(
+    episode_end: np.ndarray, takeover: bool, frames: int, weight: float
+) -> np.ndarray:
+    """Per-frame sampling weights: ``weight`` on the first ``frames`` frames of every episode
+    of a takeover set (the expert's first actions from a state a policy reached, the only
+    off-path states in the data), 1 everywhere else."""
+    w = np.ones(len(episode_end), dtype=np.float64)
+    if takeover:
+        w[episode_positions(episode_end) < frames] = weight
+    return w
 
 
 def check_compatible(infos: list[DatasetInfo]) -> None:

@@ -12,6 +12,9 @@ gradient clipping, an EMA of the weights (decay ramped up as
 ``min(decay, (1 + t) / (10 + t))`` so early checkpoints are not dominated by the
 random init). The EMA weights are what is saved as the policy.
 
+Frames are drawn uniformly, or with ``recovery_weight`` the first frames after each
+takeover (``hint bench collect --takeover-policy``) are drawn more often.
+
 Output folder::
 
     OUT/train_config.json                  the run's options (a resume must match them)
@@ -53,6 +56,7 @@ from hint.policies.tiny_vla.data import (
     check_dataset_for,
     check_variant,
     inspect_dataset,
+    recovery_weights,
     relative_action_stats,
 )
 from hint.policies.tiny_vla.processor_tiny_vla import action_names, to_ee_offsets
@@ -99,6 +103,12 @@ class TrainConfig:
     # Without it the policy learns to extrapolate the demonstrated path from the arm's own
     # position and never learns to find the object in the image (see docs/results.md).
     state_noise: float = 0.0
+    # sample the first `recovery_frames` frames of every takeover-set episode (the expert's
+    # answer to a state the policy reached) `recovery_weight` times as often as the others;
+    # 1: uniform over frames. They are ~5% of the eighth run's frames, and that run's
+    # policies stayed ~5 cm off the expert at their own states (benchmarks/README.md)
+    recovery_weight: float = 1.0
+    recovery_frames: int = 10
     # policy (POLICY_FIELDS, defaults from TinyVLAConfig)
     image_size: int = _POLICY_DEFAULT["image_size"]
     patch_size: int = _POLICY_DEFAULT["patch_size"]
@@ -128,6 +138,11 @@ class TrainConfig:
             raise ValueError(f"action_space must be joint or ee, got {self.action_space!r}")
         if not self.state_noise >= 0:
             raise ValueError(f"state_noise must be >= 0, got {self.state_noise}")
+        if not self.recovery_weight > 0 or self.recovery_frames < 1:
+            raise ValueError(
+                f"recovery_weight must be > 0 and recovery_frames >= 1, got "
+                f"{self.recovery_weight} and {self.recovery_frames}"
+            )
         if self.relative_actions and self.n_action_steps != 1:  # before the slow cache build
             raise ValueError(
                 "relative_actions re-plans every step: set n_action_steps 1 (the CLI's "
@@ -211,6 +226,48 @@ def policy_config(info: DatasetInfo, tc: TrainConfig, ds_features: dict):
         action_space=info.action_space,
         **tc.policy_kwargs(),
     )
+
+
+def check_recovery_sets(infos: list[DatasetInfo], tc: TrainConfig) -> None:
+    """``--recovery-weight`` needs takeover sets it can recognise (checked before the cache)."""
+    if tc.recovery_weight == 1:
+        return
+    unknown = [str(i.root) for i in infos if i.takeover is None]
+    if unknown:
+        raise DatasetSchemaError(
+            f"--recovery-weight: cannot tell whether {', '.join(unknown)} holds takeover "
+            "episodes (a render whose source dataset, with the collect log, is gone); "
+            "render it again from its source"
+        )
+    if not any(i.takeover for i in infos):
+        raise DatasetSchemaError(
+            "--recovery-weight weights takeover episodes, and none of the datasets has any "
+            "(collect them with `hint bench collect --takeover-policy`)"
+        )
+
+
+def sampling_weights(infos: list[DatasetInfo], caches: list, tc: TrainConfig):
+    """Per-frame draw probabilities over the pooled frames and the share of them on
+    takeover-episode heads; (None, None) for uniform draws (``recovery_weight`` 1)."""
+    if tc.recovery_weight == 1:
+        return None, None
+    w = np.concatenate(
+        [
+            recovery_weights(
+                c.episode_end, bool(i.takeover), tc.recovery_frames, tc.recovery_weight
+            )
+            for i, c in zip(infos, caches, strict=True)
+        ]
+    )
+    probs = w / w.sum()
+    return probs, float(probs[w != 1].sum())
+
+
+def draw_frames(n: int, batch: int, probs: np.ndarray | None, gen: torch.Generator) -> np.ndarray:
+    """Frame indices for one batch: uniform (as every run before the weights), or by ``probs``."""
+    if probs is None:
+        return torch.randint(0, n, (batch,), generator=gen).numpy()
+    return torch.multinomial(torch.from_numpy(probs), batch, True, generator=gen).numpy()
 
 
 def dataset_stats(roots, keys) -> dict:
@@ -300,7 +357,13 @@ def _check_resumable(out: Path, tc: TrainConfig, datasets: list[Path]) -> None:
         return
     saved = json.loads(path.read_text())
     want = {"dataset": dataset_field(datasets), **tc.to_json()}
-    diff = sorted(k for k in want if k not in ("steps", "save_every") and saved.get(k) != want[k])
+    # an option added after the run started has its default there
+    default = TrainConfig(variant=tc.variant).to_json()
+    diff = sorted(
+        k
+        for k in want
+        if k not in ("steps", "save_every") and saved.get(k, default.get(k)) != want[k]
+    )
     if diff:
         raise ValueError(
             f"'{out}' holds a run with other options ({', '.join(diff)}); resume with the same "
@@ -363,6 +426,7 @@ def train_tiny_vla(
             f"--action-space {tc.action_space}, but '{info.root}' stores {info.action_space} "
             f"actions (collect with `hint bench collect --action-space {tc.action_space}`)"
         )
+    check_recovery_sets(infos, tc)
     _check_resumable(out, tc, datasets)
     out.mkdir(parents=True, exist_ok=True)
     (out / "train_config.json").write_text(
@@ -389,6 +453,7 @@ def train_tiny_vla(
                 f"{', '.join(lacking)} has none"
             )
     cache_s = time.perf_counter() - t0
+    draw, recovery_share = sampling_weights(infos, caches, tc)
 
     feats = json.loads((info.root / "meta" / "info.json").read_text())["features"]
     torch.manual_seed(tc.seed)
@@ -421,7 +486,7 @@ def train_tiny_vla(
         )
     applied: dict[str, int] = {}
     n = len(frames)
-    fixed = torch.randint(0, n, (tc.batch_size,), generator=gen).numpy() if tc.overfit else None
+    fixed = draw_frames(n, tc.batch_size, draw, gen) if tc.overfit else None
     t1 = time.perf_counter()
     bar = tqdm(
         total=tc.steps,
@@ -433,11 +498,7 @@ def train_tiny_vla(
     ckpt = None
     with injector if injector is not None else contextlib.nullcontext():
         for step in range(start, tc.steps):
-            idx = (
-                fixed
-                if fixed is not None
-                else torch.randint(0, n, (tc.batch_size,), generator=gen).numpy()
-            )
+            idx = fixed if fixed is not None else draw_frames(n, tc.batch_size, draw, gen)
             raw, priors = frames.batch(idx, cfg.chunk_size, with_prior)
             target_xy = raw.pop(TARGET_XY_KEY, None)  # not a LeRobot feature: kept out of `pre`
             batch = pre(raw)
@@ -485,6 +546,8 @@ def train_tiny_vla(
         "steps": tc.steps,
         "resumed_from": start,
         "batch_size": tc.batch_size,
+        # expected share of the draws that are takeover-episode heads (None: uniform draws)
+        "recovery_share": None if recovery_share is None else round(recovery_share, 4),
         "first_loss": losses[0] if losses else None,
         "final_loss": float(np.mean(tail)) if tail else None,
         "cache_s": round(cache_s, 2),
