@@ -381,6 +381,13 @@ def test_reproduce_dry_run_and_bad_input(tmp_path, capsys):
     assert main([*argv, "--stage", "collect", "--stage", "render"]) == 0
     text = capsys.readouterr().out
     assert "[collect]" in text and "[render]" in text and "[train]" not in text
+    # a finished command is marked as one a real run would skip
+    done = tmp_path / "log" / "done" / "collect-peg_id.json"
+    done.parent.mkdir(parents=True)
+    done.write_text("{}")
+    assert main([*argv, "--stage", "collect"]) == 0
+    text = capsys.readouterr().out
+    assert "[collect] 1 commands, 1 done" in text and "  (done) hint bench collect" in text
     assert main(["bench", "reproduce", "--out", str(tmp_path), "--stage", "fly"]) == 2
     assert "unknown stage" in capsys.readouterr().err
     assert main(["bench", "reproduce", "--out", str(tmp_path), "--task", "cooking"]) == 2

@@ -579,11 +579,14 @@ def reproduce(args: ReproduceArgs, exp: Experiment = EXPERIMENT, echo=print) -> 
                     echo(f"[export] {path}")
             continue
         todo = [c for c in cmds if c.stage == stage]
-        echo(f"[{stage}] {len(todo)} commands")
-        if args.dry_run:
+        if args.dry_run:  # what a real run would do: finished commands are skipped
+            log = Paths(Path(args.out)).log
+            done = [c for c in todo if _done_path(log, c).is_file()]
+            echo(f"[{stage}] {len(todo)} commands" + (f", {len(done)} done" if done else ""))
             for c in todo:
-                echo("  " + c.line)
+                echo(("  (done) " if c in done else "  ") + c.line)
             continue
+        echo(f"[{stage}] {len(todo)} commands")
         run_stage(todo, args.out, args.jobs, echo=echo)
     if "report" in args.stages and not args.dry_run:
         from hint.bench.results import write_results
