@@ -62,6 +62,9 @@ class TrialRecord:
     # perception bookkeeping (hint.semantics.Perception.report(): privileged, failures, calls)
     perception: dict = field(default_factory=dict)
     # run bookkeeping
+    # per plan item, how near its arm's gripper came (hint.eval.reach): {"object", "arm",
+    # "min_xy_mm", "min_z_mm"}; empty for records written before it existed
+    reach: list[dict] = field(default_factory=list)
     error: str | None = None  # set when the episode crashed; outcome fields are then empty
     video: str | None = None  # path of the episode video, relative to the report folder
     wall_s: float = 0.0

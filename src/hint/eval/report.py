@@ -47,6 +47,7 @@ from hint.eval.metrics import (
     trial_pattern_sr,
     wilson_interval,
 )
+from hint.eval.reach import DESCENDED_MM, NEAR_MM, reach_funnel
 from hint.eval.records import TrialRecord
 from hint.patterns.vocabulary import Vocabulary, get_vocabulary
 
@@ -237,6 +238,7 @@ def aggregate(records: Sequence[TrialRecord], meta: Mapping | None = None) -> di
                     "failures": failure_counts(trials, vocab),
                     "routing": routing_counts(trials, vocab, k),
                     "perception": perception_counts(trials),
+                    "reach": reach_funnel(trials),
                 }
             )
     latency = {}
@@ -435,6 +437,27 @@ def outcome_tables_markdown(tables: dict) -> list[str]:
         row += ["--" if f[c] is None else f[c] for c in FAILURE_CAUSES]
         rows.append(row + ([f["crashed"]] if crash_col else []))
     out += [_table(header, rows, "ll" + "r" * (len(header) - 2)), ""]
+
+    reach = [g for g in tables["cells_table"] if g.get("reach")]
+    if reach:
+        out += [
+            "## Reaching the first item",
+            "",
+            "Where the first subtask's pick goes wrong (hint.eval.reach, privileged "
+            f"simulator positions): its arm's gripper came within {NEAR_MM:g} mm of the item "
+            f"in x-y (above), got down to {DESCENDED_MM:g} mm above the table there "
+            "(descended; the expert grasps at 29 mm), and grasped it.",
+            "",
+        ]
+        header = ["method", "cell", "above", "descended", "grasped", "closest x-y (median mm)"]
+        rows = []
+        for g in reach:
+            f = g["reach"]
+            n = f["trials"]
+            xy = f["median_min_xy_mm"]
+            counts = [f"{f[k]}/{n}" for k in ("above", "descended", "grasped")]
+            rows.append([g["method"], g["cell"], *counts, "--" if xy is None else f"{xy:.0f}"])
+        out += [_table(header, rows, "ll" + "r" * (len(header) - 2)), ""]
     return out
 
 

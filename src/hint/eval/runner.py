@@ -267,6 +267,7 @@ def run_trial(
 
         sinks.append(RerunLog(Path(out_dir) / "rerun" / f"{Path(_open_name(cfg, seed)).stem}.rrd"))
     clock = StepClock.for_device(cfg.device)
+    reach = _reach_tracker(env)
     info: dict = {}
     last_commit = ("unset",)
     try:
@@ -314,6 +315,8 @@ def run_trial(
                 for sink in sinks:
                     sink.add_frame(None, obs, env, t)
             obs, _, terminated, truncated, info = env.step(action)
+            if reach is not None:
+                reach.update(obs["ee_pose"], _item_positions(env, reach))
             bar.update(1)
             expert_done = getattr(getattr(policy, "_expert", None), "finished", False)
             if terminated or truncated or expert_done:
@@ -323,6 +326,7 @@ def run_trial(
         rec.decisions, rec.credits = list(score["decisions"]), list(score["credits"])
         rec.full_success, rec.cycles = bool(score["full_success"]), list(score["cycles"])
         rec.steps = t + 1
+        rec.reach = reach.summary() if reach is not None else []
         if agent is not None:
             rec.perception = agent.perception.report()
             rec.perception["reset_planner_ms"] = agent.reset_ms  # planning at reset, off the loop
@@ -344,6 +348,23 @@ def run_trial(
         env.close()
     rec.wall_s = time.perf_counter() - t_start
     return rec
+
+
+def _reach_tracker(env):
+    """A ReachTracker for HINT-Bench's ee-pose observations (None for other environments)."""
+    from hint.bench.ik import EE_DIM_PER_ARM
+    from hint.eval.reach import ReachTracker
+
+    scene, v = getattr(env, "scene", None), getattr(env, "variant", None)
+    if scene is None or v is None or not hasattr(scene, "ee_state"):
+        return None
+    sides = [a.side for a in scene.robot.arms]
+    return ReachTracker([(s.object, s.arm) for s in v.plan], sides, EE_DIM_PER_ARM)
+
+
+def _item_positions(env, reach) -> dict:
+    names = {obj for obj, _ in reach.items}
+    return {n: env.scene.entity_pose(n)[0] for n in names if n in env.scene.entities}
 
 
 def _bar(total: int, desc: str, enabled: bool):
