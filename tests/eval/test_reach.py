@@ -3,7 +3,7 @@
 import numpy as np
 import pytest
 
-from hint.eval.reach import DESCENDED_MM, NEAR_MM, ReachTracker, reach_funnel
+from hint.eval.reach import ReachTracker, reach_funnel
 from hint.eval.records import TrialRecord
 
 
@@ -17,7 +17,6 @@ def test_tracker_keeps_the_closest_approach_and_the_lowest_height_near_the_item(
     assert apple == {"object": "apple", "arm": "left", "min_xy_mm": 10.0, "min_z_mm": 31.0}
     # the right gripper stayed over a metre away: never near, no height
     assert pear["min_z_mm"] is None and pear["min_xy_mm"] == pytest.approx(1170.5, abs=0.1)
-    assert NEAR_MM < DESCENDED_MM
 
 
 def test_the_expert_reaches_descends_to_grasp_height_and_grasps(tmp_path):

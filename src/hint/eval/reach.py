@@ -20,7 +20,7 @@ from collections.abc import Sequence
 
 import numpy as np
 
-NEAR_MM = 20.0  # "above the item": within 2 cm in x-y
+NEAR_MM = 40.0  # "above the item": within 4 cm in x-y (long items are grasped off-centre)
 DESCENDED_MM = 45.0  # "at grasp height": within 16 mm of the expert's 29 mm
 
 
