@@ -63,6 +63,10 @@ def test_context_records_history():
     assert ctx.done and ctx.completed == (0, 1)
     with pytest.raises(IndexError):
         _ = ctx.subtask
+    # a completion refuted later: pending again, and active once it is the first pending
+    assert ctx.reopen(0) == ExecutionContext(ctx.plan, completed=(1,), active=0)
+    assert ctx.reopen(1).active == 1 and ctx.reopen(1).completed == (0,)
+    assert ctx.reopen(0).reopen(0) == ctx.reopen(0)  # not completed: unchanged
 
 
 def _manager():

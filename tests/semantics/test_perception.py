@@ -1,4 +1,5 @@
 import numpy as np
+import pytest
 
 from hint.semantics import Perception
 from hint.semantics.grounder import OracleGrounder
@@ -75,10 +76,9 @@ def test_a_cycle_that_closes_without_the_object_at_its_goal_retries_the_subtask(
     scene.boxes["apple"] = (12, 22)
     p.on_transition(1, IMG)
     assert p.commitment.target == "carrot" and p.report()["completed"] == [0]
-    # the object not seen (hidden by the gripper): not placed; the goal not seen: cannot
-    # tell, so the cycle counts as it did before the check
+    # the carrot dropped beside its basket; then the goal not seen: cannot tell, so the
+    # cycle counts as it did before the check
     p.on_transition(6, IMG)
-    scene.visible.discard("carrot")
     p.on_transition(1, IMG)
     assert p.commitment.target == "carrot" and p.report()["unplaced"] == 2
     p.on_transition(6, IMG)
@@ -107,3 +107,74 @@ def test_lost_target_is_held_counted_and_retried():
     assert p.on_frame(IMG)[G].source is TargetSource.GROUNDED
     p.on_reset("sort", IMG)
     assert p.failures == {} and p.states == {}
+
+
+def _release_apple_hidden(scene):
+    """Carry the apple and let go with the hand still over it: not seen at the check."""
+    p = _perception(scene)
+    p.on_reset("sort", IMG)
+    p.on_transition(1, IMG)
+    p.on_transition(6, IMG)
+    scene.visible.discard("apple")
+    p.on_transition(1, IMG)
+    return p
+
+
+def test_a_hidden_object_completes_on_trust_and_is_confirmed_when_seen_at_its_goal():
+    scene = Scene()
+    p = _release_apple_hidden(scene)
+    # the policy is sent on to the next object rather than back to one it cannot see
+    assert p.commitment.target == "carrot" and p.report()["completed"] == [0]
+    assert p.rechecks == {"trusted": 1}
+    scene.boxes["apple"] = (12, 22)  # the hand moves away: the apple lies in its basket
+    scene.visible.add("apple")
+    for _ in range(p.recheck_every):
+        p.on_frame(IMG)
+    assert p.rechecks == {"trusted": 1, "confirmed": 1}
+    assert p.commitment.target == "carrot" and p.report()["unplaced"] == 0
+
+
+def test_a_hidden_object_later_seen_away_from_its_goal_reopens_its_subtask():
+    scene = Scene()
+    p = _release_apple_hidden(scene)
+    for _ in range(p.recheck_every - 1):  # still hidden, and not yet due
+        assert p.on_frame(IMG)[G].source is TargetSource.TRACKED
+    scene.visible.add("apple")  # it had fallen beside the basket
+    states = p.on_frame(IMG)
+    assert p.commitment.target == "apple" and p.commitment.subtask_index == 0
+    assert states[G].source is TargetSource.GROUNDED and states[G].box.as_xyxy() == (2, 2, 8, 8)
+    report = p.report()
+    assert report["completed"] == [] and report["unplaced"] == 1
+    assert report["rechecks"] == {"trusted": 1, "reopened": 1}
+    assert p.on_frame(IMG)[G].source is TargetSource.TRACKED  # no more looks pending
+
+
+def test_a_completion_on_trust_stands_when_the_object_stays_hidden_or_a_new_carry_begins():
+    scene = Scene()
+    p = _release_apple_hidden(scene)
+    for _ in range(p.recheck_frames + 5):
+        p.on_frame(IMG)
+    assert p.rechecks == {"trusted": 1, "unresolved": 1}
+    scene.visible.add("apple")  # seen only after the window: the completion stands
+    p.on_frame(IMG)
+    assert p.commitment.target == "carrot" and p.report()["completed"] == [0]
+    # a transport phase starting inside the window ends the looks as well
+    p = _release_apple_hidden(Scene())
+    p.on_transition(6, IMG)
+    assert p.rechecks == {"trusted": 1, "unresolved": 1} and p.commitment.target == "red basket"
+    # without rechecks a hidden object is not at its goal (the subtask is retried)
+    scene = Scene()
+    strict = _perception(scene)
+    strict.recheck_frames = 0
+    strict.on_reset("sort", IMG)
+    for label in (1, 6):
+        strict.on_transition(label, IMG)
+    scene.visible.discard("apple")
+    strict.on_transition(1, IMG)
+    assert strict.commitment.target == "apple" and strict.report()["unplaced"] == 1
+
+
+def test_recheck_settings_are_validated():
+    plan = _perception(Scene()).planner
+    with pytest.raises(ValueError, match="recheck_every"):
+        Perception(plan, OracleGrounder(Scene()), OracleTracker(Scene()), recheck_every=0)

@@ -106,6 +106,20 @@ class TaskManager:
             sub.instruction(self._role), sub.target(self._role), self._role, ctx.active
         )
 
+    @property
+    def role(self) -> Role | None:
+        """The role of the phase now active (None before the first transition)."""
+        return self._role
+
+    def reopen(self, index: int) -> Commitment | None:
+        """Subtask ``index`` was completed on a guess that a later look refuted (its object
+        seen away from its goal): it is pending again, and the commitment is recomputed
+        for the phase now active (the reopened object when the loop is heading for one)."""
+        if index in self.context.completed:
+            self._context = self.context.reopen(index)
+            self.unplaced += 1
+        return self.current()
+
     def complete_subtask(self) -> ExecutionContext:
         """Mark the active subtask complete from outside (e.g. a success signal)."""
         self._context = self.context.complete_active()

@@ -100,6 +100,14 @@ class ExecutionContext:
         done = replace(self, completed=(*self.completed, index))
         return replace(done, active=next(iter(done.pending), len(self.plan)))
 
+    def reopen(self, index: int) -> ExecutionContext:
+        """H_k loses ``index`` (a completion that a later look refuted); r_k becomes the
+        first subtask not complete, which may be ``index`` again."""
+        if index not in self.completed:
+            return self
+        kept = replace(self, completed=tuple(i for i in self.completed if i != index))
+        return replace(kept, active=kept.pending[0])
+
     @property
     def pending(self) -> tuple[int, ...]:
         return tuple(i for i in range(len(self.plan)) if i not in self.completed)
