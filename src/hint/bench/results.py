@@ -225,7 +225,8 @@ def write_results(exp: Experiment, out: Path, dest: Path, tasks) -> Path:
         "same episodes.",
         "- Closed loop: `hint eval` with the learned Pattern Router "
         f"(`{_short(str(p.router), out)}`), the grammar planner with the placement check "
-        "(docs/semantics.md) and **oracle (privileged) perception** "
+        "(an item hidden at the check completes on trust and is looked at again; "
+        "docs/semantics.md) and **oracle (privileged) perception** "
         "(simulator segmentation instead of Grounding DINO + SAM2: no weights here), so the "
         "rows measure the interface (router + highlight + prior), not a grounder.",
         f"- Evaluation seeds start at {exp.eval_seed}; training seeds are listed below, so no "
