@@ -387,6 +387,25 @@ def test_relative_actions_train_on_offsets_and_act_in_world_coordinates(ee_datas
         loaded.act(PolicyInput(views, frame["observation.state"], "sort the fruit"))
     loaded.close()
 
+    # temporal ensembling: every step re-plans; step k executes the mean of what each live
+    # chunk predicted for step k (here uniform, coefficient 0), each against its own pose
+    ens = LeRobotPolicy.from_pretrained(
+        str(tmp_path / "run/checkpoints/last/pretrained_model"), temporal_ensemble=0.0
+    )
+    with torch.inference_mode():
+        norm_later = ens.policy.predict_action_chunk(ens.preprocessor(ens.batch(later)))
+    chunk_later = ens.postprocessor(norm_later).numpy()[0]
+    ens.reset()
+    first, second = ens.act(inp), ens.act(later)
+    np.testing.assert_allclose(first, chunk[0], atol=1e-5)
+    want = (chunk[1] + chunk_later[0]) / 2
+    np.testing.assert_allclose(second[:3], want[:3], atol=1e-5)
+    np.testing.assert_allclose(second[4], want[4], atol=1e-5)
+    for _ in range(cfg.chunk_size + 2):  # old chunks drop out once they have no prediction
+        ens.act(later)
+    assert len(ens._plans) == cfg.chunk_size
+    ens.close()
+
 
 def test_relative_actions_without_the_ee_pose_column_are_refused(datasets, tmp_path):
     small = SMALL | {"n_action_steps": 1, "relative_action_steps": 2}

@@ -286,3 +286,25 @@ def test_no_detection_holds_the_commitment_and_retries_next_frame():
     assert agent.perception.failures["no_detection"] == 3
     assert [r for r in (rec,) if r.kind == "tracking"]  # tracking resumes once found
     agent.close()
+
+
+def test_temporal_ensemble_weights_the_oldest_plan_most_and_averages_yaw_on_the_circle():
+    from hint.runtime.policy import ensemble_weights, temporal_ensemble
+
+    w = ensemble_weights(3, 0.5)
+    assert w.sum() == pytest.approx(1.0) and w[0] > w[1] > w[2]
+    np.testing.assert_allclose(ensemble_weights(4, 0.0), [0.25] * 4)
+    preds = np.array([[0.0, 3.1], [1.0, -3.1]])  # yaw 3.1 and -3.1: 0.08 rad apart
+    out = temporal_ensemble(preds, 0.0, angle_dims=[1])
+    assert out[0] == pytest.approx(0.5)
+    assert abs(out[1]) == pytest.approx(np.pi, abs=1e-6)  # not 0, the arithmetic mean
+    with pytest.raises(ValueError, match="predictions"):
+        temporal_ensemble(np.zeros((0, 2)), 0.1)
+
+
+def test_temporal_ensemble_is_refused_for_a_policy_without_chunks():
+    cfg = EvalConfig(policy="expert", temporal_ensemble=0.1)
+    assert cfg.method == "hint@ens0.1"  # its trials are kept apart from plain hint's
+    assert dataclasses.replace(cfg, hint=False).method == "base@ens0.1"
+    with pytest.raises(ValueError, match="temporal-ensemble"):
+        make_policy(cfg, env=None)

@@ -76,6 +76,16 @@ def add_eval_parser(sub) -> None:
         default=None,
         help="what the policy outputs (default: the checkpoint's config says, else joint)",
     )
+    p.add_argument(
+        "--temporal-ensemble",
+        type=float,
+        default=None,
+        metavar="M",
+        help="relative-action tiny_vla only: re-plan every step and execute the mean of every "
+        "live chunk's prediction for the step, weighted exp(-M*i) from the oldest (ACT's "
+        "temporal ensembling; 0: plain mean). The method is named e.g. 'base@ens0.1'. "
+        "Default: execute 5 actions of each chunk, then re-plan",
+    )
     p.add_argument("--image-size", type=int, default=224)
     p.add_argument("--max-steps", type=int, default=None)
     p.add_argument("--workers", type=int, default=1, help="episodes in parallel processes")
@@ -153,6 +163,7 @@ def cmd_eval(args) -> int:
         device=args.device,
         video=not args.no_video,
         rerun=args.rerun,
+        temporal_ensemble=args.temporal_ensemble,
     )
     if cfg.rerun:  # fail before any episode runs, with the install hint
         from hint.eval.rerun_log import import_rerun

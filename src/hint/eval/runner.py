@@ -51,16 +51,19 @@ class EvalConfig:
     video: bool = True
     rerun: bool = False
     bad_observation: str = "raise"
+    # ACT-style temporal ensembling of a relative-action chunking policy (its weight
+    # coefficient; None: execute relative_action_steps of each chunk, then re-plan)
+    temporal_ensemble: float | None = None
 
     @property
     def method(self) -> str:
-        if not self.hint:
-            return "base"
-        name = "hint"
-        if self.ablations:
+        name = "base" if not self.hint else "hint"
+        if self.hint and self.ablations:
             name += "/" + "+".join(self.ablations)
-        if self.async_reasoning:
+        if self.hint and self.async_reasoning:
             name += "@async"
+        if self.temporal_ensemble is not None:  # acts differently: trials of their own
+            name += f"@ens{self.temporal_ensemble:g}"
         return name
 
     def seeds(self) -> list[int]:
@@ -97,6 +100,13 @@ def _import(spec: str) -> Callable:
 def make_policy(cfg: EvalConfig, env):
     from hint.runtime.policy import ExpertPolicy, LeRobotPolicy
 
+    if cfg.temporal_ensemble is not None and (
+        cfg.policy == POLICY_EXPERT or (":" in cfg.policy and not Path(cfg.policy).exists())
+    ):
+        raise ValueError(
+            "--temporal-ensemble ensembles a LeRobot checkpoint's action chunks (tiny_vla "
+            f"with relative actions); --policy {cfg.policy!r} is not one: drop the flag"
+        )
     if cfg.policy == POLICY_EXPERT:
         return ExpertPolicy(env, cfg.action_space)
     if ":" in cfg.policy and not Path(cfg.policy).exists():
@@ -108,7 +118,9 @@ def make_policy(cfg: EvalConfig, env):
             "folder (…/checkpoints/last/pretrained_model) or 'module:factory'."
         )
     attention = cfg.hint and "no_attention" not in cfg.ablations
-    policy = LeRobotPolicy.from_pretrained(str(path), device=cfg.device, attention=attention)
+    policy = LeRobotPolicy.from_pretrained(
+        str(path), device=cfg.device, attention=attention, temporal_ensemble=cfg.temporal_ensemble
+    )
     if policy.action_space not in (None, cfg.action_space):
         policy.close()
         raise ValueError(

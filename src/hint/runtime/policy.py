@@ -11,13 +11,17 @@ in its own patch geometry. Backends:
   ``hint.injection.train.attach`` (pi05, act, and whatever adapters exist).
 - ``ExpertPolicy``: HINT-Bench's privileged scripted expert. It ignores the
   images, so it measures the loop and the judge, not intent-following.
+
+``temporal_ensemble`` (ACT's temporal ensembling, for chunking policies with
+relative actions): re-plan every step and execute, for the current step, the
+weighted mean of what every still-live chunk predicted for it.
 """
 
 from __future__ import annotations
 
 import contextlib
 from collections import deque
-from collections.abc import Mapping
+from collections.abc import Mapping, Sequence
 from dataclasses import dataclass, field
 from typing import Any, Protocol
 
@@ -33,6 +37,28 @@ class PolicyInput:
     task: str  # the instruction
     priors: Mapping[str, np.ndarray] | None = None  # view -> prior in the policy's grid
     extras: Mapping[str, Any] = field(default_factory=dict)
+
+
+def ensemble_weights(n: int, coeff: float) -> np.ndarray:
+    """ACT's weights for ``n`` predictions of one step, oldest first: exp(-coeff * i),
+    normalised (coeff > 0 favours the older, longer-considered plans; 0 is a plain mean)."""
+    w = np.exp(-coeff * np.arange(n, dtype=np.float64))
+    return w / w.sum()
+
+
+def temporal_ensemble(
+    preds: np.ndarray, coeff: float, angle_dims: Sequence[int] = ()
+) -> np.ndarray:
+    """(n, A) absolute predictions of the same step, oldest first -> (A,) their weighted
+    mean; ``angle_dims`` (yaw) are averaged on the circle, so -pi and pi do not cancel."""
+    preds = np.asarray(preds, np.float64)
+    if preds.ndim != 2 or len(preds) == 0:
+        raise ValueError(f"temporal_ensemble needs (n >= 1, A) predictions, got {preds.shape}")
+    w = ensemble_weights(len(preds), coeff)
+    out = w @ preds
+    for d in angle_dims:
+        out[d] = np.arctan2(w @ np.sin(preds[:, d]), w @ np.cos(preds[:, d]))
+    return out.astype(np.float32)
 
 
 class ActionPolicy(Protocol):
@@ -72,7 +98,15 @@ class ExpertPolicy:
 class LeRobotPolicy:
     """A LeRobot policy: env-style inputs -> preprocessor -> select_action -> postprocessor."""
 
-    def __init__(self, policy, preprocessor, postprocessor, injector=None, name: str | None = None):
+    def __init__(
+        self,
+        policy,
+        preprocessor,
+        postprocessor,
+        injector=None,
+        name: str | None = None,
+        temporal_ensemble: float | None = None,
+    ):
         self.policy = policy.eval()
         self.preprocessor, self.postprocessor = preprocessor, postprocessor
         self.injector = injector
@@ -99,6 +133,25 @@ class LeRobotPolicy:
             else None
         )
         self._chunk: deque = deque()
+        # temporal ensembling: re-plan every step, keep every chunk (absolute actions) with
+        # the step it was planned at, execute the weighted mean of their predictions for now
+        if temporal_ensemble is not None:
+            if self.chunk_steps is None:
+                raise ValueError(
+                    "temporal_ensemble needs a chunking policy with relative actions "
+                    "(tiny_vla trained with --relative-actions); this policy re-plans itself"
+                )
+            if not temporal_ensemble >= 0:
+                raise ValueError(f"temporal_ensemble must be >= 0, got {temporal_ensemble}")
+        self.temporal_ensemble = temporal_ensemble
+        # relative actions are ee actions: (x, y, z, yaw, gripper) per arm; yaw is an angle
+        self._angle_dims = (
+            list(range(3, policy.config.output_features["action"].shape[0], 5))
+            if self.chunk_steps is not None
+            else []
+        )
+        self._plans: deque = deque()  # (step planned at, (chunk_size, A) absolute actions)
+        self._step = 0
 
     @classmethod
     def from_pretrained(cls, path: str, device: str = "cpu", attention: bool = True, **kw):
@@ -138,6 +191,8 @@ class LeRobotPolicy:
     def reset(self) -> None:
         self.policy.reset()
         self._chunk.clear()
+        self._plans.clear()
+        self._step = 0
 
     def batch(self, inp: PolicyInput) -> dict:
         import torch
@@ -164,23 +219,38 @@ class LeRobotPolicy:
         return batch
 
     def act(self, inp: PolicyInput) -> np.ndarray:
-        import torch
-
+        if self.temporal_ensemble is not None:
+            return self._act_ensembled(inp)
         if self.chunk_steps is not None and self._chunk:
             return self._chunk.popleft()
-        batch = self.preprocessor(self.batch(inp))
         plan = self.policy.select_action if self.chunk_steps is None else self._plan
+        action = self._infer(inp, plan)
+        if self.chunk_steps is None:
+            return action.reshape(-1)
+        self._chunk.extend(action[0])  # (steps, A): the postprocessor saw this frame's pose
+        return self._chunk.popleft()
+
+    def _act_ensembled(self, inp: PolicyInput) -> np.ndarray:
+        chunk = self._infer(inp, self.policy.predict_action_chunk)[0]  # (chunk_size, A)
+        self._plans.append((self._step, chunk))
+        while self._step - self._plans[0][0] >= len(self._plans[0][1]):
+            self._plans.popleft()  # that chunk predicted nothing for this step
+        preds = np.stack([c[self._step - t] for t, c in self._plans])  # oldest first
+        self._step += 1
+        return temporal_ensemble(preds, self.temporal_ensemble, self._angle_dims)
+
+    def _infer(self, inp: PolicyInput, plan) -> np.ndarray:
+        """One forward pass through pre-processor, ``plan`` and post-processor (numpy out)."""
+        import torch
+
+        batch = self.preprocessor(self.batch(inp))
         with torch.inference_mode():
             if self.injector is not None and inp.priors is not None:
                 with self.injector.step(inp.priors):
                     action = plan(batch)
             else:
                 action = plan(batch)
-        action = self.postprocessor(action).detach().cpu().numpy().astype(np.float32)
-        if self.chunk_steps is None:
-            return action.reshape(-1)
-        self._chunk.extend(action[0])  # (steps, A): the postprocessor saw this frame's pose
-        return self._chunk.popleft()
+        return self.postprocessor(action).detach().cpu().numpy().astype(np.float32)
 
     def _plan(self, batch):
         return self.policy.predict_action_chunk(batch)[:, : self.chunk_steps]
