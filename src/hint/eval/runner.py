@@ -100,16 +100,15 @@ def _import(spec: str) -> Callable:
 def make_policy(cfg: EvalConfig, env):
     from hint.runtime.policy import ExpertPolicy, LeRobotPolicy
 
-    if cfg.temporal_ensemble is not None and (
-        cfg.policy == POLICY_EXPERT or (":" in cfg.policy and not Path(cfg.policy).exists())
-    ):
+    factory = ":" in cfg.policy and not Path(cfg.policy).exists()
+    if cfg.temporal_ensemble is not None and (cfg.policy == POLICY_EXPERT or factory):
         raise ValueError(
             "--temporal-ensemble ensembles a LeRobot checkpoint's action chunks (tiny_vla "
             f"with relative actions); --policy {cfg.policy!r} is not one: drop the flag"
         )
     if cfg.policy == POLICY_EXPERT:
         return ExpertPolicy(env, cfg.action_space)
-    if ":" in cfg.policy and not Path(cfg.policy).exists():
+    if factory:
         return _import(cfg.policy)(cfg, env)  # user factory: (EvalConfig, env) -> ActionPolicy
     path = Path(cfg.policy)
     if not path.exists():

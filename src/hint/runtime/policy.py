@@ -61,6 +61,14 @@ def temporal_ensemble(
     return out.astype(np.float32)
 
 
+def _yaw_dims(config) -> list[int]:
+    """The action dims that are angles (yaw) of a relative-action tiny_vla, by the names
+    its processors wrap them by."""
+    from hint.policies.tiny_vla.processor_tiny_vla import action_names
+
+    return [i for i, name in enumerate(action_names(config)) if name.endswith("yaw")]
+
+
 class ActionPolicy(Protocol):
     name: str
     injector: Any  # a hint.injection PolicyInjector, or None: no attention prior possible
@@ -144,12 +152,7 @@ class LeRobotPolicy:
             if not temporal_ensemble >= 0:
                 raise ValueError(f"temporal_ensemble must be >= 0, got {temporal_ensemble}")
         self.temporal_ensemble = temporal_ensemble
-        # relative actions are ee actions: (x, y, z, yaw, gripper) per arm; yaw is an angle
-        self._angle_dims = (
-            list(range(3, policy.config.output_features["action"].shape[0], 5))
-            if self.chunk_steps is not None
-            else []
-        )
+        self._angle_dims = _yaw_dims(policy.config) if self.chunk_steps is not None else []
         self._plans: deque = deque()  # (step planned at, (chunk_size, A) absolute actions)
         self._step = 0
 
