@@ -149,3 +149,34 @@ def test_failed_first_runs_are_logged_once_the_dataset_exists(tmp_path, monkeypa
     assert s == {"episodes": 1, "failed_this_run": 1, "root": str(root)}
     log = [json.loads(x) for x in (root / "meta" / EPISODES_FILE).read_text().splitlines()]
     assert [(r["seed"], r["written"]) for r in log] == [(4, False), (5, True)]
+
+
+def test_an_explicit_seed_list_is_tried_in_order_once_each(tmp_path, monkeypatch, capsys):
+    import hint.bench.collect as collect_mod
+
+    real, calls = collect_mod.record_episode, []
+
+    def fail_seed_7(env, seed, *rest):
+        calls.append(seed)
+        segments, success, info = real(env, seed, *rest)
+        return segments, success and seed != 7, info  # 7 fails: skipped, not replaced by 8
+
+    monkeypatch.setattr(collect_mod, "record_episode", fail_seed_7)
+    root = tmp_path / "ds"
+    cfg = CollectConfig(task="spelling", episodes=2, seeds=(7, 3), image_size=48)
+    s = collect(root, cfg, progress=False)
+    assert calls == [7, 3] and s["episodes"] == 1 and s["failed_this_run"] == 1
+    assert "all 2 given seeds tried; 1 of the 2 episodes" in capsys.readouterr().out
+    log = [json.loads(x) for x in (root / "meta" / EPISODES_FILE).read_text().splitlines()]
+    assert [(r["seed"], r["written"]) for r in log] == [(7, False), (3, True)]
+    # resuming with the same list tries nothing new; another list would mix scenes
+    assert collect(root, cfg, progress=False)["failed_this_run"] == 0 and calls == [7, 3]
+    with pytest.raises(ValueError, match="do not start the given list"):
+        collect(root, CollectConfig(task="spelling", episodes=2, seeds=(3, 7), image_size=48))
+
+
+def test_bad_seed_lists_are_refused():
+    with pytest.raises(ValueError, match="empty"):
+        CollectConfig(seeds=())
+    with pytest.raises(ValueError, match="repeats a seed"):
+        CollectConfig(seeds=(1, 2, 1))

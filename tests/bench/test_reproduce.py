@@ -110,8 +110,11 @@ def test_eval_cells_seeds_and_ablations_follow_the_issue(tmp_path):
     first = min(int(_arg(c.argv, "--seed")) for c in evals)
     for c in cmds:
         if c.stage == "collect":
-            seed, n = int(_arg(c.argv, "--seed")), int(_arg(c.argv, "--episodes"))
-            assert seed + n <= first
+            if "--seeds" in c.argv:  # a set picked by layout: the seeds tried, in order
+                assert max(int(x) for x in _args_after(c.argv, "--seeds")) < first
+            else:
+                seed, n = int(_arg(c.argv, "--seed")), int(_arg(c.argv, "--episodes"))
+                assert seed + n <= first
             # every set is collected with the recipe's recovery noise, or none when it is off
             if any(EXPERIMENT.action_noise):
                 noise = _args_after(c.argv, "--action-noise")[:3]
@@ -249,8 +252,8 @@ def _plain(exp):
 
 
 def _with_takeover(exp, *specs):
-    """The recipe with exactly these on-policy sets (whatever takeover sets the recipe
-    has): for each spec, 20 easy and 20 mixed sorting episodes."""
+    """The recipe's two plain expert sets and exactly these on-policy sets (whatever else
+    the recipe has): for each spec, 20 easy and 20 mixed sorting episodes."""
     from hint.bench.reproduce import DataSpec
 
     sorting = exp.plan("sorting")
@@ -259,7 +262,7 @@ def _with_takeover(exp, *specs):
         for i, spec in enumerate(specs)
         for setting, seed in (("easy", 100), ("mixed", 1100))
     )
-    plain = tuple(d for d in sorting.data if not d.takeover)
+    plain = tuple(d for d in sorting.data if not d.takeover and not d.first_object_outside)
     plan = dataclasses.replace(sorting, data=plain + extra)
     tasks = tuple(plan if p.task == "sorting" else p for p in exp.tasks)
     return dataclasses.replace(exp, tasks=tasks)
@@ -456,3 +459,31 @@ def test_export_copies_the_reference_checkpoints_with_their_metrics(tmp_path):
     rel = _with_takeover(EXPERIMENT, TakeoverSpec("checkpoints/takeover/sorting_base"))
     readme = (export_checkpoints(rel, out, dest)[0].parent / "README.md").read_text()
     assert "`takeover/sorting_base/` is not written by the export" in readme
+
+
+def test_edge_sets_are_collected_from_scenes_picked_by_their_first_item(tmp_path):
+    from hint.bench.reproduce import FIRST_ITEM_BAND
+    from hint.bench.seeds import first_object_xy, outside
+    from hint.bench.tasks import SortingTask
+
+    edge = [d for d in EXPERIMENT.plan("sorting").data if d.first_object_outside]
+    assert [d.name("sorting") for d in edge] == ["sorting_id_easy_edge", "sorting_id_mixed_edge"]
+    cmds = commands(EXPERIMENT, tmp_path, ["sorting"], jobs=2)
+    by_key = {c.key: c.argv for c in cmds}
+    task = SortingTask()
+    for d in edge:
+        argv = by_key[f"collect-{d.name('sorting')}"]
+        assert "--seed" not in argv and _arg(argv, "--episodes") == str(d.episodes)
+        seeds = [int(s) for s in _args_after(argv, "--seeds")]
+        assert len(seeds) == d.episodes + d.spare_seeds and seeds[0] >= d.seed
+        for s in seeds:  # every scene has its first item at the region's edges
+            assert outside(first_object_xy(task.sample(s, d.split, d.setting))[0], FIRST_ITEM_BAND)
+        # and both variants train on it
+        for variant in ("base", "hint"):
+            sets = [
+                Path(x).name for x in _args_after(by_key[f"train-sorting_{variant}"], "--dataset")
+            ]
+            assert f"{d.name('sorting')}.{'prior' if variant == 'base' else 'hint'}" in sets
+    text = write_results(EXPERIMENT, tmp_path / "out", tmp_path / "r.md", ["sorting"]).read_text()
+    assert "| sorting | id | easy (first item outside x [-0.24, -0.155] m) | pending (20) |" in text
+    assert "picked from 200 on" in text

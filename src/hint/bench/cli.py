@@ -35,19 +35,26 @@ def cmd_collect(args) -> int:
         )
     except (ValueError, FileNotFoundError) as e:
         raise SystemExit(f"hint bench collect: {e}") from None
-    cfg = CollectConfig(
-        task=args.task,
-        split=args.split,
-        setting=args.setting,
-        episodes=args.episodes,
-        seed=args.seed,
-        image_size=args.image_size,
-        action_space=args.action_space,
-        noise=ActionNoise(
-            xy, z, yaw, args.action_noise_tau, contact_tau=args.action_noise_contact_tau
-        ),
-        takeover=takeover,
-    )
+    episodes = args.episodes
+    if episodes is None:
+        episodes = len(args.seeds) if args.seeds else 10
+    try:
+        cfg = CollectConfig(
+            task=args.task,
+            split=args.split,
+            setting=args.setting,
+            episodes=episodes,
+            seed=args.seed,
+            seeds=tuple(args.seeds) if args.seeds is not None else None,
+            image_size=args.image_size,
+            action_space=args.action_space,
+            noise=ActionNoise(
+                xy, z, yaw, args.action_noise_tau, contact_tau=args.action_noise_contact_tau
+            ),
+            takeover=takeover,
+        )
+    except ValueError as e:
+        raise SystemExit(f"hint bench collect: {e}") from None
     summary = collect(args.out, cfg)
     print(
         f"{summary['episodes']} episodes in {summary['root']} "
@@ -99,9 +106,24 @@ def add_bench_parser(sub) -> None:
         "the same command resumes.",
     )
     _common(col)
-    col.add_argument("--episodes", type=int, default=10, help="episodes to write (default: 10)")
+    col.add_argument(
+        "--episodes",
+        type=int,
+        default=None,
+        help="episodes to write (default: 10, or every seed of --seeds)",
+    )
     col.add_argument("--out", required=True, help="dataset folder (created, or resumed)")
     col.add_argument("--seed", type=int, default=0, help="first variant seed (default: 0)")
+    col.add_argument(
+        "--seeds",
+        type=int,
+        nargs="+",
+        default=None,
+        metavar="SEED",
+        help="try exactly these variant seeds, once each and in this order, instead of "
+        "consecutive ones from --seed (e.g. scenes picked by their layout; a seed the expert "
+        "fails is skipped, not replaced)",
+    )
     col.add_argument(
         "--action-space",
         default="joint",

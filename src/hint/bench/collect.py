@@ -83,6 +83,9 @@ class CollectConfig:
     setting: str | None = None
     episodes: int = 10
     seed: int = 0
+    # an explicit list of variant seeds, tried once each in this order (instead of
+    # consecutive seeds from ``seed``): scenes chosen by their layout (hint.bench.seeds)
+    seeds: tuple[int, ...] | None = None
     image_size: int = 224
     max_steps: int = 900
     repo_id: str | None = None
@@ -96,6 +99,11 @@ class CollectConfig:
         if self.noise.enabled and self.action_space != "ee":
             # the joint label would be the clean IK answer of a pose the arm is not near
             raise ValueError("action noise needs action_space='ee' (use --action-space ee)")
+        if self.seeds is not None:
+            if not self.seeds:
+                raise ValueError("seeds: the list is empty; give at least one seed")
+            if len(set(self.seeds)) != len(self.seeds):
+                raise ValueError(f"seeds: the list repeats a seed ({list(self.seeds)})")
 
 
 def read_episode_log(root: str | Path) -> list[dict]:
@@ -280,6 +288,13 @@ def collect(out: str | Path, cfg: CollectConfig, progress: bool = True) -> dict:
     features[EE_POSE_KEY] = {"dtype": "float32", "shape": (len(ee_names),), "names": ee_names}
     driver = PolicyDriver(cfg.takeover) if cfg.takeover.enabled else None
     next_seed = cfg.seed + len(log)
+    if cfg.seeds is not None and log:
+        tried = [r["seed"] for r in log]
+        if tried != list(cfg.seeds[: len(tried)]):
+            raise ValueError(
+                f"{root} was collected from seeds {tried}, which do not start the given "
+                f"list {list(cfg.seeds)}; collecting into it would mix scenes; choose a new --out"
+            )
     written, failed = done, 0
     # LeRobotDataset.create needs a folder that does not exist yet, so the records of
     # failed runs before the first written episode wait here (rerunning repeats them).
@@ -290,9 +305,17 @@ def collect(out: str | Path, cfg: CollectConfig, progress: bool = True) -> dict:
         desc=f"collect {cfg.task}/{cfg.split}",
         disable=not progress,
     )
+    exhausted = False
     while written < cfg.episodes:
-        seed = next_seed
-        next_seed += 1
+        if cfg.seeds is not None:
+            at = len(log) + written - done + failed
+            if at >= len(cfg.seeds):
+                exhausted = True
+                break
+            seed = cfg.seeds[at]
+        else:
+            seed = next_seed
+            next_seed += 1
         segments, success, info = record_episode(env, seed, cfg.action_space, cfg.noise, driver)
         record = {
             "seed": seed,
@@ -343,4 +366,10 @@ def collect(out: str | Path, cfg: CollectConfig, progress: bool = True) -> dict:
     env.close()
     if driver is not None:
         driver.close()
+    if exhausted:
+        print(
+            f"collect: all {len(cfg.seeds)} given seeds tried; {written} of the {cfg.episodes} "
+            "episodes asked for written (the expert failed on the others); give more seeds "
+            "to write the rest"
+        )
     return {"episodes": written, "failed_this_run": failed, "root": str(root)}

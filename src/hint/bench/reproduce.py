@@ -77,10 +77,32 @@ class DataSpec:
     seed: int
     # on-policy recovery episodes: a policy drives first, the expert finishes
     takeover: TakeoverSpec | None = None
+    # (lo, hi) m: only scenes whose first object lies at x < lo or x > hi, the first such
+    # seeds from ``seed`` on (hint.bench.seeds); named <task>_<split>_<setting>_edge
+    first_object_outside: tuple[float, float] | None = None
+    # seeds tried beyond ``episodes`` for a picked set, in case the expert fails on some
+    spare_seeds: int = 4
 
     def name(self, task: str) -> str:
         parts = (task, self.split, self.setting, self.takeover.name if self.takeover else None)
+        parts += ("edge" if self.first_object_outside else None,)
         return "_".join(x for x in parts if x)
+
+    def seed_flags(self, task: str) -> list[str]:
+        """``--seed S``, or ``--seeds ...`` for a set picked by its scenes' layout."""
+        if self.first_object_outside is None:
+            return ["--seed", str(self.seed)]
+        from hint.bench.seeds import seeds_with_first_object_outside  # numpy: only when used
+
+        seeds = seeds_with_first_object_outside(
+            task,
+            self.split,
+            self.setting,
+            self.first_object_outside,
+            self.episodes + self.spare_seeds,
+            start=self.seed,
+        )
+        return ["--seeds", *map(str, seeds)]
 
 
 @dataclass(frozen=True)
@@ -166,6 +188,10 @@ class Experiment:
 # From the eighth sorting run: the seventh run's base policy drives for 10-150 steps, once
 RUN7_BASE_TAKEOVER = TakeoverSpec("checkpoints/takeover/tiny_vla_sorting_base_run7")
 
+# the middle of the left item region (x in [-0.27, -0.13] m) where the eighth run's
+# policies grasped their first item; outside it they did not (docs/tiny_vla.md)
+FIRST_ITEM_BAND = (-0.24, -0.155)
+
 # The paper: 50 sorting, 80 spelling, 150 peg demonstrations; 20 ID / 10 OOD trials;
 # the semantic-interface ablation on OOD spelling. Sorting demonstrations come from
 # both ID settings (half easy: fixed fruit->blue mapping; half mixed: the instruction
@@ -183,6 +209,12 @@ EXPERIMENT = Experiment(
                 # then the expert finishes from the states it reached
                 DataSpec("id", "easy", 20, 100, takeover=RUN7_BASE_TAKEOVER),
                 DataSpec("id", "mixed", 20, 1100, takeover=RUN7_BASE_TAKEOVER),
+                # edge coverage (from the ninth run): the eighth run's HINT policy grasped its
+                # first item in 16/20 trials when it lay at x in [-0.24, -0.155] m and 0/10
+                # outside, where the sets above put 27 of their 90 first items (the eval
+                # scenes: 40%); these expert episodes all have their first item there
+                DataSpec("id", "easy", 20, 200, first_object_outside=FIRST_ITEM_BAND),
+                DataSpec("id", "mixed", 20, 1200, first_object_outside=FIRST_ITEM_BAND),
             ),
             cells=(Cell("id", "easy", 20), Cell("id", "mixed", 20), Cell("ood", "mixed", 10)),
             max_steps=500,
@@ -305,7 +337,7 @@ def commands(
             name = d.name(task)
             argv = ["bench", "collect", "--task", task, "--split", d.split]
             argv += ["--setting", d.setting] if d.setting else []
-            argv += ["--episodes", str(d.episodes), "--seed", str(d.seed), "--image-size", size]
+            argv += ["--episodes", str(d.episodes), *d.seed_flags(task), "--image-size", size]
             argv += ["--action-space", exp.action_space, "--out", str(p.data(name))]
             if any(exp.action_noise):
                 argv += ["--action-noise", *(str(x) for x in exp.action_noise)]

@@ -128,6 +128,12 @@ def _written_seeds(root: Path) -> list[int] | None:
     return [r["seed"] for r in recs if r.get("written")] or None
 
 
+def _planned_seeds(d) -> str:
+    if d.first_object_outside:  # picked by layout: the first such seeds from d.seed on
+        return f"picked from {d.seed} on"
+    return f"{d.seed}-{d.seed + d.episodes - 1}"
+
+
 def _dataset_rows(exp: Experiment, out: Path, tasks) -> list[list]:
     p = Paths(out)
     rows = []
@@ -144,9 +150,15 @@ def _dataset_rows(exp: Experiment, out: Path, tasks) -> list[list]:
                 [
                     task,
                     d.split,
-                    (d.setting or "--") + (f" ({d.takeover.name})" if d.takeover else ""),
+                    (d.setting or "--")
+                    + (f" ({d.takeover.name})" if d.takeover else "")
+                    + (
+                        f" (first item outside x {list(d.first_object_outside)} m)"
+                        if d.first_object_outside
+                        else ""
+                    ),
                     episodes,
-                    seed_ranges(seeds) if seeds else f"{d.seed}-{d.seed + d.episodes - 1}",
+                    seed_ranges(seeds) if seeds else _planned_seeds(d),
                     meta.get("total_frames", "--"),
                 ]
             )
