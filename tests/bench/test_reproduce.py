@@ -462,13 +462,16 @@ def test_export_copies_the_reference_checkpoints_with_their_metrics(tmp_path):
 
 
 def test_edge_sets_are_collected_from_scenes_picked_by_their_first_item(tmp_path):
-    from hint.bench.reproduce import FIRST_ITEM_BAND
+    from hint.bench.reproduce import EDGE_SETS, FIRST_ITEM_BAND
     from hint.bench.seeds import first_object_xy, outside
     from hint.bench.tasks import SortingTask
 
-    edge = [d for d in EXPERIMENT.plan("sorting").data if d.first_object_outside]
+    sorting = EXPERIMENT.plan("sorting")
+    plan = dataclasses.replace(sorting, data=sorting.data + EDGE_SETS)
+    exp = dataclasses.replace(EXPERIMENT, tasks=(plan,))
+    edge = [d for d in exp.plan("sorting").data if d.first_object_outside]
     assert [d.name("sorting") for d in edge] == ["sorting_id_easy_edge", "sorting_id_mixed_edge"]
-    cmds = commands(EXPERIMENT, tmp_path, ["sorting"], jobs=2)
+    cmds = commands(exp, tmp_path, ["sorting"], jobs=2)
     by_key = {c.key: c.argv for c in cmds}
     task = SortingTask()
     for d in edge:
@@ -484,6 +487,6 @@ def test_edge_sets_are_collected_from_scenes_picked_by_their_first_item(tmp_path
                 Path(x).name for x in _args_after(by_key[f"train-sorting_{variant}"], "--dataset")
             ]
             assert f"{d.name('sorting')}.{'prior' if variant == 'base' else 'hint'}" in sets
-    text = write_results(EXPERIMENT, tmp_path / "out", tmp_path / "r.md", ["sorting"]).read_text()
+    text = write_results(exp, tmp_path / "out", tmp_path / "r.md", ["sorting"]).read_text()
     assert "| sorting | id | easy (first item outside x [-0.24, -0.155] m) | pending (20) |" in text
     assert "picked from 200 on" in text

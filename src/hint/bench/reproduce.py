@@ -192,6 +192,16 @@ RUN7_BASE_TAKEOVER = TakeoverSpec("checkpoints/takeover/tiny_vla_sorting_base_ru
 # policies grasped their first item; outside it they did not (docs/tiny_vla.md)
 FIRST_ITEM_BAND = (-0.24, -0.155)
 
+# Edge coverage (the tenth run, a candidate not adopted): the eighth run's HINT policy
+# grasped its first item in 16/20 trials when it lay at x in [-0.24, -0.155] m and 0/10
+# outside, where the recipe's sets put 27 of their 90 first items (the eval scenes: 40%).
+# These expert episodes all have their first item outside; trained on by both variants
+# they did not make the HINT policy grasp there (docs/tiny_vla.md)
+EDGE_SETS = (
+    DataSpec("id", "easy", 20, 200, first_object_outside=FIRST_ITEM_BAND),
+    DataSpec("id", "mixed", 20, 1200, first_object_outside=FIRST_ITEM_BAND),
+)
+
 # The paper: 50 sorting, 80 spelling, 150 peg demonstrations; 20 ID / 10 OOD trials;
 # the semantic-interface ablation on OOD spelling. Sorting demonstrations come from
 # both ID settings (half easy: fixed fruit->blue mapping; half mixed: the instruction
@@ -209,12 +219,6 @@ EXPERIMENT = Experiment(
                 # then the expert finishes from the states it reached
                 DataSpec("id", "easy", 20, 100, takeover=RUN7_BASE_TAKEOVER),
                 DataSpec("id", "mixed", 20, 1100, takeover=RUN7_BASE_TAKEOVER),
-                # edge coverage (from the ninth run): the eighth run's HINT policy grasped its
-                # first item in 16/20 trials when it lay at x in [-0.24, -0.155] m and 0/10
-                # outside, where the sets above put 27 of their 90 first items (the eval
-                # scenes: 40%); these expert episodes all have their first item there
-                DataSpec("id", "easy", 20, 200, first_object_outside=FIRST_ITEM_BAND),
-                DataSpec("id", "mixed", 20, 1200, first_object_outside=FIRST_ITEM_BAND),
             ),
             cells=(Cell("id", "easy", 20), Cell("id", "mixed", 20), Cell("ood", "mixed", 10)),
             max_steps=500,
