@@ -99,6 +99,15 @@ def run_parser(doc: str) -> argparse.ArgumentParser:
 def main() -> None:
     ap = run_parser(__doc__)
     ap.add_argument("--frames", type=int, default=120, help="grasps to probe (120)")
+    ap.add_argument(
+        "--band",
+        type=float,
+        nargs=2,
+        default=None,
+        metavar=("LO", "HI"),
+        help="also split the grasps by where they are: |x| of the demonstrated grasp point "
+        "within [LO, HI] m (e.g. 0.155 0.24, the middle of a sorting item region) or not",
+    )
     args = ap.parse_args()
     torch.set_num_threads(args.threads)
     probe = OpenLoop(args.run, args.cache)
@@ -116,6 +125,17 @@ def main() -> None:
         f"{args.run}: {len(e)} grasps, x-y error of the grasp point: median {np.median(e):.1f} mm, "
         f"90th percentile {np.percentile(e, 90):.1f} mm, within 1 cm {np.mean(e < 10):.0%}"
     )
+    if args.band:
+        lo, hi = sorted(abs(b) for b in args.band)
+        x = np.array(
+            [abs(true[j, LEAD, EE_DIM_PER_ARM * arm_of[int(t)]]) for j, t in enumerate(idx)]
+        )
+        for name, sel in (("inside", (x >= lo) & (x <= hi)), ("outside", (x < lo) | (x > hi))):
+            if sel.any():
+                print(
+                    f"  |x| {name} [{lo}, {hi}] m: {sel.sum()} grasps, median "
+                    f"{np.median(e[sel]):.1f} mm, within 1 cm {np.mean(e[sel] < 10):.0%}"
+                )
 
 
 if __name__ == "__main__":
