@@ -180,3 +180,42 @@ def test_bad_seed_lists_are_refused():
         CollectConfig(seeds=())
     with pytest.raises(ValueError, match="repeats a seed"):
         CollectConfig(seeds=(1, 2, 1))
+
+
+def test_the_command_line_takes_a_seed_list(tmp_path, monkeypatch, capsys):
+    import hint.bench.collect as collect_mod
+    from hint.cli import main
+
+    seen = []
+
+    def fake_collect(out, cfg, progress=True):  # records the config; collects nothing
+        seen.append(cfg)
+        return {"episodes": 0, "failed_this_run": 0, "root": str(out)}
+
+    monkeypatch.setattr(collect_mod, "collect", fake_collect)
+    out = str(tmp_path / "ds")
+    assert main(["bench", "collect", "--task", "sorting", "--seeds", "5", "9", "--out", out]) == 0
+    assert seen[-1].seeds == (5, 9) and seen[-1].episodes == 2  # every seed by default
+    main(
+        [
+            "bench",
+            "collect",
+            "--task",
+            "sorting",
+            "--seeds",
+            "5",
+            "9",
+            "--episodes",
+            "1",
+            "--out",
+            out,
+        ]
+    )
+    assert seen[-1].episodes == 1
+    assert main(["bench", "collect", "--task", "sorting", "--out", out]) == 0
+    assert seen[-1].seeds is None and seen[-1].episodes == 10
+    with pytest.raises(SystemExit):  # one or the other
+        main(["bench", "collect", "--task", "sorting", "--seed", "3", "--seeds", "1", "--out", out])
+    assert "not allowed with argument --seed" in capsys.readouterr().err
+    with pytest.raises(SystemExit, match="repeats a seed"):
+        main(["bench", "collect", "--task", "sorting", "--seeds", "1", "1", "--out", out])

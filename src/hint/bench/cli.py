@@ -113,8 +113,9 @@ def add_bench_parser(sub) -> None:
         help="episodes to write (default: 10, or every seed of --seeds)",
     )
     col.add_argument("--out", required=True, help="dataset folder (created, or resumed)")
-    col.add_argument("--seed", type=int, default=0, help="first variant seed (default: 0)")
-    col.add_argument(
+    which = col.add_mutually_exclusive_group()  # consecutive seeds, or a given list
+    which.add_argument("--seed", type=int, default=0, help="first variant seed (default: 0)")
+    which.add_argument(
         "--seeds",
         type=int,
         nargs="+",
