@@ -30,6 +30,7 @@ rollouts.
 
 from __future__ import annotations
 
+import itertools
 import json
 import shutil
 from dataclasses import dataclass, field
@@ -287,7 +288,6 @@ def collect(out: str | Path, cfg: CollectConfig, progress: bool = True) -> dict:
     ee_names = ee_action_names(a.side for a in env.robot.arms)
     features[EE_POSE_KEY] = {"dtype": "float32", "shape": (len(ee_names),), "names": ee_names}
     driver = PolicyDriver(cfg.takeover) if cfg.takeover.enabled else None
-    next_seed = cfg.seed + len(log)
     if cfg.seeds is not None and log:
         tried = [r["seed"] for r in log]
         if tried != list(cfg.seeds[: len(tried)]):
@@ -295,6 +295,12 @@ def collect(out: str | Path, cfg: CollectConfig, progress: bool = True) -> dict:
                 f"{root} was collected from seeds {tried}, which do not start the given "
                 f"list {list(cfg.seeds)}; collecting into it would mix scenes; choose a new --out"
             )
+    # the seeds still to try: the rest of the given list, or consecutive ones
+    seeds = (
+        iter(cfg.seeds[len(log) :])
+        if cfg.seeds is not None
+        else itertools.count(cfg.seed + len(log))
+    )
     written, failed = done, 0
     # LeRobotDataset.create needs a folder that does not exist yet, so the records of
     # failed runs before the first written episode wait here (rerunning repeats them).
@@ -307,15 +313,10 @@ def collect(out: str | Path, cfg: CollectConfig, progress: bool = True) -> dict:
     )
     exhausted = False
     while written < cfg.episodes:
-        if cfg.seeds is not None:
-            at = len(log) + written - done + failed
-            if at >= len(cfg.seeds):
-                exhausted = True
-                break
-            seed = cfg.seeds[at]
-        else:
-            seed = next_seed
-            next_seed += 1
+        seed = next(seeds, None)
+        if seed is None:  # every given seed tried
+            exhausted = True
+            break
         segments, success, info = record_episode(env, seed, cfg.action_space, cfg.noise, driver)
         record = {
             "seed": seed,

@@ -152,7 +152,7 @@ class LeRobotPolicy:
             if not temporal_ensemble >= 0:
                 raise ValueError(f"temporal_ensemble must be >= 0, got {temporal_ensemble}")
         self.temporal_ensemble = temporal_ensemble
-        self._angle_dims = _yaw_dims(policy.config) if self.chunk_steps is not None else []
+        self._angle_dims = _yaw_dims(policy.config) if temporal_ensemble is not None else []
         self._plans: deque = deque()  # (step planned at, (chunk_size, A) absolute actions)
         self._step = 0
 
