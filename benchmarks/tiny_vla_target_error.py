@@ -1,0 +1,87 @@
+"""Does a trained tiny_vla know where its current target is? Open loop, per camera view.
+
+A run trained with ``--target-loss`` has a readout head that predicts the current
+target's box centre in every view (``hint.box.<view>``) from the action queries. This
+probe samples frames from a frame cache (the run's own, or another run's cache of data
+the policy never saw: ``--cache OTHER_RUN/cache/K``) and reports, per view and per
+ground-truth pattern, the median distance in pixels (at the policy's image size) between
+the predicted and the true centre. A policy whose head is far off does not localise the
+target, whatever its actions do.
+
+    PYTHONPATH=src:benchmarks .venv/bin/python benchmarks/tiny_vla_target_error.py \
+        OUT/runs/sorting_base --cache OUT/runs/sorting_base/cache/0
+"""
+
+from __future__ import annotations
+
+import numpy as np
+import torch
+
+from hint.data.schema import TARGET_XY_KEY
+from hint.patterns.vocabulary import BIMANUAL
+from tiny_vla_action_error import pattern_labels
+from tiny_vla_grasp_error import OpenLoop, run_parser
+
+
+def head_centres(probe: OpenLoop, idx: np.ndarray, batch: int = 24) -> tuple[np.ndarray, ...]:
+    """Predicted and true target centres, (n, V, 2) in [-1, 1] (NaN: no target)."""
+    policy = probe.policy
+    head = policy.model.target_head
+    if head is None:
+        raise SystemExit("this run was trained without --target-loss: it has no target head")
+    idx = np.sort(np.asarray(idx))
+    guesses, trues = [], []
+    for i in range(0, len(idx), batch):
+        raw, priors = probe.frames.batch(
+            idx[i : i + batch], policy.config.chunk_size, probe.with_prior
+        )
+        xy = raw.pop(TARGET_XY_KEY)
+        with torch.inference_mode():
+            inputs = probe.pre(raw)
+            if probe.injector is not None:
+                with probe.injector, probe.injector.step(priors):
+                    _, queries = policy.model.run(*policy._inputs(inputs))
+            else:
+                _, queries = policy.model.run(*policy._inputs(inputs))
+            guesses.append(head(queries.mean(1)).reshape(xy.shape).numpy())
+        trues.append(xy.numpy())
+    return np.concatenate(guesses), np.concatenate(trues)
+
+
+def main() -> None:
+    ap = run_parser(__doc__)
+    ap.add_argument("--frames", type=int, default=600, help="frames to sample (600)")
+    ap.add_argument("--seed", type=int, default=0)
+    args = ap.parse_args()
+    torch.set_num_threads(args.threads)
+    probe = OpenLoop(args.run, args.cache)
+    if probe.frames.target_xy is None:
+        raise SystemExit(f"{probe.cache} holds no target boxes (collect with hint bench collect)")
+    labels = pattern_labels(probe.cache)
+    rng = np.random.default_rng(args.seed)
+    idx = np.sort(rng.choice(len(labels), min(args.frames, len(labels)), replace=False))
+    guess, true = head_centres(probe, idx)
+    half = probe.policy.config.image_size / 2  # [-1, 1] -> pixels
+    err = np.linalg.norm(guess - true, axis=-1) * half  # (n, V), NaN where no target
+    # the mean predictor: how far the true centres lie from their own median
+    spread = np.linalg.norm(true - np.nanmedian(true, axis=0), axis=-1) * half
+    views = [c.removeprefix("observation.images.") for c in probe.policy.model.cameras]
+    print(
+        f"{args.run} on {probe.cache} ({len(idx)} frames; median px at "
+        f"{probe.policy.config.image_size} px; in brackets: distance to the median centre)"
+    )
+    print("| pattern | frames | " + " | ".join(views) + " |")
+    print("|---|---:|" + "---:|" * len(views))
+    names = {p.id: p.name for p in BIMANUAL.patterns}
+    groups = [(f"{p} {names.get(int(p), '?')}", labels[idx] == p) for p in np.unique(labels[idx])]
+    for name, m in [*groups, ("all", np.ones(len(idx), bool))]:
+        cells = []
+        for v in range(len(views)):
+            e, s = err[m, v], spread[m, v]
+            ok = ~np.isnan(e)
+            cells.append(f"{np.median(e[ok]):.1f} ({np.median(s[ok]):.1f})" if ok.any() else "-")
+        print(f"| {name} | {m.sum()} | " + " | ".join(cells) + " |")
+
+
+if __name__ == "__main__":
+    main()
