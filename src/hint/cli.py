@@ -63,6 +63,7 @@ def cmd_train_tiny_vla(args) -> int:
         "recovery_frames": args.recovery_frames,
         "target_loss_weight": args.target_loss,
         "keypoints": args.keypoints,
+        "keypoint_position_bias": True if args.keypoint_position_bias else None,
         "use_state": False if args.no_state else None,
         # offsets are referenced to the latest ee pose, so such a policy re-plans every step
         "relative_actions": True if args.relative_actions else None,
@@ -121,6 +122,7 @@ def cmd_train_policy(args) -> int:
         ]
         + (["--no-state"] if args.no_state else [])
         + (["--relative-actions"] if args.relative_actions else [])
+        + (["--keypoint-position-bias"] if args.keypoint_position_bias else [])
     )
     if tiny_only:
         raise ValueError(f"{' '.join(tiny_only)} need --policy tiny_vla")
@@ -535,6 +537,13 @@ def build_parser() -> argparse.ArgumentParser:
         type=int,
         default=None,
         help="tiny_vla: spatial-softmax keypoints per view added to the proprio token (0: off)",
+    )
+    tp.add_argument(
+        "--keypoint-position-bias",
+        action="store_true",
+        help="tiny_vla, with --keypoints: a learned logit map per view and keypoint added "
+        "before the softmax, so a keypoint can single out one of several alike items by where "
+        "it lies (without it the softmax lands between them)",
     )
     tp.add_argument(
         "--no-state",

@@ -9,7 +9,12 @@ from hint.injection.adapters.tiny_vla import TinyVLAInjector
 from hint.injection.bias import InjectionLayoutError
 from hint.injection.train import InjectionOptions, attach
 from hint.policies.tiny_vla import TinyVLAPolicy, capture_attention
-from hint.policies.tiny_vla.modeling_tiny_vla import N_PREFIX, spatial_softmax
+from hint.policies.tiny_vla.modeling_tiny_vla import (
+    KEYPOINT_BIAS_GAIN,
+    N_PREFIX,
+    keypoint_grid,
+    spatial_softmax,
+)
 
 N = 64  # 96 px / 12 px patches = 8x8
 
@@ -113,6 +118,49 @@ def test_keypoints_feed_the_proprio_token_and_train():
     assert not any("keypoint" in k for k in plain.state_dict())
     with pytest.raises(ValueError, match="keypoints must be >= 0"):
         small_config(keypoints=-1)
+
+
+def keypoints_of(model, images) -> torch.Tensor:
+    """(B, V, K, 2) keypoints, as they enter keypoint_proj."""
+    seen = {}
+    hook = model.keypoint_proj.register_forward_hook(lambda m, i, o: seen.update(kp=i[0]))
+    try:
+        with torch.no_grad():
+            model.encode_views(images)
+    finally:
+        hook.remove()
+    b, v = images.shape[:2]
+    return seen["kp"].reshape(b, v, -1, 2)
+
+
+def test_keypoint_position_bias_starts_neutral_and_moves_a_keypoint():
+    torch.manual_seed(0)
+    plain = TinyVLAPolicy(small_config(keypoints=3)).eval()
+    biased = TinyVLAPolicy(small_config(keypoints=3, keypoint_position_bias=True)).eval()
+    side = keypoint_grid(96)
+    assert side == 24 and biased.model.keypoint_bias.shape == (len(CAMERAS), 3, side, side)
+    missing = biased.load_state_dict(plain.state_dict(), strict=False).missing_keys
+    assert missing == ["model.keypoint_bias"]
+    batch = random_batch(biased.config, b=2)
+    images, _, _ = biased._inputs(batch)
+    # zero at the start: exactly the unbiased policy
+    assert torch.equal(plain.predict_action_chunk(batch), biased.predict_action_chunk(batch))
+    # a strong peak at the bottom-left cell of view 1, keypoint 2, pulls that keypoint (only)
+    # there in every sample: the bias is laid out camera-minor, as the views are encoded
+    before = keypoints_of(biased.model, images)
+    with torch.no_grad():
+        biased.model.keypoint_bias[1, 2, -1, 0] = 100.0 / KEYPOINT_BIAS_GAIN
+    after = keypoints_of(biased.model, images)
+    assert torch.allclose(after[:, 1, 2], torch.tensor([-1.0, 1.0]).expand(2, 2), atol=1e-4)
+    others = torch.ones(len(CAMERAS), 3, dtype=torch.bool)
+    others[1, 2] = False
+    assert torch.equal(after[:, others], before[:, others])
+    # trained like any weight
+    biased.train()
+    biased.forward(batch)[0].backward()
+    assert biased.model.keypoint_bias.grad.abs().sum() > 0
+    with pytest.raises(ValueError, match="needs keypoints > 0"):
+        small_config(keypoint_position_bias=True)
 
 
 def test_config_rejects_bad_geometry():

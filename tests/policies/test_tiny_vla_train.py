@@ -218,11 +218,13 @@ def test_cli_trains_tiny_vla_and_keeps_the_lerobot_mode(datasets, tmp_path, caps
     argv = ["train-policy", "--policy", "tiny_vla", "--dataset", str(datasets["attention"])]
     argv += ["--variant", "attention", "--out", str(out), "--steps", "2", "--batch", "2"]
     extra = ["--state-noise", "0.3", "--target-loss", "0.5", "--keypoints", "2", "--no-state"]
+    extra += ["--keypoint-position-bias"]
     assert main([*argv, *extra]) == 0
     assert "tiny_vla attention: 2 steps" in capsys.readouterr().out
     m = json.loads((out / "metrics.json").read_text())
     assert m["config"]["state_noise"] == 0.3 and m["config"]["target_loss_weight"] == 0.5
     assert m["config"]["keypoints"] == 2 and m["config"]["use_state"] is False
+    assert m["config"]["keypoint_position_bias"] is True
     assert m["config"]["batch_size"] == 2 and m["prior_applied_calls"]["tiny_vla.policy.3"] == 2
     assert (out / "checkpoints/last/pretrained_model/model.safetensors").is_file()
     # the lerobot-train mode parses as before

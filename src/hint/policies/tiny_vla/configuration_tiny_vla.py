@@ -59,6 +59,11 @@ class TinyVLAConfig(PreTrainedConfig):
     # feature maps of a small CNN (quarter resolution), added to the proprio token. It gives
     # the action queries a direct linear path from "where the thing is" to actions.
     keypoints: int = 0
+    # keypoints only: a learned logit map per view and keypoint, added before the spatial
+    # softmax, so a keypoint can prefer a region of the image. The conv maps see 19 px, so
+    # over several alike items a map's softmax lands on their mean; with a position bias it
+    # can pick one by where it lies (the plan's order: the front-most item of a side first)
+    keypoint_position_bias: bool = False
     # training only: weight of an auxiliary L1 loss in which the pooled action queries predict
     # the current target's box centre in every view (the dataset's hint.box.<view>); it
     # trains the encoder to find the object the actions must reach (0: off, no head)
@@ -102,6 +107,8 @@ class TinyVLAConfig(PreTrainedConfig):
             raise ValueError(f"target_loss_weight must be >= 0, got {self.target_loss_weight}")
         if self.keypoints < 0:
             raise ValueError(f"keypoints must be >= 0, got {self.keypoints}")
+        if self.keypoint_position_bias and not self.keypoints:
+            raise ValueError("keypoint_position_bias needs keypoints > 0 (--keypoints K)")
         if self.dim_model % self.n_heads:
             raise ValueError("dim_model must be divisible by n_heads")
         if self.action_space not in ("joint", "ee"):

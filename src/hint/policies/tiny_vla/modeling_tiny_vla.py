@@ -75,6 +75,20 @@ def spatial_softmax(maps: Tensor) -> Tensor:
     return torch.stack([(prob.sum(2) * xs).sum(-1), (prob.sum(3) * ys).sum(-1)], dim=-1)
 
 
+# The position bias is stored divided by this gain, so AdamW (steps of about lr per
+# parameter) can grow it to several nats within a CPU budget of ~3000 steps: 0.8 at gain 1,
+# too little to choose between two items whose own logits are equal
+KEYPOINT_BIAS_GAIN = 10.0
+
+
+def keypoint_grid(image_size: int) -> int:
+    """Side of the keypoint maps: two stride-2, padding-1, 3x3 convs of the keypoint CNN."""
+    side = image_size
+    for _ in range(2):
+        side = (side - 1) // 2 + 1
+    return side
+
+
 def resize_views(images: Tensor, size: int) -> Tensor:
     """(..., 3, H, W) -> (..., 3, size, size); area resampling (the prior's geometry:
     ``patch_prior`` is an area resize + patch mean), a no-op at the policy size."""
@@ -115,6 +129,13 @@ class TinyVLA(nn.Module):
                 nn.Conv2d(c, cfg.keypoints, 1),
             )
             self.keypoint_proj = nn.Linear(2 * cfg.keypoints * len(self.cameras), d)
+            self.keypoint_bias = None
+            if cfg.keypoint_position_bias:
+                side = keypoint_grid(cfg.image_size)
+                # zero: the maps' own softmax at the start; stored / KEYPOINT_BIAS_GAIN (below)
+                self.keypoint_bias = nn.Parameter(
+                    torch.zeros(len(self.cameras), cfg.keypoints, side, side)
+                )
         self.patch_pos = nn.Parameter(torch.randn(cfg.tokens_per_view, d) * 0.02)
         self.camera_embed = nn.Parameter(torch.randn(len(self.cameras), d) * 0.02)
         layer = lambda: Block(d, cfg.n_heads, cfg.dim_feedforward, cfg.dropout)  # noqa: E731
@@ -143,7 +164,10 @@ class TinyVLA(nn.Module):
             x = blk(x)
         kp = None
         if self.keypoint_maps is not None:
-            kp = self.keypoint_proj(spatial_softmax(self.keypoint_maps(flat)).reshape(b, -1))
+            maps = self.keypoint_maps(flat)  # (B*V, K, h, w)
+            if self.keypoint_bias is not None:  # camera-minor, as ``flat``
+                maps = maps + KEYPOINT_BIAS_GAIN * self.keypoint_bias.repeat(b, 1, 1, 1)
+            kp = self.keypoint_proj(spatial_softmax(maps).reshape(b, -1))
         return self.vision_norm(x).reshape(b, v * x.shape[1], -1), kp
 
     def forward(self, images: Tensor, state: Tensor, lang: Tensor) -> Tensor:

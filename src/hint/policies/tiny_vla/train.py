@@ -77,6 +77,7 @@ POLICY_FIELDS = (
     "n_policy_layers",
     "use_state",
     "keypoints",
+    "keypoint_position_bias",
     "target_loss_weight",
     "relative_actions",
     "relative_action_steps",
@@ -122,6 +123,7 @@ class TrainConfig:
     n_policy_layers: int = _POLICY_DEFAULT["n_policy_layers"]
     use_state: bool = _POLICY_DEFAULT["use_state"]
     keypoints: int = _POLICY_DEFAULT["keypoints"]
+    keypoint_position_bias: bool = _POLICY_DEFAULT["keypoint_position_bias"]
     target_loss_weight: float = _POLICY_DEFAULT["target_loss_weight"]
     relative_actions: bool = _POLICY_DEFAULT["relative_actions"]
     relative_action_steps: int = _POLICY_DEFAULT["relative_action_steps"]
