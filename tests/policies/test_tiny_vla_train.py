@@ -328,6 +328,14 @@ def test_relative_actions_need_ee_actions_and_replanning_every_step():
         TrainConfig(relative_actions=True, n_action_steps=5)
 
 
+def test_keypoint_position_bias_without_keypoints_is_refused_up_front():
+    with pytest.raises(ValueError, match="needs --keypoints"):
+        TrainConfig(keypoint_position_bias=True)
+    assert TrainConfig(keypoint_position_bias=True, keypoints=4).policy_kwargs()[
+        "keypoint_position_bias"
+    ]
+
+
 @pytest.fixture(scope="module")
 def ee_dataset(tmp_path_factory):
     return write_gt_dataset(tmp_path_factory.mktemp("ee") / "raw", ee=True)

@@ -150,6 +150,8 @@ class TrainConfig:
                 "relative_actions re-plans every step: set n_action_steps 1 (the CLI's "
                 f"--relative-actions does), got {self.n_action_steps}"
             )
+        if self.keypoint_position_bias and not self.keypoints:  # also before the cache
+            raise ValueError("--keypoint-position-bias needs --keypoints K (K > 0)")
 
     @property
     def grid(self) -> int:
