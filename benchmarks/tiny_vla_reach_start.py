@@ -4,8 +4,12 @@ On a frame cache, at every episode's first frame (the arm parked: the same pose 
 episode, so only the cameras tell where to go) and 5 frames into the episode's first
 ``free_move`` run, compare the predicted and the demonstrated offset of the left arm
 1 s ahead (the chunk's last action minus the measured end effector), per axis: spread
-across episodes, correlation, median error. ``ee`` runs with ``observation.ee_pose``
-only. The probe behind docs/tiny_vla.md "The reach ignores x":
+across episodes, correlation, median error. Then, 5 frames into the reach, each frame's
+images with the proprio (state and ee pose) of another episode's frame: does the offset
+follow the item in the images (demonstrated destination of the images' episode minus the
+given pose) or the path the given pose lies on (that of the proprio's episode)? ``ee``
+runs with ``observation.ee_pose`` only. The probe behind docs/tiny_vla.md "The reach
+ignores x":
 
     PYTHONPATH=src:benchmarks .venv/bin/python benchmarks/tiny_vla_reach_start.py RUN
 """
@@ -15,6 +19,7 @@ from __future__ import annotations
 import numpy as np
 import torch
 
+from hint.data.schema import EE_POSE_KEY, STATE_KEY, TARGET_XY_KEY
 from tiny_vla_action_error import pattern_labels
 from tiny_vla_grasp_error import OpenLoop, run_parser
 
@@ -56,6 +61,30 @@ def main() -> None:
                 f"| {name} | {len(idx)} | {axis} | {d_true[:, k].std() * 1000:.0f} | "
                 f"{d_pred[:, k].std() * 1000:.0f} | {corr:.2f} | {err * 1000:.0f} |"
             )
+
+    # images of frame i, proprio of frame perm[i] (both 5 frames into their reach)
+    raw, priors = probe.frames.batch(into, probe.policy.config.chunk_size, probe.with_prior)
+    raw.pop(TARGET_XY_KEY, None)
+    perm = np.random.default_rng(0).permutation(len(into))
+    for key in (STATE_KEY, EE_POSE_KEY):
+        raw[key] = raw[key][perm]
+    with torch.inference_mode():
+        inputs = probe.pre(raw)
+        if probe.injector is not None:
+            with probe.injector, probe.injector.step(priors):
+                chunk = probe.policy.predict_action_chunk(inputs)
+        else:
+            chunk = probe.policy.predict_action_chunk(inputs)
+    pred = probe.post(chunk).numpy()[:, -1, :2]
+    dest = raw["action"].numpy()[:, -1, :2]  # demonstrated, absolute, per images' episode
+    pose = raw[EE_POSE_KEY].numpy()[:, :2]  # the pose the policy was given
+    print(f"\n{INTO_REACH} frames into the reach, proprio of another episode (correlation of the")
+    print("predicted offset with: the images' item minus the given pose | the given pose's path)")
+    for k, axis in enumerate("xy"):
+        offset = pred[:, k] - pose[:, k]
+        to_item = np.corrcoef(offset, dest[:, k] - pose[:, k])[0, 1]
+        on_path = np.corrcoef(offset, dest[perm, k] - pose[:, k])[0, 1]
+        print(f"  {axis}: {to_item:.2f} | {on_path:.2f}")
 
 
 if __name__ == "__main__":
