@@ -72,17 +72,22 @@ class OpenLoop:
             raw, priors = self.frames.batch(
                 idx[i : i + batch], self.policy.config.chunk_size, self.with_prior
             )
-            raw.pop(TARGET_XY_KEY, None)  # a training-only input
-            with torch.inference_mode():
-                inputs = self.pre(raw)
-                if self.injector is not None:
-                    with self.injector, self.injector.step(priors):
-                        chunk = self.policy.predict_action_chunk(inputs)
-                else:
-                    chunk = self.policy.predict_action_chunk(inputs)
-            preds.append(self.post(chunk).numpy())
+            preds.append(self.chunk(raw, priors))
             trues.append(raw["action"].numpy())
         return np.concatenate(preds), np.concatenate(trues)
+
+    def chunk(self, raw: dict, priors: dict) -> np.ndarray:
+        """The absolute action chunks (n, chunk, A) for a FrameCache batch (its inputs may
+        be edited first), with the prior when the run's variant takes one."""
+        raw = {k: v for k, v in raw.items() if k != TARGET_XY_KEY}  # a training-only input
+        with torch.inference_mode():
+            inputs = self.pre(raw)
+            if self.injector is not None:
+                with self.injector, self.injector.step(priors):
+                    chunk = self.policy.predict_action_chunk(inputs)
+            else:
+                chunk = self.policy.predict_action_chunk(inputs)
+        return self.post(chunk).numpy()
 
 
 def run_parser(doc: str) -> argparse.ArgumentParser:

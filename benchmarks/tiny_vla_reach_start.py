@@ -19,7 +19,7 @@ from __future__ import annotations
 import numpy as np
 import torch
 
-from hint.data.schema import EE_POSE_KEY, STATE_KEY, TARGET_XY_KEY
+from hint.data.schema import EE_POSE_KEY, STATE_KEY
 from tiny_vla_action_error import pattern_labels
 from tiny_vla_grasp_error import OpenLoop, run_parser
 
@@ -64,18 +64,10 @@ def main() -> None:
 
     # images of frame i, proprio of frame perm[i] (both 5 frames into their reach)
     raw, priors = probe.frames.batch(into, probe.policy.config.chunk_size, probe.with_prior)
-    raw.pop(TARGET_XY_KEY, None)
     perm = np.random.default_rng(0).permutation(len(into))
     for key in (STATE_KEY, EE_POSE_KEY):
         raw[key] = raw[key][perm]
-    with torch.inference_mode():
-        inputs = probe.pre(raw)
-        if probe.injector is not None:
-            with probe.injector, probe.injector.step(priors):
-                chunk = probe.policy.predict_action_chunk(inputs)
-        else:
-            chunk = probe.policy.predict_action_chunk(inputs)
-    pred = probe.post(chunk).numpy()[:, -1, :2]
+    pred = probe.chunk(raw, priors)[:, -1, :2]
     dest = raw["action"].numpy()[:, -1, :2]  # demonstrated, absolute, per images' episode
     pose = raw[EE_POSE_KEY].numpy()[:, :2]  # the pose the policy was given
     print(f"\n{INTO_REACH} frames into the reach, proprio of another episode (correlation of the")
