@@ -11,6 +11,7 @@ behind docs/tiny_vla.md "Acting relative to the end effector":
 from __future__ import annotations
 
 import argparse
+import contextlib
 import json
 from pathlib import Path
 
@@ -80,14 +81,18 @@ class OpenLoop:
         """The absolute action chunks (n, chunk, A) for a FrameCache batch (its inputs may
         be edited first), with the prior when the run's variant takes one."""
         raw = {k: v for k, v in raw.items() if k != TARGET_XY_KEY}  # a training-only input
-        with torch.inference_mode():
-            inputs = self.pre(raw)
-            if self.injector is not None:
-                with self.injector, self.injector.step(priors):
-                    chunk = self.policy.predict_action_chunk(inputs)
-            else:
-                chunk = self.policy.predict_action_chunk(inputs)
+        with torch.inference_mode(), self.prior_applied(priors):
+            chunk = self.policy.predict_action_chunk(self.pre(raw))
         return self.post(chunk).numpy()
+
+    @contextlib.contextmanager
+    def prior_applied(self, priors: dict):
+        """The run's prior on every forward inside (a no-op for base / highlight runs)."""
+        if self.injector is None:
+            yield
+            return
+        with self.injector, self.injector.step(priors):
+            yield
 
 
 def run_parser(doc: str) -> argparse.ArgumentParser:

@@ -36,13 +36,8 @@ def head_centres(probe: OpenLoop, idx: np.ndarray, batch: int = 24) -> tuple[np.
             idx[i : i + batch], policy.config.chunk_size, probe.with_prior
         )
         xy = raw.pop(TARGET_XY_KEY)
-        with torch.inference_mode():
-            inputs = probe.pre(raw)
-            if probe.injector is not None:
-                with probe.injector, probe.injector.step(priors):
-                    _, queries = policy.model.run(*policy._inputs(inputs))
-            else:
-                _, queries = policy.model.run(*policy._inputs(inputs))
+        with torch.inference_mode(), probe.prior_applied(priors):
+            _, queries = policy.model.run(*policy._inputs(probe.pre(raw)))
             guesses.append(head(queries.mean(1)).reshape(xy.shape).numpy())
         trues.append(xy.numpy())
     return np.concatenate(guesses), np.concatenate(trues)

@@ -164,9 +164,10 @@ class TinyVLA(nn.Module):
             x = blk(x)
         kp = None
         if self.keypoint_maps is not None:
-            maps = self.keypoint_maps(flat)  # (B*V, K, h, w)
-            if self.keypoint_bias is not None:  # camera-minor, as ``flat``
-                maps = maps + KEYPOINT_BIAS_GAIN * self.keypoint_bias.repeat(b, 1, 1, 1)
+            maps = self.keypoint_maps(flat)  # (B*V, K, h, w), camera-minor
+            if self.keypoint_bias is not None:  # (V, K, h, w), broadcast over the batch
+                maps = maps.unflatten(0, (b, v)) + KEYPOINT_BIAS_GAIN * self.keypoint_bias
+                maps = maps.flatten(0, 1)
             kp = self.keypoint_proj(spatial_softmax(maps).reshape(b, -1))
         return self.vision_norm(x).reshape(b, v * x.shape[1], -1), kp
 
