@@ -61,6 +61,8 @@ def cmd_train_tiny_vla(args) -> int:
         "state_noise": args.state_noise,
         "recovery_weight": args.recovery_weight,
         "recovery_frames": args.recovery_frames,
+        "reach_weight": args.reach_weight,
+        "reach_frames": args.reach_frames,
         "target_loss_weight": args.target_loss,
         "keypoints": args.keypoints,
         "keypoint_position_bias": True if args.keypoint_position_bias else None,
@@ -115,6 +117,8 @@ def cmd_train_policy(args) -> int:
                 "state_noise",
                 "recovery_weight",
                 "recovery_frames",
+                "reach_weight",
+                "reach_frames",
                 "target_loss",
                 "keypoints",
             )
@@ -523,6 +527,23 @@ def build_parser() -> argparse.ArgumentParser:
         default=None,
         metavar="K",
         help="tiny_vla: how many frames after each takeover count as recovery (default 10)",
+    )
+    tp.add_argument(
+        "--reach-weight",
+        type=float,
+        default=None,
+        metavar="W",
+        help="tiny_vla: draw the first --reach-frames frames of every free_move run (the "
+        "dataset's hint.pattern labels: where the hand sets off for its next target) W times "
+        "as often (default 1: uniform; multiplies --recovery-weight); metrics.json reports "
+        "their share of the draws",
+    )
+    tp.add_argument(
+        "--reach-frames",
+        type=int,
+        default=None,
+        metavar="K",
+        help="tiny_vla: how many frames of each free_move run count as the reach (default 10)",
     )
     tp.add_argument(
         "--target-loss",

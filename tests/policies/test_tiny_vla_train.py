@@ -218,13 +218,15 @@ def test_cli_trains_tiny_vla_and_keeps_the_lerobot_mode(datasets, tmp_path, caps
     argv = ["train-policy", "--policy", "tiny_vla", "--dataset", str(datasets["attention"])]
     argv += ["--variant", "attention", "--out", str(out), "--steps", "2", "--batch", "2"]
     extra = ["--state-noise", "0.3", "--target-loss", "0.5", "--keypoints", "2", "--no-state"]
-    extra += ["--keypoint-position-bias"]
+    extra += ["--keypoint-position-bias", "--reach-weight", "2", "--reach-frames", "3"]
     assert main([*argv, *extra]) == 0
     assert "tiny_vla attention: 2 steps" in capsys.readouterr().out
     m = json.loads((out / "metrics.json").read_text())
     assert m["config"]["state_noise"] == 0.3 and m["config"]["target_loss_weight"] == 0.5
     assert m["config"]["keypoints"] == 2 and m["config"]["use_state"] is False
     assert m["config"]["keypoint_position_bias"] is True
+    assert m["config"]["reach_weight"] == 2.0 and m["config"]["reach_frames"] == 3
+    assert 0 < m["reach_share"] < 1
     assert m["config"]["batch_size"] == 2 and m["prior_applied_calls"]["tiny_vla.policy.3"] == 2
     assert (out / "checkpoints/last/pretrained_model/model.safetensors").is_file()
     # the lerobot-train mode parses as before
@@ -435,6 +437,58 @@ def test_recovery_weights_mark_the_first_frames_of_each_episode():
         TrainConfig(recovery_weight=0.0)
     with pytest.raises(ValueError, match="recovery_frames >= 1"):
         TrainConfig(recovery_frames=0)
+
+
+def test_reach_weights_mark_the_first_frames_of_each_free_move_run():
+    from hint.policies.tiny_vla.data import reach_weights
+
+    # two episodes; free_move (1) runs split by other labels and by the episode boundary
+    labels = np.array([1, 1, 1, 2, 1, 1, 6, 1, 1, 1, 1])
+    ends = np.array([8, 8, 8, 8, 8, 8, 8, 8, 11, 11, 11])
+    assert reach_weights(labels, ends, 2, 3.0).tolist() == [3, 3, 1, 1, 3, 3, 1, 3, 3, 3, 1]
+    assert reach_weights(labels[None].T, ends, 9, 3.0).tolist() == [
+        3 if lab == 1 else 1 for lab in labels
+    ]  # (N, 1) columns as LeRobot stores hint.pattern
+    assert reach_weights(np.zeros(0, int), np.zeros(0, int), 2, 3.0).tolist() == []
+    with pytest.raises(ValueError, match="reach_weight must be > 0"):
+        TrainConfig(reach_weight=-1.0)
+    with pytest.raises(ValueError, match="reach_frames >= 1"):
+        TrainConfig(reach_frames=0)
+
+
+def test_reach_weight_draws_the_reach_frames_more_often(datasets, tmp_path):
+    import shutil
+
+    from hint.data.schema import PATTERN_KEY, open_dataset
+    from hint.policies.tiny_vla.data import reach_weights
+
+    tc = TrainConfig(variant="hint", steps=2, reach_weight=4.0, reach_frames=2, **SMALL)
+    m = train_tiny_vla(datasets["hint"], tmp_path / "run", tc, progress=False)
+    cache = FrameCache(tmp_path / "run" / "cache")
+    hf = open_dataset(datasets["hint"]).hf_dataset.with_format("numpy")
+    labels = np.asarray(hf[PATTERN_KEY]).reshape(-1)
+    assert np.array_equal(cache.pattern, labels)  # the cache keeps the labels
+    w = reach_weights(labels, cache.episode_end, 2, 4.0)
+    k = int((w == 4.0).sum())
+    assert 0 < k < len(w)
+    assert m["reach_share"] == pytest.approx(4.0 * k / (len(w) + 3.0 * k), abs=1e-4)
+    assert m["recovery_share"] is None
+    # a cache from before the labels gets them when reused
+    (tmp_path / "run" / "cache" / "pattern.npy").unlink()
+    tc2 = TrainConfig(variant="hint", steps=1, **SMALL)
+    train_tiny_vla(
+        datasets["hint"], tmp_path / "run2", tc2, cache=tmp_path / "run" / "cache", progress=False
+    )
+    assert np.array_equal(FrameCache(tmp_path / "run" / "cache").pattern, labels)
+    # a dataset without hint.pattern cannot be weighted (refused before the cache is built)
+    bare = tmp_path / "bare"
+    shutil.copytree(datasets["hint"], bare)
+    info = json.loads((bare / "meta" / "info.json").read_text())
+    del info["features"][PATTERN_KEY]
+    (bare / "meta" / "info.json").write_text(json.dumps(info))
+    with pytest.raises(DatasetSchemaError, match="hint router annotate"):
+        train_tiny_vla(bare, tmp_path / "run3", tc, progress=False)
+    assert not (tmp_path / "run3" / "cache").exists()
 
 
 def test_recovery_weight_without_takeover_sets_is_refused(datasets, tmp_path):

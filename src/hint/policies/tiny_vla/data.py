@@ -33,12 +33,14 @@ from hint.data.schema import (
     BOX_PREFIX,
     EE_POSE_KEY,
     IMAGE_PREFIX,
+    PATTERN_KEY,
     STATE_KEY,
     TARGET_XY_KEY,
     DatasetSchemaError,
     open_dataset,
 )
 from hint.injection.adapters.base import PRIOR_PREFIX
+from hint.patterns.vocabulary import FREE_MOVE_LABEL
 
 VARIANTS = ("base", "highlight", "attention", "hint")
 HIGHLIGHTED = {"base": False, "highlight": True, "attention": False, "hint": True}
@@ -191,6 +193,8 @@ class FrameCache:
         self.target_xy = np.load(xy, mmap_mode="r") if xy.is_file() else None
         ee = self.folder / "ee_pose.npy"  # (N, A) measured end effector; absent without it
         self.ee_pose = np.load(ee, mmap_mode="r") if ee.is_file() else None
+        pattern = self.folder / "pattern.npy"  # (N,) hint.pattern; absent without labels
+        self.pattern = np.load(pattern, mmap_mode="r") if pattern.is_file() else None
 
     def __len__(self) -> int:
         return int(self.state.shape[0])
@@ -283,6 +287,25 @@ def recovery_weights(
     return w
 
 
+def reach_weights(
+    pattern: np.ndarray, episode_end: np.ndarray, frames: int, weight: float
+) -> np.ndarray:
+    """Per-frame sampling weights: ``weight`` on the first ``frames`` frames of every
+    ``free_move`` run (label 1; a run ends at a label change or an episode's end), 1
+    everywhere else. These frames decide where the hand goes next, from the cameras alone
+    (at an episode's start the arm is parked in the same pose every time)."""
+    pattern = np.asarray(pattern).reshape(-1)
+    ends = np.asarray(episode_end)
+    w = np.ones(len(pattern), dtype=np.float64)
+    if not len(pattern):
+        return w
+    start = np.r_[True, (pattern[1:] != pattern[:-1]) | (ends[1:] != ends[:-1])]
+    i = np.arange(len(pattern))
+    into_run = i - np.maximum.accumulate(np.where(start, i, 0))
+    w[(pattern == FREE_MOVE_LABEL) & (into_run < frames)] = weight
+    return w
+
+
 def check_compatible(infos: list[DatasetInfo]) -> None:
     """Several training datasets must hold the same views, actions, images and priors."""
     first = infos[0]
@@ -330,6 +353,16 @@ def _save_ee_pose(folder: Path, hf, info: DatasetInfo) -> None:
     if hf is None:
         hf = open_dataset(info.root).hf_dataset.with_format("numpy")
     np.save(folder / "ee_pose.npy", np.asarray(hf[EE_POSE_KEY], np.float32))
+
+
+def _save_pattern(folder: Path, hf, info: DatasetInfo) -> None:
+    """The ground-truth pattern label per frame (``hint.pattern``), when the dataset has it."""
+    feats = json.loads((info.root / "meta" / "info.json").read_text())["features"]
+    if PATTERN_KEY not in feats:
+        return
+    if hf is None:
+        hf = open_dataset(info.root).hf_dataset.with_format("numpy")
+    np.save(folder / "pattern.npy", np.asarray(hf[PATTERN_KEY], np.int64).reshape(-1))
 
 
 def relative_action_stats(frames, chunk: int, to_offsets) -> dict[str, np.ndarray]:
@@ -387,6 +420,8 @@ def build_cache(
                 _save_target_xy(folder, None, info)
             if not (folder / "ee_pose.npy").is_file():  # ... or before the ee pose
                 _save_ee_pose(folder, None, info)
+            if not (folder / "pattern.npy").is_file():  # ... or before the pattern labels
+                _save_pattern(folder, None, info)
             return FrameCache(folder)
         raise FileExistsError(f"'{folder}' caches another dataset or size; choose another --cache")
     folder.mkdir(parents=True, exist_ok=True)
@@ -411,6 +446,7 @@ def build_cache(
         np.save(folder / "prior.npy", np.stack([np.asarray(hf[c], np.float32) for c in cols], 1))
     _save_target_xy(folder, hf, info)
     _save_ee_pose(folder, hf, info)
+    _save_pattern(folder, hf, info)
     images = np.lib.format.open_memmap(
         folder / "images.npy", mode="w+", dtype=np.uint8, shape=(n, v, 3, size, size)
     )

@@ -13,7 +13,8 @@ gradient clipping, an EMA of the weights (decay ramped up as
 random init). The EMA weights are what is saved as the policy.
 
 Frames are drawn uniformly, or with ``recovery_weight`` the first frames after each
-takeover (``hint bench collect --takeover-policy``) are drawn more often.
+takeover (``hint bench collect --takeover-policy``) are drawn more often, and with
+``reach_weight`` the first frames of every ``free_move`` run (the weights multiply).
 
 Output folder::
 
@@ -45,7 +46,7 @@ import numpy as np
 import torch
 from tqdm.auto import tqdm
 
-from hint.data.schema import EE_POSE_KEY, TARGET_XY_KEY, DatasetSchemaError
+from hint.data.schema import EE_POSE_KEY, PATTERN_KEY, TARGET_XY_KEY, DatasetSchemaError
 from hint.policies.tiny_vla.configuration_tiny_vla import TinyVLAConfig
 from hint.policies.tiny_vla.data import (
     WITH_PRIOR,
@@ -56,6 +57,7 @@ from hint.policies.tiny_vla.data import (
     check_dataset_for,
     check_variant,
     inspect_dataset,
+    reach_weights,
     recovery_weights,
     relative_action_stats,
 )
@@ -110,6 +112,12 @@ class TrainConfig:
     # policies stayed ~5 cm off the expert at their own states (benchmarks/README.md)
     recovery_weight: float = 1.0
     recovery_frames: int = 10
+    # sample the first `reach_frames` frames of every free_move run (ground-truth
+    # hint.pattern) `reach_weight` times as often; they are ~20% of the eighth run's frames
+    # and where its policies learnt the item's x slowest (docs/tiny_vla.md "The reach
+    # ignores x")
+    reach_weight: float = 1.0
+    reach_frames: int = 10
     # policy (POLICY_FIELDS, defaults from TinyVLAConfig)
     image_size: int = _POLICY_DEFAULT["image_size"]
     patch_size: int = _POLICY_DEFAULT["patch_size"]
@@ -144,6 +152,11 @@ class TrainConfig:
             raise ValueError(
                 f"recovery_weight must be > 0 and recovery_frames >= 1, got "
                 f"{self.recovery_weight} and {self.recovery_frames}"
+            )
+        if not self.reach_weight > 0 or self.reach_frames < 1:
+            raise ValueError(
+                f"reach_weight must be > 0 and reach_frames >= 1, got "
+                f"{self.reach_weight} and {self.reach_frames}"
             )
         if self.relative_actions and self.n_action_steps != 1:  # before the slow cache build
             raise ValueError(
@@ -250,21 +263,49 @@ def check_recovery_sets(infos: list[DatasetInfo], tc: TrainConfig) -> None:
         )
 
 
+def check_reach_labels(infos: list[DatasetInfo], tc: TrainConfig) -> None:
+    """``--reach-weight`` needs every dataset's ``hint.pattern`` labels (checked before
+    the cache)."""
+    if tc.reach_weight == 1:
+        return
+    unlabelled = [
+        str(i.root)
+        for i in infos
+        if PATTERN_KEY not in json.loads((i.root / "meta" / "info.json").read_text())["features"]
+    ]
+    if unlabelled:
+        raise DatasetSchemaError(
+            f"--reach-weight finds the reaches by the '{PATTERN_KEY}' labels, and "
+            f"{', '.join(unlabelled)} has none (`hint bench collect` writes them; for other "
+            "data, `hint router annotate --write-dataset`)"
+        )
+
+
 def sampling_weights(infos: list[DatasetInfo], caches: list, tc: TrainConfig):
-    """Per-frame draw probabilities over the pooled frames and the share of them on
-    takeover-episode heads; (None, None) for uniform draws (``recovery_weight`` 1)."""
-    if tc.recovery_weight == 1:
-        return None, None
-    w = np.concatenate(
-        [
-            recovery_weights(
-                c.episode_end, bool(i.takeover), tc.recovery_frames, tc.recovery_weight
-            )
-            for i, c in zip(infos, caches, strict=True)
-        ]
-    )
+    """Per-frame draw probabilities over the pooled frames, and the expected share of
+    the draws on takeover-episode heads and on reach frames (None where that weight is 1);
+    (None, {}) for uniform draws."""
+    if tc.recovery_weight == 1 and tc.reach_weight == 1:
+        return None, {}
+    recovery, reach = [], []
+    for i, c in zip(infos, caches, strict=True):
+        ends = np.asarray(c.episode_end)
+        recovery.append(
+            recovery_weights(ends, bool(i.takeover), tc.recovery_frames, tc.recovery_weight)
+        )
+        reach.append(
+            np.ones(len(ends))
+            if tc.reach_weight == 1
+            else reach_weights(c.pattern, ends, tc.reach_frames, tc.reach_weight)
+        )
+    w_recovery, w_reach = np.concatenate(recovery), np.concatenate(reach)
+    w = w_recovery * w_reach
     probs = w / w.sum()
-    return probs, float(probs[w != 1].sum())
+    share = lambda wk, weight: None if weight == 1 else round(float(probs[wk != 1].sum()), 4)  # noqa: E731
+    return probs, {
+        "recovery_share": share(w_recovery, tc.recovery_weight),
+        "reach_share": share(w_reach, tc.reach_weight),
+    }
 
 
 def draw_frames(n: int, batch: int, probs: np.ndarray | None, gen: torch.Generator) -> np.ndarray:
@@ -431,6 +472,7 @@ def train_tiny_vla(
             f"actions (collect with `hint bench collect --action-space {tc.action_space}`)"
         )
     check_recovery_sets(infos, tc)
+    check_reach_labels(infos, tc)
     _check_resumable(out, tc, datasets)
     out.mkdir(parents=True, exist_ok=True)
     (out / "train_config.json").write_text(
@@ -457,7 +499,7 @@ def train_tiny_vla(
                 f"{', '.join(lacking)} has none"
             )
     cache_s = time.perf_counter() - t0
-    draw, recovery_share = sampling_weights(infos, caches, tc)
+    draw, shares = sampling_weights(infos, caches, tc)
 
     feats = json.loads((info.root / "meta" / "info.json").read_text())["features"]
     torch.manual_seed(tc.seed)
@@ -550,8 +592,10 @@ def train_tiny_vla(
         "steps": tc.steps,
         "resumed_from": start,
         "batch_size": tc.batch_size,
-        # expected share of the draws that are takeover-episode heads (None: uniform draws)
-        "recovery_share": None if recovery_share is None else round(recovery_share, 4),
+        # expected share of the draws on takeover-episode heads / reach frames (None: not
+        # weighted)
+        "recovery_share": shares.get("recovery_share"),
+        "reach_share": shares.get("reach_share"),
         "first_loss": losses[0] if losses else None,
         "final_loss": float(np.mean(tail)) if tail else None,
         "cache_s": round(cache_s, 2),
