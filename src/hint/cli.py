@@ -64,6 +64,7 @@ def cmd_train_tiny_vla(args) -> int:
         "reach_weight": args.reach_weight,
         "reach_frames": args.reach_frames,
         "target_loss_weight": args.target_loss,
+        "waypoint_loss_weight": args.waypoint_loss,
         "keypoints": args.keypoints,
         "keypoint_position_bias": True if args.keypoint_position_bias else None,
         "use_state": False if args.no_state else None,
@@ -120,6 +121,7 @@ def cmd_train_policy(args) -> int:
                 "reach_weight",
                 "reach_frames",
                 "target_loss",
+                "waypoint_loss",
                 "keypoints",
             )
             if getattr(args, n) is not None
@@ -552,6 +554,15 @@ def build_parser() -> argparse.ArgumentParser:
         help="tiny_vla: weight of the auxiliary loss that predicts the current target's box "
         "centre per view from the action queries (needs the hint.box.<view> columns of `hint "
         "bench collect`; default 0: off). Trains the encoder to find what the actions reach",
+    )
+    tp.add_argument(
+        "--waypoint-loss",
+        type=float,
+        default=None,
+        metavar="W",
+        help="tiny_vla, ee actions: weight of the auxiliary loss that predicts, per arm, where "
+        "the gripper next opens or closes relative to the hand (from the demonstrated actions; "
+        "default 0: off). A dense 'where the hand is going' signal in metres, in every phase",
     )
     tp.add_argument(
         "--keypoints",

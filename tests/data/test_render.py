@@ -29,9 +29,10 @@ VIEWS = ("global", "left_wrist", "right_wrist")
 LABELS = [[1, 2, 4, 6], [3, 5, 6]]  # every routed label appears
 
 
-def write_gt_dataset(root, use_videos=False, ee=False):
+def write_gt_dataset(root, use_videos=False, ee=False, grippers=False):
     """Random frames with HINT ground truth; ``ee``: 10-d ee actions (named as `hint bench
-    collect` names them) and the measured ee pose column."""
+    collect` names them) and the measured ee pose column; ``grippers`` (with ``ee``): both
+    grippers open (1) for an episode's first two frames, closed (0) after."""
     from lerobot.datasets.lerobot_dataset import LeRobotDataset
 
     rng = np.random.default_rng(0)
@@ -44,7 +45,7 @@ def write_gt_dataset(root, use_videos=False, ee=False):
     yy, xx = np.mgrid[:H, :W]
     for labels in LABELS:
         pose = None
-        for label in labels:
+        for k, label in enumerate(labels):
             frame = {}
             for v in VIEWS:
                 frame[image_key(v)] = rng.integers(0, 256, (H, W, 3), dtype=np.uint8)
@@ -62,6 +63,9 @@ def write_gt_dataset(root, use_videos=False, ee=False):
                     pose = rng.uniform(-0.5, 0.5, 10).astype(np.float32)
                     pose[3::5] = rng.uniform(-3.1, 3.1, 2)  # yaw
                 step = rng.normal(0, 0.01, 10).astype(np.float32)
+                if grippers:
+                    pose[4::5] = step[4::5] = 0.0
+                    pose[4::5] = 1.0 if k < 2 else 0.0
                 frame[EE_POSE_KEY] = pose.copy()
                 frame["action"] = pose + step
                 pose = pose + step

@@ -1,5 +1,6 @@
 """tiny_vla training on small real LeRobot datasets with HINT ground truth, every variant."""
 
+import dataclasses
 import json
 import sys
 from pathlib import Path
@@ -341,6 +342,70 @@ def test_keypoint_position_bias_without_keypoints_is_refused_up_front():
 @pytest.fixture(scope="module")
 def ee_dataset(tmp_path_factory):
     return write_gt_dataset(tmp_path_factory.mktemp("ee") / "raw", ee=True)
+
+
+def test_waypoint_offsets_point_at_the_next_gripper_change():
+    from hint.policies.tiny_vla.data import waypoint_offsets
+
+    # one arm (x y z yaw gripper); episode 1 frames 0-3, episode 2 frames 4-5
+    action = np.zeros((6, 5), np.float32)
+    action[:, 0] = np.arange(6) * 0.1  # the commanded x
+    action[:, 4] = [1, 1, 0, 0, 0, 1]  # closes at frame 2; frame 4 -> 5 opens
+    ee = np.zeros((6, 5), np.float32)
+    ee[:, 1] = 0.5  # the hand's y
+    ends = np.array([4, 4, 4, 4, 6, 6])
+    wp = waypoint_offsets(action, ee, ends)
+    assert wp.shape == (6, 1, 3)
+    np.testing.assert_allclose(wp[[0, 1], 0], [[0.2, -0.5, 0.0]] * 2)  # frame 2's command
+    assert np.isnan(wp[[2, 3], 0]).all()  # no change later in episode 1
+    np.testing.assert_allclose(wp[4, 0], [0.5, -0.5, 0.0])  # frame 5 opens
+    assert np.isnan(wp[5, 0]).all()  # the episode's start is not a change (frame 4 vs 3)
+
+
+@pytest.fixture(scope="module")
+def gripper_dataset(tmp_path_factory):
+    return write_gt_dataset(tmp_path_factory.mktemp("grip") / "raw", ee=True, grippers=True)
+
+
+def test_waypoint_loss_trains_a_head_on_where_the_gripper_changes_next(
+    gripper_dataset, ee_dataset, datasets, tmp_path
+):
+    from hint.data.schema import WAYPOINT_KEY
+    from hint.policies.tiny_vla import TinyVLAPolicy
+
+    tc = TrainConfig(variant="base", steps=2, waypoint_loss_weight=1.0, **SMALL)
+    m = train_tiny_vla(gripper_dataset, tmp_path / "run", tc, progress=False)
+    assert np.array(m["waypoint_std"]).shape == (2, 3)  # per arm x y z, metres
+    assert np.all(np.array(m["waypoint_std"]) > 0)
+    policy = TinyVLAPolicy.from_pretrained(tmp_path / "run/checkpoints/last/pretrained_model")
+    assert policy.config.waypoint_loss_weight == 1.0 and policy.model.waypoint_head is not None
+    # the loss takes the head's L1 where a target exists, NaN rows masked; it trains the head
+    cache = FrameCache(tmp_path / "run" / "cache")
+    raw, _ = cache.batch(np.arange(4), policy.config.chunk_size, False)
+    raw.pop(TARGET_XY_KEY)
+    from lerobot.policies.factory import make_pre_post_processors
+
+    pre, _ = make_pre_post_processors(
+        policy.config, pretrained_path=str(tmp_path / "run/checkpoints/last/pretrained_model")
+    )
+    batch = pre(raw)
+    wp = torch.full((4, 2, 3), float("nan"))
+    wp[:2] = 0.5
+    policy.eval()  # no dropout: the two forwards see the same network
+    plain, info0 = policy.forward(dict(batch))
+    assert "waypoint_l1" not in info0
+    loss, info = policy.forward(dict(batch) | {WAYPOINT_KEY: wp})
+    assert np.isfinite(info["waypoint_l1"])
+    assert float(loss.detach()) == pytest.approx(float(plain) + info["waypoint_l1"], rel=1e-5)
+    loss.backward()
+    assert policy.model.waypoint_head.weight.grad.abs().sum() > 0
+    # refused: grippers that never change, joint actions
+    with pytest.raises(DatasetSchemaError, match="never opens or closes"):
+        train_tiny_vla(ee_dataset, tmp_path / "run2", tc, progress=False)
+    with pytest.raises(DatasetSchemaError, match="needs ee actions"):
+        train_tiny_vla(datasets["base"], tmp_path / "run3", tc, progress=False)
+    with pytest.raises(ValueError, match="needs the ee action space"):
+        dataclasses.replace(policy.config, action_space="joint")
 
 
 def test_relative_actions_train_on_offsets_and_act_in_world_coordinates(ee_dataset, tmp_path):

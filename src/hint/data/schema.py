@@ -48,6 +48,9 @@ BOX_PREFIX = "hint.box."
 # training batches only (not a dataset column): the hint.box.<view> centres, (B, V, 2) in
 # [-1, 1], NaN where a view has no target (tiny_vla's auxiliary target loss)
 TARGET_XY_KEY = "hint.target_xy"
+# training batches only (tiny_vla --waypoint-loss): per arm, where the gripper next opens or
+# closes (the demonstrated commanded x, y, z) minus the measured end effector, scaled
+WAYPOINT_KEY = "hint.waypoint"
 MASK_PREFIX = "hint.mask."
 ENTITIES_FILE = "hint_entities.json"  # in meta/: {"<id>": "<entity name>", ...}
 

@@ -68,6 +68,11 @@ class TinyVLAConfig(PreTrainedConfig):
     # the current target's box centre in every view (the dataset's hint.box.<view>); it
     # trains the encoder to find the object the actions must reach (0: off, no head)
     target_loss_weight: float = 0.0
+    # training only, ee actions: weight of an auxiliary L1 loss in which the pooled action
+    # queries predict, per arm, where the gripper next opens or closes (the demonstrated
+    # x, y, z there minus the measured end effector, in units of its std): "where the hand
+    # is going", in the actions' own metric frame and in every phase (0: off, no head)
+    waypoint_loss_weight: float = 0.0
     # ee actions only: predict every action of the chunk as an offset from the measured end
     # effector (observation.ee_pose, also fed to the proprio token) of the frame it is
     # predicted from; the processors convert (processor_tiny_vla). LeRobot's processors
@@ -105,6 +110,10 @@ class TinyVLAConfig(PreTrainedConfig):
             raise ValueError("tiny_vla uses one observation step")
         if not self.target_loss_weight >= 0:
             raise ValueError(f"target_loss_weight must be >= 0, got {self.target_loss_weight}")
+        if not self.waypoint_loss_weight >= 0:
+            raise ValueError(f"waypoint_loss_weight must be >= 0, got {self.waypoint_loss_weight}")
+        if self.waypoint_loss_weight > 0 and self.action_space != "ee":
+            raise ValueError("waypoint_loss_weight needs the ee action space (--action-space ee)")
         if self.keypoints < 0:
             raise ValueError(f"keypoints must be >= 0, got {self.keypoints}")
         if self.keypoint_position_bias and not self.keypoints:

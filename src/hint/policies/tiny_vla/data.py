@@ -31,6 +31,7 @@ from tqdm.auto import tqdm
 
 from hint.data.schema import (
     BOX_PREFIX,
+    EE_FIELDS,
     EE_POSE_KEY,
     IMAGE_PREFIX,
     PATTERN_KEY,
@@ -304,6 +305,36 @@ def reach_weights(
     into_run = i - np.maximum.accumulate(np.where(start, i, 0))
     w[(pattern == FREE_MOVE_LABEL) & (into_run < frames)] = weight
     return w
+
+
+def waypoint_offsets(
+    action: np.ndarray, ee_pose: np.ndarray, episode_end: np.ndarray
+) -> np.ndarray:
+    """(N, arms, 3): per frame and arm, the commanded x, y, z at the arm's next gripper change
+    (the command crossing 0.5, later in the same episode) minus the frame's measured end
+    effector; NaN where the arm's gripper does not change again. ee layout (``EE_FIELDS``
+    per arm) for both ``action`` and ``ee_pose``."""
+    action, ee_pose = np.asarray(action), np.asarray(ee_pose)
+    ends = np.asarray(episode_end)
+    per = len(EE_FIELDS)
+    arms = action.shape[1] // per
+    grip = EE_FIELDS.index("gripper")
+    out = np.full((len(action), arms, 3), np.nan, dtype=np.float32)
+    first = np.r_[True, ends[1:] != ends[:-1]] if len(ends) else np.zeros(0, bool)
+    for arm in range(arms):
+        closed = action[:, per * arm + grip] < 0.5
+        change = np.r_[False, closed[1:] != closed[:-1]] & ~first
+        nxt = -1
+        for t in range(len(action) - 1, -1, -1):  # backwards: the next change after t
+            if t + 1 < len(action) and first[t + 1]:
+                nxt = -1  # an episode ends after t
+            if nxt >= 0:
+                out[t, arm] = (
+                    action[nxt, per * arm : per * arm + 3] - ee_pose[t, per * arm : per * arm + 3]
+                )
+            if change[t]:
+                nxt = t
+    return out
 
 
 def check_compatible(infos: list[DatasetInfo]) -> None:

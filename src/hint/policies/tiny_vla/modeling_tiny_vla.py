@@ -19,7 +19,8 @@ HINT bias engine biases through its ``attn_mask`` (``TinyVLAInjector``).
 
 Options (off by default, see docs/tiny_vla.md): ``keypoints`` adds a small CNN per view
 whose spatial-softmax keypoints join the proprio token; ``target_loss_weight`` adds a
-training-only head that predicts the current target's box centre per view;
+training-only head that predicts the current target's box centre per view; ``waypoint_loss_weight``
+one that predicts where each arm's gripper next changes, relative to the hand;
 ``use_state=False`` blanks the proprio input; ``relative_actions`` (ee actions) predicts
 offsets from ``observation.ee_pose``, which then joins the proprio input.
 """
@@ -35,7 +36,7 @@ from lerobot.policies.pretrained import PreTrainedPolicy
 from lerobot.utils.constants import ACTION
 from torch import Tensor, nn
 
-from hint.data.schema import TARGET_XY_KEY
+from hint.data.schema import EE_FIELDS, TARGET_XY_KEY, WAYPOINT_KEY
 from hint.policies.tiny_vla.configuration_tiny_vla import MINILM_DIM, TinyVLAConfig
 from hint.policies.tiny_vla.language import embed_tasks
 
@@ -151,6 +152,9 @@ class TinyVLA(nn.Module):
         self.target_head = None
         if cfg.target_loss_weight > 0:  # training-only readout (see TinyVLAConfig)
             self.target_head = nn.Linear(d, 2 * len(self.cameras))
+        self.waypoint_head = None
+        if cfg.waypoint_loss_weight > 0:  # training-only readout, x y z per arm
+            self.waypoint_head = nn.Linear(d, 3 * (cfg.action_feature.shape[0] // len(EE_FIELDS)))
 
     def encode_views(self, images: Tensor) -> tuple[Tensor, Tensor | None]:
         """(B, V, 3, S, S) -> tokens (B, V * N, d) and, with keypoints on, (B, d) from all
@@ -258,6 +262,14 @@ class TinyVLAPolicy(PreTrainedPolicy):
             target_loss = (guess - xy.nan_to_num()).abs()[seen].sum() / seen.sum().clamp_min(1)
             info["target_l1"] = float(target_loss.detach())
             loss = loss + self.config.target_loss_weight * target_loss
+        head = self.model.waypoint_head
+        if head is not None and WAYPOINT_KEY in batch:
+            wp = batch[WAYPOINT_KEY].to(pred.dtype)  # (B, arms, 3), NaN: no change ahead
+            guess = head(queries.mean(1)).reshape(wp.shape)
+            seen = ~torch.isnan(wp)
+            wp_loss = (guess - wp.nan_to_num()).abs()[seen].sum() / seen.sum().clamp_min(1)
+            info["waypoint_l1"] = float(wp_loss.detach())
+            loss = loss + self.config.waypoint_loss_weight * wp_loss
         return loss, info
 
 

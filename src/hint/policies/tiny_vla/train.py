@@ -46,7 +46,13 @@ import numpy as np
 import torch
 from tqdm.auto import tqdm
 
-from hint.data.schema import EE_POSE_KEY, PATTERN_KEY, TARGET_XY_KEY, DatasetSchemaError
+from hint.data.schema import (
+    EE_POSE_KEY,
+    PATTERN_KEY,
+    TARGET_XY_KEY,
+    WAYPOINT_KEY,
+    DatasetSchemaError,
+)
 from hint.policies.tiny_vla.configuration_tiny_vla import TinyVLAConfig
 from hint.policies.tiny_vla.data import (
     WITH_PRIOR,
@@ -60,6 +66,7 @@ from hint.policies.tiny_vla.data import (
     reach_weights,
     recovery_weights,
     relative_action_stats,
+    waypoint_offsets,
 )
 from hint.policies.tiny_vla.processor_tiny_vla import action_names, to_ee_offsets
 
@@ -81,6 +88,7 @@ POLICY_FIELDS = (
     "keypoints",
     "keypoint_position_bias",
     "target_loss_weight",
+    "waypoint_loss_weight",
     "relative_actions",
     "relative_action_steps",
 )
@@ -133,6 +141,7 @@ class TrainConfig:
     keypoints: int = _POLICY_DEFAULT["keypoints"]
     keypoint_position_bias: bool = _POLICY_DEFAULT["keypoint_position_bias"]
     target_loss_weight: float = _POLICY_DEFAULT["target_loss_weight"]
+    waypoint_loss_weight: float = _POLICY_DEFAULT["waypoint_loss_weight"]
     relative_actions: bool = _POLICY_DEFAULT["relative_actions"]
     relative_action_steps: int = _POLICY_DEFAULT["relative_action_steps"]
     # injection (attention / hint variants); None: the config's defaults
@@ -306,6 +315,25 @@ def sampling_weights(infos: list[DatasetInfo], caches: list, tc: TrainConfig):
         "recovery_share": share(w_recovery, tc.recovery_weight),
         "reach_share": share(w_reach, tc.reach_weight),
     }
+
+
+def scaled_waypoints(infos: list[DatasetInfo], caches: list) -> tuple[np.ndarray, list]:
+    """``--waypoint-loss`` targets of the pooled frames, (N, arms, 3) divided by their std
+    per arm and axis (NaN: no gripper change ahead), and that std in metres."""
+    lacking = [str(i.root) for i, c in zip(infos, caches, strict=True) if c.ee_pose is None]
+    if lacking or infos[0].action_space != "ee":
+        raise DatasetSchemaError(
+            "--waypoint-loss needs ee actions and the observation.ee_pose column (collect "
+            f"with `hint bench collect --action-space ee`); {', '.join(lacking) or infos[0].root} "
+            "has none"
+        )
+    wp = np.concatenate([waypoint_offsets(c.action, c.ee_pose, c.episode_end) for c in caches])
+    if not np.isfinite(wp).any(axis=0).all():
+        raise DatasetSchemaError(
+            "--waypoint-loss: some arm never opens or closes its gripper in these datasets"
+        )
+    std = np.maximum(np.nanstd(wp, axis=0), 1e-3)  # 1 mm floor: a change from one pose only
+    return (wp / std).astype(np.float32), std.round(5).tolist()
 
 
 def draw_frames(n: int, batch: int, probs: np.ndarray | None, gen: torch.Generator) -> np.ndarray:
@@ -498,6 +526,9 @@ def train_tiny_vla(
                 f"--target-loss needs the hint.box.<view> columns `hint bench collect` writes; "
                 f"{', '.join(lacking)} has none"
             )
+    waypoints, waypoint_std = None, None
+    if tc.waypoint_loss_weight > 0:
+        waypoints, waypoint_std = scaled_waypoints(infos, caches)
     cache_s = time.perf_counter() - t0
     draw, shares = sampling_weights(infos, caches, tc)
 
@@ -550,6 +581,8 @@ def train_tiny_vla(
             batch = pre(raw)
             if tc.target_loss_weight > 0:
                 batch[TARGET_XY_KEY] = target_xy
+            if waypoints is not None:  # frames.batch returns the frames sorted
+                batch[WAYPOINT_KEY] = torch.from_numpy(waypoints[np.sort(idx)])
             for key in proprio:  # model inputs only: the offsets use the exact ee pose
                 batch[key] = noisy_state(batch[key], tc.state_noise, gen)
             if injector is not None:
@@ -596,6 +629,8 @@ def train_tiny_vla(
         # weighted)
         "recovery_share": shares.get("recovery_share"),
         "reach_share": shares.get("reach_share"),
+        # the --waypoint-loss targets' scale (m), per arm x y z (None: no waypoint loss)
+        "waypoint_std": waypoint_std,
         "first_loss": losses[0] if losses else None,
         "final_loss": float(np.mean(tail)) if tail else None,
         "cache_s": round(cache_s, 2),
