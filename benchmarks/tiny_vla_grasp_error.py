@@ -95,6 +95,15 @@ class OpenLoop:
             yield
 
 
+def ee_probe(args: argparse.Namespace) -> OpenLoop:
+    """The probe of ``run_parser``'s arguments, on a cache that has the measured ee pose."""
+    torch.set_num_threads(args.threads)
+    probe = OpenLoop(args.run, args.cache)
+    if probe.frames.ee_pose is None:
+        raise SystemExit(f"{probe.cache} has no observation.ee_pose (collect with hint bench)")
+    return probe
+
+
 def run_parser(doc: str) -> argparse.ArgumentParser:
     """The open-loop probes' shared arguments: RUN, --cache, --threads."""
     ap = argparse.ArgumentParser(description=doc, formatter_class=argparse.RawTextHelpFormatter)

@@ -28,7 +28,8 @@ import torch
 
 from hint.bench.ik import EE_DIM_PER_ARM
 from hint.data.schema import TARGET_XY_KEY
-from tiny_vla_grasp_error import OpenLoop, run_parser
+from hint.policies.tiny_vla.data import episode_positions
+from tiny_vla_grasp_error import OpenLoop, ee_probe, run_parser
 
 
 def query_features(probe: OpenLoop, idx: np.ndarray, batch: int = 32) -> tuple[np.ndarray, ...]:
@@ -86,12 +87,9 @@ def main() -> None:
     ap.add_argument("--mlp-steps", type=int, default=3000)
     ap.add_argument("--seed", type=int, default=0)
     args = ap.parse_args()
-    torch.set_num_threads(args.threads)
-    probe = OpenLoop(args.run, args.cache)
-    if probe.frames.ee_pose is None:
-        raise SystemExit(f"{probe.cache} has no observation.ee_pose (collect with hint bench)")
+    probe = ee_probe(args)
     ends = np.asarray(probe.frames.episode_end)
-    starts = np.flatnonzero(np.r_[True, ends[1:] != ends[:-1]])
+    starts = np.flatnonzero(episode_positions(ends) == 0)
     rng = np.random.default_rng(args.seed)
     n = min(args.frames, len(ends))
     idx = np.union1d(rng.choice(len(ends), n, replace=False), starts)

@@ -17,11 +17,10 @@ ignores x":
 from __future__ import annotations
 
 import numpy as np
-import torch
 
 from hint.data.schema import EE_POSE_KEY, STATE_KEY
 from tiny_vla_action_error import pattern_labels
-from tiny_vla_grasp_error import OpenLoop, run_parser
+from tiny_vla_grasp_error import ee_probe, run_parser
 
 FREE_MOVE = 1  # hint.patterns.vocabulary.BIMANUAL
 INTO_REACH = 5  # frames into the first free_move run
@@ -41,10 +40,7 @@ def reach_frames(episode_end: np.ndarray, labels: np.ndarray) -> tuple[np.ndarra
 def main() -> None:
     ap = run_parser(__doc__)
     args = ap.parse_args()
-    torch.set_num_threads(args.threads)
-    probe = OpenLoop(args.run, args.cache)
-    if probe.frames.ee_pose is None:
-        raise SystemExit(f"{probe.cache} has no observation.ee_pose (collect with hint bench)")
+    probe = ee_probe(args)
     ends = np.asarray(probe.frames.episode_end)
     starts, into = reach_frames(ends, pattern_labels(probe.cache))
     print(f"{args.run} on {probe.cache}: left arm, offset 1 s ahead (mm)")
