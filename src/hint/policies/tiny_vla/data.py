@@ -268,12 +268,21 @@ class ConcatFrames:
         return batch, priors
 
 
+def episode_starts(episode_end: np.ndarray) -> np.ndarray:
+    """(N,) bool: the frames that start an episode, from the exclusive episode ends per frame."""
+    ends = np.asarray(episode_end)
+    return np.r_[True, ends[1:] != ends[:-1]] if len(ends) else np.zeros(0, bool)
+
+
+def run_positions(starts: np.ndarray) -> np.ndarray:
+    """Each frame's index within its run, given the (N,) bool frames that start a run."""
+    i = np.arange(len(starts))
+    return i - np.maximum.accumulate(np.where(starts, i, 0))
+
+
 def episode_positions(episode_end: np.ndarray) -> np.ndarray:
     """Each frame's index within its episode, from the exclusive episode ends per frame."""
-    ends = np.asarray(episode_end, dtype=np.int64)
-    i = np.arange(len(ends))
-    first = np.r_[True, ends[1:] != ends[:-1]] if len(ends) else np.zeros(0, bool)
-    return i - np.maximum.accumulate(np.where(first, i, 0))
+    return run_positions(episode_starts(episode_end))
 
 
 def recovery_weights(
@@ -296,14 +305,10 @@ def reach_weights(
     everywhere else. These frames decide where the hand goes next, from the cameras alone
     (at an episode's start the arm is parked in the same pose every time)."""
     pattern = np.asarray(pattern).reshape(-1)
-    ends = np.asarray(episode_end)
+    starts = episode_starts(episode_end)
+    starts[1:] |= pattern[1:] != pattern[:-1]
     w = np.ones(len(pattern), dtype=np.float64)
-    if not len(pattern):
-        return w
-    start = np.r_[True, (pattern[1:] != pattern[:-1]) | (ends[1:] != ends[:-1])]
-    i = np.arange(len(pattern))
-    into_run = i - np.maximum.accumulate(np.where(start, i, 0))
-    w[(pattern == FREE_MOVE_LABEL) & (into_run < frames)] = weight
+    w[(pattern == FREE_MOVE_LABEL) & (run_positions(starts) < frames)] = weight
     return w
 
 
@@ -320,20 +325,15 @@ def waypoint_offsets(
     arms = action.shape[1] // per
     grip = EE_FIELDS.index("gripper")
     out = np.full((len(action), arms, 3), np.nan, dtype=np.float32)
-    first = np.r_[True, ends[1:] != ends[:-1]] if len(ends) else np.zeros(0, bool)
+    t = np.arange(len(action))
     for arm in range(arms):
         closed = action[:, per * arm + grip] < 0.5
-        change = np.r_[False, closed[1:] != closed[:-1]] & ~first
-        nxt = -1
-        for t in range(len(action) - 1, -1, -1):  # backwards: the next change after t
-            if t + 1 < len(action) and first[t + 1]:
-                nxt = -1  # an episode ends after t
-            if nxt >= 0:
-                out[t, arm] = (
-                    action[nxt, per * arm : per * arm + 3] - ee_pose[t, per * arm : per * arm + 3]
-                )
-            if change[t]:
-                nxt = t
+        changes = np.flatnonzero(np.r_[False, closed[1:] != closed[:-1]] & ~episode_starts(ends))
+        k = np.searchsorted(changes, t, side="right")  # each frame's next change after it
+        nxt = changes[np.minimum(k, len(changes) - 1)] if len(changes) else t
+        ok = (k < len(changes)) & (nxt < ends)  # ... within the frame's own episode
+        xyz = slice(per * arm, per * arm + 3)
+        out[ok, arm] = action[nxt[ok], xyz] - ee_pose[ok, xyz]
     return out
 
 
@@ -376,24 +376,28 @@ def _save_target_xy(folder: Path, hf, info: DatasetInfo) -> None:
     np.save(folder / "target_xy.npy", np.stack(per_view, 1))
 
 
-def _save_ee_pose(folder: Path, hf, info: DatasetInfo) -> None:
-    """The measured end effector (``observation.ee_pose``), when the dataset has it."""
+def _save_column(
+    folder: Path, hf, info: DatasetInfo, key: str, name: str, dtype, flat: bool = False
+) -> None:
+    """Dataset column ``key`` as ``folder/name.npy`` (``flat``: one value per frame, (N,))
+    when the dataset has it (``hf``: its frames, opened here when None)."""
     feats = json.loads((info.root / "meta" / "info.json").read_text())["features"]
-    if EE_POSE_KEY not in feats:
+    if key not in feats:
         return
     if hf is None:
         hf = open_dataset(info.root).hf_dataset.with_format("numpy")
-    np.save(folder / "ee_pose.npy", np.asarray(hf[EE_POSE_KEY], np.float32))
+    column = np.asarray(hf[key], dtype)
+    np.save(folder / f"{name}.npy", column.reshape(-1) if flat else column)
+
+
+def _save_ee_pose(folder: Path, hf, info: DatasetInfo) -> None:
+    """The measured end effector (``observation.ee_pose``), when the dataset has it."""
+    _save_column(folder, hf, info, EE_POSE_KEY, "ee_pose", np.float32)
 
 
 def _save_pattern(folder: Path, hf, info: DatasetInfo) -> None:
     """The ground-truth pattern label per frame (``hint.pattern``), when the dataset has it."""
-    feats = json.loads((info.root / "meta" / "info.json").read_text())["features"]
-    if PATTERN_KEY not in feats:
-        return
-    if hf is None:
-        hf = open_dataset(info.root).hf_dataset.with_format("numpy")
-    np.save(folder / "pattern.npy", np.asarray(hf[PATTERN_KEY], np.int64).reshape(-1))
+    _save_column(folder, hf, info, PATTERN_KEY, "pattern", np.int64, flat=True)
 
 
 def relative_action_stats(frames, chunk: int, to_offsets) -> dict[str, np.ndarray]:

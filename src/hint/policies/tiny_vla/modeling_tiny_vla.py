@@ -254,23 +254,30 @@ class TinyVLAPolicy(PreTrainedPolicy):
             valid = (~pad.bool())[..., None].to(err.dtype)
             loss = (err * valid).sum() / (valid.sum() * err.shape[-1]).clamp_min(1)
         info = {"l1_loss": float(loss.detach())}
-        head = self.model.target_head
-        if head is not None and TARGET_XY_KEY in batch:
-            xy = batch[TARGET_XY_KEY].to(pred.dtype)  # (B, V, 2), NaN: no target in that view
-            guess = head(queries.mean(1)).reshape(xy.shape)
-            seen = ~torch.isnan(xy)
-            target_loss = (guess - xy.nan_to_num()).abs()[seen].sum() / seen.sum().clamp_min(1)
-            info["target_l1"] = float(target_loss.detach())
-            loss = loss + self.config.target_loss_weight * target_loss
-        head = self.model.waypoint_head
-        if head is not None and WAYPOINT_KEY in batch:
-            wp = batch[WAYPOINT_KEY].to(pred.dtype)  # (B, arms, 3), NaN: no change ahead
-            guess = head(queries.mean(1)).reshape(wp.shape)
-            seen = ~torch.isnan(wp)
-            wp_loss = (guess - wp.nan_to_num()).abs()[seen].sum() / seen.sum().clamp_min(1)
-            info["waypoint_l1"] = float(wp_loss.detach())
-            loss = loss + self.config.waypoint_loss_weight * wp_loss
+        # training-only readouts of the pooled queries: the target's box centre per view
+        # (B, V, 2) and each arm's next gripper change (B, arms, 3); NaN: none, masked
+        pooled = queries.mean(1)
+        for head, key, weight, name in (
+            (self.model.target_head, TARGET_XY_KEY, self.config.target_loss_weight, "target_l1"),
+            (
+                self.model.waypoint_head,
+                WAYPOINT_KEY,
+                self.config.waypoint_loss_weight,
+                "waypoint_l1",
+            ),
+        ):
+            if head is not None and key in batch:
+                aux = masked_l1(head(pooled), batch[key].to(pred.dtype))
+                info[name] = float(aux.detach())
+                loss = loss + weight * aux
         return loss, info
+
+
+def masked_l1(guess: Tensor, target: Tensor) -> Tensor:
+    """Mean L1 between ``guess`` (B, n) and ``target`` (B, ...) where the target is not NaN."""
+    guess = guess.reshape(target.shape)
+    seen = ~torch.isnan(target)
+    return (guess - target.nan_to_num()).abs()[seen].sum() / seen.sum().clamp_min(1)
 
 
 @contextlib.contextmanager
