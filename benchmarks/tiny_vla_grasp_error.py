@@ -67,15 +67,29 @@ class OpenLoop:
         )
 
     def predict(self, idx: np.ndarray, batch: int = 24) -> tuple[np.ndarray, np.ndarray]:
-        idx = np.sort(np.asarray(idx))  # FrameCache.batch returns frames sorted
-        preds, trues = [], []
+        out = self.outputs(idx, batch)
+        return out["pred"], out["true"]
+
+    def outputs(self, idx: np.ndarray, batch: int = 24) -> dict[str, np.ndarray]:
+        """Frames ``idx`` (sorted, as FrameCache.batch returns them) through the policy:
+        ``pred`` / ``true`` absolute action chunks (n, chunk, A), ``queries`` the action-query
+        outputs (n, chunk, d) and, when the cache has them, ``target_xy`` (n, V, 2)."""
+        policy = self.policy
+        idx = np.sort(np.asarray(idx))
+        parts: dict[str, list] = {"pred": [], "true": [], "queries": [], "target_xy": []}
         for i in range(0, len(idx), batch):
             raw, priors = self.frames.batch(
-                idx[i : i + batch], self.policy.config.chunk_size, self.with_prior
+                idx[i : i + batch], policy.config.chunk_size, self.with_prior
             )
-            preds.append(self.chunk(raw, priors))
-            trues.append(raw["action"].numpy())
-        return np.concatenate(preds), np.concatenate(trues)
+            xy = raw.pop(TARGET_XY_KEY, None)  # a training-only input
+            with torch.inference_mode(), self.prior_applied(priors):
+                act, queries = policy.model.run(*policy._inputs(self.pre(raw)))
+                parts["pred"].append(self.post(act).numpy())
+            parts["queries"].append(queries.numpy())
+            parts["true"].append(raw["action"].numpy())
+            if xy is not None:
+                parts["target_xy"].append(xy.numpy())
+        return {k: np.concatenate(v) for k, v in parts.items() if v}
 
     def chunk(self, raw: dict, priors: dict) -> np.ndarray:
         """The absolute action chunks (n, chunk, A) for a FrameCache batch (its inputs may

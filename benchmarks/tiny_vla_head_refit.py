@@ -27,26 +27,8 @@ import numpy as np
 import torch
 
 from hint.bench.ik import EE_DIM_PER_ARM
-from hint.data.schema import TARGET_XY_KEY
 from hint.policies.tiny_vla.data import episode_positions
-from tiny_vla_grasp_error import OpenLoop, ee_probe, run_parser
-
-
-def query_features(probe: OpenLoop, idx: np.ndarray, batch: int = 32) -> tuple[np.ndarray, ...]:
-    """Action-query outputs (n, chunk, d), predicted and demonstrated chunks (n, chunk, A)."""
-    policy = probe.policy
-    feats, preds, trues = [], [], []
-    for i in range(0, len(idx), batch):
-        raw, priors = probe.frames.batch(
-            idx[i : i + batch], policy.config.chunk_size, probe.with_prior
-        )
-        raw.pop(TARGET_XY_KEY, None)
-        with torch.inference_mode(), probe.prior_applied(priors):
-            act, q = policy.model.run(*policy._inputs(probe.pre(raw)))
-        feats.append(q.numpy())
-        preds.append(probe.post(act).numpy())
-        trues.append(raw["action"].numpy())
-    return np.concatenate(feats), np.concatenate(preds), np.concatenate(trues)
+from tiny_vla_grasp_error import ee_probe, run_parser
 
 
 def fit_mlp(x: np.ndarray, y: np.ndarray, steps: int, seed: int) -> torch.nn.Module:
@@ -93,7 +75,8 @@ def main() -> None:
     rng = np.random.default_rng(args.seed)
     n = min(args.frames, len(ends))
     idx = np.union1d(rng.choice(len(ends), n, replace=False), starts)
-    feats, pred, true = query_features(probe, idx)
+    out = probe.outputs(idx)
+    feats, pred, true = out["queries"], out["pred"], out["true"]
     ee = np.asarray(probe.frames.ee_pose)[idx][:, None]
     dims = [
         a * EE_DIM_PER_ARM + k for a in range(true.shape[-1] // EE_DIM_PER_ARM) for k in range(3)

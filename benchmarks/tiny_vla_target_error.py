@@ -17,7 +17,6 @@ from __future__ import annotations
 import numpy as np
 import torch
 
-from hint.data.schema import TARGET_XY_KEY
 from hint.patterns.vocabulary import BIMANUAL
 from tiny_vla_action_error import pattern_labels
 from tiny_vla_grasp_error import OpenLoop, run_parser
@@ -25,22 +24,14 @@ from tiny_vla_grasp_error import OpenLoop, run_parser
 
 def head_centres(probe: OpenLoop, idx: np.ndarray, batch: int = 24) -> tuple[np.ndarray, ...]:
     """Predicted and true target centres, (n, V, 2) in [-1, 1] (NaN: no target)."""
-    policy = probe.policy
-    head = policy.model.target_head
+    head = probe.policy.model.target_head
     if head is None:
         raise SystemExit("this run was trained without --target-loss: it has no target head")
-    idx = np.sort(np.asarray(idx))
-    guesses, trues = [], []
-    for i in range(0, len(idx), batch):
-        raw, priors = probe.frames.batch(
-            idx[i : i + batch], policy.config.chunk_size, probe.with_prior
-        )
-        xy = raw.pop(TARGET_XY_KEY)
-        with torch.inference_mode(), probe.prior_applied(priors):
-            _, queries = policy.model.run(*policy._inputs(probe.pre(raw)))
-            guesses.append(head(queries.mean(1)).reshape(xy.shape).numpy())
-        trues.append(xy.numpy())
-    return np.concatenate(guesses), np.concatenate(trues)
+    out = probe.outputs(idx, batch)
+    true = out["target_xy"]
+    with torch.inference_mode():
+        guess = head(torch.from_numpy(out["queries"]).mean(1)).numpy()
+    return guess.reshape(true.shape), true
 
 
 def main() -> None:
