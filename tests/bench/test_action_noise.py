@@ -61,6 +61,33 @@ def test_contact_tau_lets_the_approach_offset_fade_out_while_grasping():
     assert not np.allclose(ex.n, decay**10 * n0, atol=1e-4)
 
 
+def test_free_move_xy_widens_only_the_free_moves_and_relaxes_smoothly():
+    noise = ActionNoise(xy=0.01, z=0.004, yaw=0.05, contact_tau=0.3, free_move_xy=0.03)
+    np.testing.assert_allclose(noise.std(2, pattern=1), np.tile([0.03, 0.03, 0.004, 0.05, 0], 2))
+    np.testing.assert_allclose(noise.std(2, pattern=6), np.tile([0.01, 0.01, 0.004, 0.05, 0], 2))
+    np.testing.assert_allclose(noise.std(2), noise.std(2, pattern=6))
+    assert ActionNoise(free_move_xy=0.02).enabled
+    # without it, the same draws as before the option existed (old collections reproduce)
+    old, new = ActionNoise(xy=0.01, z=0.004), ActionNoise(xy=0.01, z=0.004, free_move_xy=0.0)
+    a, b = NoisyExecution(old, 2, 0.1, seed=7), NoisyExecution(new, 2, 0.1, seed=7)
+    np.testing.assert_array_equal(a.n, b.n)
+    cmd = np.zeros(10, dtype=np.float32)
+    for pattern in [1] * 5 + [2] * 5 + [6] * 5:
+        np.testing.assert_array_equal(a.perturb(cmd, pattern), b.perturb(cmd, pattern))
+
+    def xy_offsets(pattern: int, steps: int = 20_000) -> np.ndarray:
+        ex = NoisyExecution(noise, 1, 0.1, seed=1)
+        return np.asarray([ex.perturb(np.zeros(5, np.float32), pattern)[:2] for _ in range(steps)])
+
+    np.testing.assert_allclose(xy_offsets(1).std(0), 0.03, rtol=0.1)  # free moves: wide
+    np.testing.assert_allclose(xy_offsets(6)[100:].std(0), 0.01, rtol=0.1)  # carry: narrow
+    # a pattern change does not make the hand jump: it relaxes with the OU time constant
+    ex = NoisyExecution(noise, 1, 0.1, seed=2)
+    before = ex.perturb(np.zeros(5, np.float32), 1)
+    after = ex.perturb(np.zeros(5, np.float32), 6)
+    assert np.abs(after[:2] - before[:2]).max() < 0.03
+
+
 @pytest.mark.parametrize(
     "kwargs, match",
     [
@@ -69,6 +96,7 @@ def test_contact_tau_lets_the_approach_offset_fade_out_while_grasping():
         ({"tau": 0.0}, "tau must be"),
         ({"contact_scale": 1.5}, "contact_scale"),
         ({"contact_tau": -0.1}, "contact_tau"),
+        ({"free_move_xy": -0.02}, "free_move_xy must be"),
     ],
 )
 def test_bad_noise_settings_are_refused(kwargs, match):

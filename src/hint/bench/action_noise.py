@@ -25,6 +25,11 @@ Measured (HINT-Bench sorting, CPU reference policy; docs/bench.md): the scaled
 variant made both tiny_vla policies worse (fourth run); the fading variant is the
 experiment's recipe since the seventh run, where both did a little better than on
 clean data (within noise).
+
+``free_move_xy > 0`` gives the free moves (pattern 1: the reach to the next object)
+their own, usually wider, x-y std; the carry and the release keep ``xy`` (a release
+3 cm off misses the basket, so the expert itself fails). The OU process relaxes to
+the new std with its time constant, so a pattern change never makes the hand jump.
 """
 
 from __future__ import annotations
@@ -36,6 +41,7 @@ import numpy as np
 from hint.bench.ik import EE_DIM_PER_ARM, wrap_angle
 
 CONTACT_PATTERNS = frozenset({2, 3, 4, 5})  # pre_contact left/right, dexterous left/right
+FREE_MOVE = 1  # the free_move pattern id (hint.patterns.vocabulary)
 
 
 @dataclass(frozen=True)
@@ -48,9 +54,10 @@ class ActionNoise:
     tau: float = 0.5  # s; correlation time of the OU process
     contact_scale: float = 0.3  # fraction executed during patterns 2-5 (see the module doc)
     contact_tau: float = 0.0  # s; > 0: the offset decays during patterns 2-5 instead
+    free_move_xy: float = 0.0  # m; > 0: the x-y std while moving freely (pattern 1)
 
     def __post_init__(self) -> None:
-        for name in ("xy", "z", "yaw"):
+        for name in ("xy", "z", "yaw", "free_move_xy"):
             v = getattr(self, name)
             if not (np.isfinite(v) and v >= 0):
                 raise ValueError(f"action noise {name} must be a finite std >= 0, got {v}")
@@ -67,11 +74,13 @@ class ActionNoise:
 
     @property
     def enabled(self) -> bool:
-        return self.xy > 0 or self.z > 0 or self.yaw > 0
+        return self.xy > 0 or self.z > 0 or self.yaw > 0 or self.free_move_xy > 0
 
-    def std(self, arms: int) -> np.ndarray:
-        """Per-dimension std in the flat ee layout (x, y, z, yaw, gripper per arm)."""
-        per_arm = [self.xy, self.xy, self.z, self.yaw, 0.0]
+    def std(self, arms: int, pattern: int | None = None) -> np.ndarray:
+        """Per-dimension std in the flat ee layout (x, y, z, yaw, gripper per arm), in
+        ``pattern`` (``free_move_xy`` applies to free moves only)."""
+        xy = self.free_move_xy if pattern == FREE_MOVE and self.free_move_xy > 0 else self.xy
+        per_arm = [xy, xy, self.z, self.yaw, 0.0]
         assert len(per_arm) == EE_DIM_PER_ARM
         return np.tile(per_arm, arms)
 
@@ -91,11 +100,13 @@ class NoisyExecution:
     def __init__(self, noise: ActionNoise, arms: int, dt: float, seed: int, stream: int = 0):
         self.noise, self.dt = noise, dt
         self.std = noise.std(arms)
+        self.free_std = noise.std(arms, FREE_MOVE)
         # reproducible per episode seed; stream k > 0: the k-th expert segment of a takeover
         key = [seed, 0x0DA7] + ([stream] if stream else [])
         self.rng = np.random.default_rng(key)
         # start from the stationary distribution, so the first steps are as noisy as the rest
-        self.n = self.std * self.rng.standard_normal(self.std.shape)
+        # (an episode starts moving freely)
+        self.n = self.free_std * self.rng.standard_normal(self.std.shape)
 
     def perturb(self, ee_command: np.ndarray, pattern: int) -> np.ndarray:
         contact, relax = pattern in CONTACT_PATTERNS, self.noise.contact_tau > 0
@@ -105,5 +116,6 @@ class NoisyExecution:
         if contact and relax:  # no new noise: the offset left by the approach fades out
             self.n = np.exp(-self.dt / self.noise.contact_tau) * self.n
         else:
-            self.n = ou_step(self.n, self.std, self.dt, self.noise.tau, self.rng)
+            std = self.free_std if pattern == FREE_MOVE else self.std
+            self.n = ou_step(self.n, std, self.dt, self.noise.tau, self.rng)
         return out.astype(np.float32)

@@ -49,7 +49,12 @@ def cmd_collect(args) -> int:
             image_size=args.image_size,
             action_space=args.action_space,
             noise=ActionNoise(
-                xy, z, yaw, args.action_noise_tau, contact_tau=args.action_noise_contact_tau
+                xy,
+                z,
+                yaw,
+                args.action_noise_tau,
+                contact_tau=args.action_noise_contact_tau,
+                free_move_xy=args.action_noise_free_move_xy,
             ),
             takeover=takeover,
         )
@@ -159,6 +164,15 @@ def add_bench_parser(sub) -> None:
         "decay with this time constant, so grasps start off the path and their labels "
         "re-centre the hand before it closes (e.g. 0.3; default 0: execute 0.3x the noise "
         "there instead)",
+    )
+    col.add_argument(
+        "--action-noise-free-move-xy",
+        type=float,
+        default=0.0,
+        metavar="XY",
+        help="x-y std of that noise while the arm moves freely to its next object "
+        "(free_move), e.g. 0.03: reaches then end centimetres off and their labels steer "
+        "back; the carry and the release keep --action-noise XY (default 0: XY everywhere)",
     )
     col.add_argument(
         "--takeover-policy",
