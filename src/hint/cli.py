@@ -67,6 +67,7 @@ def cmd_train_tiny_vla(args) -> int:
         "waypoint_loss_weight": args.waypoint_loss,
         "keypoints": args.keypoints,
         "keypoint_position_bias": True if args.keypoint_position_bias else None,
+        "target_conditioning": True if args.target_conditioning else None,
         "use_state": False if args.no_state else None,
         # offsets are referenced to the latest ee pose, so such a policy re-plans every step
         "relative_actions": True if args.relative_actions else None,
@@ -129,6 +130,7 @@ def cmd_train_policy(args) -> int:
         + (["--no-state"] if args.no_state else [])
         + (["--relative-actions"] if args.relative_actions else [])
         + (["--keypoint-position-bias"] if args.keypoint_position_bias else [])
+        + (["--target-conditioning"] if args.target_conditioning else [])
     )
     if tiny_only:
         raise ValueError(f"{' '.join(tiny_only)} need --policy tiny_vla")
@@ -554,6 +556,13 @@ def build_parser() -> argparse.ArgumentParser:
         help="tiny_vla: weight of the auxiliary loss that predicts the current target's box "
         "centre per view from the action queries (needs the hint.box.<view> columns of `hint "
         "bench collect`; default 0: off). Trains the encoder to find what the actions reach",
+    )
+    tp.add_argument(
+        "--target-conditioning",
+        action="store_true",
+        help="tiny_vla, with --target-loss: the action readout also acts on the target head's "
+        "own estimate of the target's box centre per view, with a gain read from each action "
+        "query (zero at the start), so the actions can use where the policy sees the target",
     )
     tp.add_argument(
         "--waypoint-loss",

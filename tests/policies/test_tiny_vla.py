@@ -163,6 +163,40 @@ def test_keypoint_position_bias_starts_neutral_and_moves_a_keypoint():
         small_config(keypoint_position_bias=True)
 
 
+def test_target_conditioning_starts_as_the_plain_readout_and_acts_on_the_target_estimate():
+    torch.manual_seed(0)
+    plain = TinyVLAPolicy(small_config(target_loss_weight=1.0)).eval()
+    cond = TinyVLAPolicy(small_config(target_loss_weight=1.0, target_conditioning=True)).eval()
+    missing = cond.load_state_dict(plain.state_dict(), strict=False).missing_keys
+    assert sorted(missing) == [
+        "model.target_gain.bias",
+        "model.target_gain.weight",
+        "model.target_to_action.weight",
+    ]
+    batch = random_batch(cond.config, b=2)
+    # the gain is zero at the start: exactly the plain policy
+    assert torch.equal(plain.predict_action_chunk(batch), cond.predict_action_chunk(batch))
+    with torch.no_grad():
+        cond.model.target_gain.bias.fill_(1.0)
+        a = cond.predict_action_chunk(batch)
+        cond.model.target_head.bias.add_(0.5)  # another target estimate moves the actions
+        b = cond.predict_action_chunk(batch)
+        expect = cond.model.target_to_action.weight.sum(1) * 0.5  # every chunk step alike
+    assert torch.allclose(b - a, expect.expand_as(a), atol=1e-5)
+    # trained through the action loss; the estimate itself only through the target loss
+    cond.train().zero_grad()
+    loss, info = cond.forward(batch)  # no target columns: the action loss alone
+    loss.backward()
+    assert "target_l1" not in info
+    assert cond.model.target_gain.weight.grad.abs().sum() > 0
+    assert cond.model.target_to_action.weight.grad.abs().sum() > 0
+    assert (
+        cond.model.target_head.weight.grad is None or not cond.model.target_head.weight.grad.any()
+    )
+    with pytest.raises(ValueError, match="target_conditioning needs target_loss_weight"):
+        small_config(target_conditioning=True)
+
+
 def test_config_rejects_bad_geometry():
     with pytest.raises(ValueError, match="multiple of patch_size"):
         small_config(image_size=100)

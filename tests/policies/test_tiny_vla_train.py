@@ -220,12 +220,14 @@ def test_cli_trains_tiny_vla_and_keeps_the_lerobot_mode(datasets, tmp_path, caps
     argv += ["--variant", "attention", "--out", str(out), "--steps", "2", "--batch", "2"]
     extra = ["--state-noise", "0.3", "--target-loss", "0.5", "--keypoints", "2", "--no-state"]
     extra += ["--keypoint-position-bias", "--reach-weight", "2", "--reach-frames", "3"]
+    extra += ["--target-conditioning"]
     assert main([*argv, *extra]) == 0
     assert "tiny_vla attention: 2 steps" in capsys.readouterr().out
     m = json.loads((out / "metrics.json").read_text())
     assert m["config"]["state_noise"] == 0.3 and m["config"]["target_loss_weight"] == 0.5
     assert m["config"]["keypoints"] == 2 and m["config"]["use_state"] is False
     assert m["config"]["keypoint_position_bias"] is True
+    assert m["config"]["target_conditioning"] is True
     assert m["config"]["reach_weight"] == 2.0 and m["config"]["reach_frames"] == 3
     assert 0 < m["reach_share"] < 1
     assert m["config"]["batch_size"] == 2 and m["prior_applied_calls"]["tiny_vla.policy.3"] == 2
@@ -329,6 +331,13 @@ def test_relative_actions_need_ee_actions_and_replanning_every_step():
         )
     with pytest.raises(ValueError, match="n_action_steps 1"):  # the trainer says so up front
         TrainConfig(relative_actions=True, n_action_steps=5)
+
+
+def test_target_conditioning_without_the_target_loss_is_refused_up_front():
+    with pytest.raises(ValueError, match="--target-conditioning needs --target-loss"):
+        TrainConfig(target_conditioning=True)
+    kwargs = TrainConfig(target_conditioning=True, target_loss_weight=1.0).policy_kwargs()
+    assert kwargs["target_conditioning"] is True
 
 
 def test_keypoint_position_bias_without_keypoints_is_refused_up_front():

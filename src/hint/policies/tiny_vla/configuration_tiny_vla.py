@@ -73,6 +73,13 @@ class TinyVLAConfig(PreTrainedConfig):
     # x, y, z there minus the measured end effector, in units of its std): "where the hand
     # is going", in the actions' own metric frame and in every phase (0: off, no head)
     waypoint_loss_weight: float = 0.0
+    # with target_loss_weight > 0: the action readout also acts on the target head's own
+    # estimate of the target's box centre per view (detached, so the head keeps its
+    # supervised meaning), scaled per query and action dim by a gain read from the query
+    # (zero at the start): action = head(q) + gain(q) * A(centres). The target head
+    # generalises to unseen scenes (1-2 px) where the action head does not read the
+    # item's x at all; this hands the actions that estimate directly
+    target_conditioning: bool = False
     # ee actions only: predict every action of the chunk as an offset from the measured end
     # effector (observation.ee_pose, also fed to the proprio token) of the frame it is
     # predicted from; the processors convert (processor_tiny_vla). LeRobot's processors
@@ -114,6 +121,8 @@ class TinyVLAConfig(PreTrainedConfig):
             raise ValueError(f"waypoint_loss_weight must be >= 0, got {self.waypoint_loss_weight}")
         if self.waypoint_loss_weight > 0 and self.action_space != "ee":
             raise ValueError("waypoint_loss_weight needs the ee action space (--action-space ee)")
+        if self.target_conditioning and not self.target_loss_weight > 0:
+            raise ValueError("target_conditioning needs target_loss_weight > 0 (--target-loss W)")
         if self.keypoints < 0:
             raise ValueError(f"keypoints must be >= 0, got {self.keypoints}")
         if self.keypoint_position_bias and not self.keypoints:

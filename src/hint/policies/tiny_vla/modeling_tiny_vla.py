@@ -21,6 +21,7 @@ Options (off by default, see docs/tiny_vla.md): ``keypoints`` adds a small CNN p
 whose spatial-softmax keypoints join the proprio token; ``target_loss_weight`` adds a
 training-only head that predicts the current target's box centre per view; ``waypoint_loss_weight``
 one that predicts where each arm's gripper next changes, relative to the hand;
+``target_conditioning`` lets the action readout act on that head's estimate;
 ``use_state=False`` blanks the proprio input; ``relative_actions`` (ee actions) predicts
 offsets from ``observation.ee_pose``, which then joins the proprio input.
 """
@@ -152,6 +153,13 @@ class TinyVLA(nn.Module):
         self.target_head = None
         if cfg.target_loss_weight > 0:  # training-only readout (see TinyVLAConfig)
             self.target_head = nn.Linear(d, 2 * len(self.cameras))
+        self.target_gain = self.target_to_action = None
+        if cfg.target_conditioning:
+            a = cfg.action_feature.shape[0]
+            self.target_to_action = nn.Linear(2 * len(self.cameras), a, bias=False)
+            self.target_gain = nn.Linear(d, a)
+            nn.init.zeros_(self.target_gain.weight)  # starts as the plain readout
+            nn.init.zeros_(self.target_gain.bias)
         self.waypoint_head = None
         if cfg.waypoint_loss_weight > 0:  # training-only readout, x y z per arm
             self.waypoint_head = nn.Linear(d, 3 * (cfg.action_feature.shape[0] // len(EE_FIELDS)))
@@ -196,7 +204,12 @@ class TinyVLA(nn.Module):
         for blk in self.policy:
             seq = blk(seq)
         out = self.out_norm(seq[:, -self.cfg.chunk_size :])
-        return self.action_head(out), out
+        actions = self.action_head(out)
+        if self.target_gain is not None:
+            # the policy's own target estimate (B, 2V), detached: the head stays a localiser
+            centres = self.target_head(out.mean(1)).detach()
+            actions = actions + self.target_gain(out) * self.target_to_action(centres)[:, None]
+        return actions, out
 
 
 class TinyVLAPolicy(PreTrainedPolicy):

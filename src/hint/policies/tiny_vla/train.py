@@ -89,6 +89,7 @@ POLICY_FIELDS = (
     "keypoint_position_bias",
     "target_loss_weight",
     "waypoint_loss_weight",
+    "target_conditioning",
     "relative_actions",
     "relative_action_steps",
 )
@@ -142,6 +143,7 @@ class TrainConfig:
     keypoint_position_bias: bool = _POLICY_DEFAULT["keypoint_position_bias"]
     target_loss_weight: float = _POLICY_DEFAULT["target_loss_weight"]
     waypoint_loss_weight: float = _POLICY_DEFAULT["waypoint_loss_weight"]
+    target_conditioning: bool = _POLICY_DEFAULT["target_conditioning"]
     relative_actions: bool = _POLICY_DEFAULT["relative_actions"]
     relative_action_steps: int = _POLICY_DEFAULT["relative_action_steps"]
     # injection (attention / hint variants); None: the config's defaults
@@ -174,6 +176,8 @@ class TrainConfig:
             )
         if self.keypoint_position_bias and not self.keypoints:  # also before the cache
             raise ValueError("--keypoint-position-bias needs --keypoints K (K > 0)")
+        if self.target_conditioning and not self.target_loss_weight > 0:
+            raise ValueError("--target-conditioning needs --target-loss W (W > 0)")
 
     @property
     def grid(self) -> int:
