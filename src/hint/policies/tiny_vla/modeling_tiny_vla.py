@@ -21,7 +21,7 @@ Options (off by default, see docs/tiny_vla.md): ``keypoints`` adds a small CNN p
 whose spatial-softmax keypoints join the proprio token; ``target_loss_weight`` adds a
 training-only head that predicts the current target's box centre per view; ``waypoint_loss_weight``
 one that predicts where each arm's gripper next changes, relative to the hand;
-``target_conditioning`` lets the action readout act on that head's estimate;
+``target_conditioning`` lets the action readout act on the target head's estimate;
 ``use_state=False`` blanks the proprio input; ``relative_actions`` (ee actions) predicts
 offsets from ``observation.ee_pose``, which then joins the proprio input.
 """
@@ -151,7 +151,7 @@ class TinyVLA(nn.Module):
         self.out_norm = nn.LayerNorm(d)
         self.action_head = nn.Linear(d, cfg.action_feature.shape[0])
         self.target_head = None
-        if cfg.target_loss_weight > 0:  # training-only readout (see TinyVLAConfig)
+        if cfg.target_loss_weight > 0:  # a training-only readout unless target_conditioning
             self.target_head = nn.Linear(d, 2 * len(self.cameras))
         self.target_gain = self.target_to_action = None
         if cfg.target_conditioning:
