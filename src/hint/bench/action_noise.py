@@ -27,8 +27,8 @@ experiment's recipe since the seventh run, where both did a little better than o
 clean data (within noise).
 
 ``free_move_xy > 0`` gives the free moves (pattern 1: the reach to the next object)
-their own, usually wider, x-y std; the carry and the release keep ``xy`` (a release
-3 cm off misses the basket, so the expert itself fails). The OU process relaxes to
+their own, usually wider, x-y std; the carry and the release keep ``xy`` (with 3 cm
+there too, the expert itself failed every easy sorting scene tried). The OU process relaxes to
 the new std with its time constant, so a pattern change never makes the hand jump.
 """
 
