@@ -16,8 +16,9 @@ import argparse
 import numpy as np
 
 from hint.data.schema import EE_POSE_KEY, open_dataset
+from hint.patterns.vocabulary import FREE_MOVE_LABEL
 
-FREE_MOVE, PRE_CONTACT = 1, {2: 0, 3: 1}  # pattern ids (BIMANUAL) -> arm
+PRE_CONTACT = {2: 0, 3: 1}  # pre_contact_left/right pattern ids (BIMANUAL) -> arm
 EE_PER_ARM = 5  # x, y, z, yaw, gripper
 
 
@@ -27,7 +28,7 @@ def descent_offsets(
     """(descents,) x-y distances in metres at each free_move -> pre_contact step."""
     starts = (
         (episode[1:] == episode[:-1])
-        & (pattern[:-1] == FREE_MOVE)
+        & (pattern[:-1] == FREE_MOVE_LABEL)
         & np.isin(pattern[1:], list(PRE_CONTACT))
     )
     i = np.flatnonzero(starts) + 1

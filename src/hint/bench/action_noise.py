@@ -39,9 +39,9 @@ from dataclasses import asdict, dataclass
 import numpy as np
 
 from hint.bench.ik import EE_DIM_PER_ARM, wrap_angle
+from hint.patterns.vocabulary import FREE_MOVE_LABEL
 
 CONTACT_PATTERNS = frozenset({2, 3, 4, 5})  # pre_contact left/right, dexterous left/right
-FREE_MOVE = 1  # the free_move pattern id (hint.patterns.vocabulary)
 
 
 @dataclass(frozen=True)
@@ -79,7 +79,7 @@ class ActionNoise:
     def std(self, arms: int, pattern: int | None = None) -> np.ndarray:
         """Per-dimension std in the flat ee layout (x, y, z, yaw, gripper per arm), in
         ``pattern`` (``free_move_xy`` applies to free moves only)."""
-        xy = self.free_move_xy if pattern == FREE_MOVE and self.free_move_xy > 0 else self.xy
+        xy = self.free_move_xy if pattern == FREE_MOVE_LABEL and self.free_move_xy > 0 else self.xy
         per_arm = [xy, xy, self.z, self.yaw, 0.0]
         assert len(per_arm) == EE_DIM_PER_ARM
         return np.tile(per_arm, arms)
@@ -100,7 +100,7 @@ class NoisyExecution:
     def __init__(self, noise: ActionNoise, arms: int, dt: float, seed: int, stream: int = 0):
         self.noise, self.dt = noise, dt
         self.std = noise.std(arms)
-        self.free_std = noise.std(arms, FREE_MOVE)
+        self.free_std = noise.std(arms, FREE_MOVE_LABEL)
         # reproducible per episode seed; stream k > 0: the k-th expert segment of a takeover
         key = [seed, 0x0DA7] + ([stream] if stream else [])
         self.rng = np.random.default_rng(key)
@@ -116,6 +116,6 @@ class NoisyExecution:
         if contact and relax:  # no new noise: the offset left by the approach fades out
             self.n = np.exp(-self.dt / self.noise.contact_tau) * self.n
         else:
-            std = self.free_std if pattern == FREE_MOVE else self.std
+            std = self.free_std if pattern == FREE_MOVE_LABEL else self.std
             self.n = ou_step(self.n, std, self.dt, self.noise.tau, self.rng)
         return out.astype(np.float32)
