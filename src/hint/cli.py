@@ -562,7 +562,8 @@ def build_parser() -> argparse.ArgumentParser:
         action="store_true",
         help="tiny_vla, with --target-loss: the action readout also acts on the target head's "
         "own estimate of the target's box centre per view, with a gain read from each action "
-        "query (zero at the start), so the actions can use where the policy sees the target",
+        "query (zero at the start), so the actions can use where the policy sees the target. "
+        "The centres enter standardised by the training targets' mean and std",
     )
     tp.add_argument(
         "--waypoint-loss",

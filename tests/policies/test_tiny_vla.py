@@ -169,6 +169,8 @@ def test_target_conditioning_starts_as_the_plain_readout_and_acts_on_the_target_
     cond = TinyVLAPolicy(small_config(target_loss_weight=1.0, target_conditioning=True)).eval()
     missing = cond.load_state_dict(plain.state_dict(), strict=False).missing_keys
     assert sorted(missing) == [
+        "model.target_centre_mean",
+        "model.target_centre_std",
         "model.target_gain.bias",
         "model.target_gain.weight",
         "model.target_to_action.weight",
@@ -195,6 +197,22 @@ def test_target_conditioning_starts_as_the_plain_readout_and_acts_on_the_target_
     )
     with pytest.raises(ValueError, match="target_conditioning needs target_loss_weight"):
         small_config(target_conditioning=True)
+
+
+def test_target_conditioning_standardises_the_centres():
+    torch.manual_seed(0)
+    cfg = small_config(target_loss_weight=1.0, target_conditioning=True)
+    policy = TinyVLAPolicy(cfg).eval()
+    m = policy.model
+    batch = random_batch(cfg, b=2)
+    with torch.no_grad():
+        m.target_gain.bias.fill_(1.0)
+        m.target_centre_std.fill_(0.5)
+        a = policy.predict_action_chunk(batch)
+        m.target_centre_mean.fill_(0.25)  # a shifted mean moves every centre by -0.5 std
+        b = policy.predict_action_chunk(batch)
+        expect = m.target_to_action.weight.sum(1) * -0.5
+    assert torch.allclose(b - a, expect.expand_as(a), atol=1e-5)
 
 
 def test_config_rejects_bad_geometry():

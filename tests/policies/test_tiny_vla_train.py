@@ -228,6 +228,19 @@ def test_cli_trains_tiny_vla_and_keeps_the_lerobot_mode(datasets, tmp_path, caps
     assert m["config"]["keypoints"] == 2 and m["config"]["use_state"] is False
     assert m["config"]["keypoint_position_bias"] is True
     assert m["config"]["target_conditioning"] is True
+    # the centres the gain acts on are standardised by the training targets
+    from safetensors.torch import load_file
+
+    from hint.policies.tiny_vla.data import FrameCache
+
+    xy = np.asarray(FrameCache(out / "cache").target_xy, np.float64).reshape(-1, 6)
+    seen = ~np.isnan(xy).all(0)  # a view that never shows the target is left unscaled
+    assert seen.any()
+    w = load_file(out / "checkpoints/last/pretrained_model/model.safetensors")
+    mean, std = w["model.target_centre_mean"].numpy(), w["model.target_centre_std"].numpy()
+    assert np.allclose(mean[seen], np.nanmean(xy[:, seen], 0), atol=1e-5)
+    assert np.allclose(std[seen], np.nanstd(xy[:, seen], 0), atol=1e-5)
+    assert (mean[~seen] == 0).all() and (std[~seen] == 1).all()
     assert m["config"]["reach_weight"] == 2.0 and m["config"]["reach_frames"] == 3
     assert 0 < m["reach_share"] < 1
     assert m["config"]["batch_size"] == 2 and m["prior_applied_calls"]["tiny_vla.policy.3"] == 2

@@ -160,6 +160,12 @@ class TinyVLA(nn.Module):
             self.target_gain = nn.Linear(d, a)
             nn.init.zeros_(self.target_gain.weight)  # starts as the plain readout
             nn.init.zeros_(self.target_gain.bias)
+            # the centres enter standardised (the trainer sets these from its training
+            # targets), so A sees unit-scale inputs: across scenes the item's x moves the
+            # overhead u by only ~0.1 of the [-1, 1] range
+            v = 2 * len(self.cameras)
+            self.register_buffer("target_centre_mean", torch.zeros(v))
+            self.register_buffer("target_centre_std", torch.ones(v))
         self.waypoint_head = None
         if cfg.waypoint_loss_weight > 0:  # training-only readout, x y z per arm
             self.waypoint_head = nn.Linear(d, 3 * (cfg.action_feature.shape[0] // len(EE_FIELDS)))
@@ -208,6 +214,7 @@ class TinyVLA(nn.Module):
         if self.target_gain is not None:
             # the policy's own target estimate (B, 2V), detached: the head stays a localiser
             centres = self.target_head(out.mean(1)).detach()
+            centres = (centres - self.target_centre_mean) / self.target_centre_std
             actions = actions + self.target_gain(out) * self.target_to_action(centres)[:, None]
         return actions, out
 

@@ -321,6 +321,20 @@ def sampling_weights(infos: list[DatasetInfo], caches: list, tc: TrainConfig):
     }
 
 
+def set_target_centre_stats(policy, caches) -> None:
+    """The standardisation of the centres --target-conditioning acts on: per view and
+    axis, the mean and std of the training frames' labelled target centres (a view that
+    never shows a target keeps mean 0, std 1)."""
+    flat = np.concatenate([np.asarray(c.target_xy, np.float64) for c in caches])
+    flat = flat.reshape(len(flat), -1)
+    seen = ~np.isnan(flat).all(0)
+    mean, std = np.zeros(flat.shape[1]), np.ones(flat.shape[1])
+    mean[seen] = np.nanmean(flat[:, seen], 0)
+    std[seen] = np.maximum(np.nanstd(flat[:, seen], 0), 1e-3)
+    policy.model.target_centre_mean.copy_(torch.as_tensor(mean, dtype=torch.float32))
+    policy.model.target_centre_std.copy_(torch.as_tensor(std, dtype=torch.float32))
+
+
 def scaled_waypoints(infos: list[DatasetInfo], caches: list) -> tuple[np.ndarray, list]:
     """``--waypoint-loss`` targets of the pooled frames, (N, arms, 3) divided by their std
     per arm and axis (NaN: no gripper change ahead), and that std in metres."""
@@ -540,6 +554,8 @@ def train_tiny_vla(
     torch.manual_seed(tc.seed)
     cfg = policy_config(info, tc, feats)
     policy = TinyVLAPolicy(cfg).train()
+    if cfg.target_conditioning:
+        set_target_centre_stats(policy, caches)
     ema = copy.deepcopy(policy).eval().requires_grad_(False)
     proprio = list(cfg.proprio_keys)
     stats = dataset_stats(datasets, [*info.cameras, *proprio, "action"])
