@@ -10,7 +10,12 @@ metres) are compared at the episode starts, left arm, 1 s ahead:
 - the best linear head for all frames and phases (least squares, as the trained head is
   one linear map shared by all queries);
 - a 2-layer MLP fit on the frames of half the episodes and scored on the other half
-  (a nonlinear readout, and whether it generalises).
+  (a nonlinear readout, and whether it generalises);
+- with ``--start-weight W`` (default 200), a linear head fit on the same half with the
+  episode starts drawn W times as often, and, for runs with a target head, that head plus
+  ``gain(q) * A(centres)`` on the target head's standardised estimate (the form of
+  ``--target-conditioning``): can one readout of these features read x at the starts of
+  unseen scenes when the starts count?
 
 With a target head (``--target-loss``), its estimate of the target's centre in the first
 view at the starts is printed too: what the pooled features know of the item's place.
@@ -53,6 +58,51 @@ def fit_mlp(x: np.ndarray, y: np.ndarray, steps: int, seed: int) -> torch.nn.Mod
     return mlp.eval()
 
 
+def fit_weighted(
+    x: np.ndarray,
+    centres: np.ndarray | None,
+    y: np.ndarray,
+    weight: np.ndarray,
+    steps: int,
+    seed: int,
+):
+    """Linear head on (n, chunk, d) features -> (n, chunk, k) offsets, plus ``gain(q) *
+    A(c)`` when ``centres`` (n, c) are given; frames drawn in proportion to ``weight``, L1
+    on std-scaled targets. Returns the fitted readout as a function of (features, centres)."""
+    torch.manual_seed(seed)
+    q, yt = torch.from_numpy(x).float(), torch.from_numpy(y).float()
+    d, k = q.shape[-1], yt.shape[-1]
+    head = torch.nn.Linear(d, k)
+    params = list(head.parameters())
+    if centres is not None:
+        c = torch.from_numpy(centres).float()
+        gain, to_action = torch.nn.Linear(d, k), torch.nn.Linear(c.shape[-1], k, bias=False)
+        torch.nn.init.zeros_(gain.weight)
+        torch.nn.init.zeros_(gain.bias)
+        params += [*gain.parameters(), *to_action.parameters()]
+
+    def readout(qq: torch.Tensor, cc: torch.Tensor | None) -> torch.Tensor:
+        out = head(qq)
+        return out if cc is None else out + gain(qq) * to_action(cc)[:, None]
+
+    opt = torch.optim.Adam(params, 1e-3)
+    scale = yt.reshape(-1, k).std(0)
+    draw = torch.from_numpy(weight / weight.sum())
+    for _ in range(steps):
+        j = torch.multinomial(draw, 256, replacement=True)
+        loss = ((readout(q[j], None if centres is None else c[j]) - yt[j]) / scale).abs().mean()
+        opt.zero_grad()
+        loss.backward()
+        opt.step()
+
+    def apply(xx: np.ndarray, cc: np.ndarray | None) -> np.ndarray:
+        with torch.no_grad():
+            qq = torch.from_numpy(xx).float()
+            return readout(qq, None if cc is None else torch.from_numpy(cc).float()).numpy()
+
+    return apply
+
+
 def row(name: str, pred: np.ndarray, true: np.ndarray) -> str:
     """Markdown row: left-arm x and y offset 1 s ahead at the episode starts."""
     cells = []
@@ -68,6 +118,9 @@ def main() -> None:
     ap.add_argument("--frames", type=int, default=2500, help="random frames besides the starts")
     ap.add_argument("--mlp-steps", type=int, default=3000)
     ap.add_argument("--seed", type=int, default=0)
+    ap.add_argument(
+        "--start-weight", type=float, default=200.0, help="draw weight of the starts (200)"
+    )
     args = ap.parse_args()
     probe = ee_probe(args)
     ends = np.asarray(probe.frames.episode_end)
@@ -101,6 +154,18 @@ def main() -> None:
         off_mlp = mlp(torch.from_numpy(x).float()).numpy().reshape(n_idx, chunk, len(dims))
 
     start = np.isin(idx, starts)
+    # the weighted fits: the same held-out half, the starts drawn --start-weight x as often
+    weight = np.where(start, args.start_weight, 1.0)[~held]
+    weighted = {}
+    lin = fit_weighted(feats[~held], None, off_true[~held], weight, args.mlp_steps, args.seed)
+    weighted["linear head, starts weighted"] = lin(feats, None)
+    model = probe.policy.model
+    if model.target_head is not None:
+        with torch.inference_mode():
+            est = model.target_head(torch.from_numpy(feats).mean(1)).numpy()
+        est = (est - est[~held].mean(0)) / est[~held].std(0)
+        bil = fit_weighted(feats[~held], est[~held], off_true[~held], weight, args.mlp_steps, 1)
+        weighted["+ gain x A(target estimate), starts weighted"] = bil(feats, est)
     print(
         f"{args.run} on {probe.cache}: {n_idx} frames; left arm at the episode starts, offset 1 s ahead"
     )
@@ -119,6 +184,9 @@ def main() -> None:
     ):
         print(row(name, off_mlp[mask], off_true[mask]))
     print(row("trained head, held-out episodes", off_pred[start & held], off_true[start & held]))
+    for name, off in weighted.items():
+        w = f"{args.start_weight:g}"
+        print(row(f"{name} {w}x, held-out episodes", off[start & held], off_true[start & held]))
     if probe.policy.model.target_head is not None and probe.frames.target_xy is not None:
         from tiny_vla_target_error import head_centres
 
@@ -135,6 +203,7 @@ def main() -> None:
     print(
         f"\nall held-out frames, median |error| over both arms' x y z and the chunk: trained "
         f"head {err(off_pred):.1f} mm, least squares {err(off_lin):.1f} mm, MLP {err(off_mlp):.1f} mm"
+        + "".join(f", {name} {err(off):.1f} mm" for name, off in weighted.items())
     )
 
 
