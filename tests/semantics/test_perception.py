@@ -76,13 +76,25 @@ def test_a_cycle_that_closes_without_the_object_at_its_goal_retries_the_subtask(
     scene.boxes["apple"] = (12, 22)
     p.on_transition(1, IMG)
     assert p.commitment.target == "carrot" and p.report()["completed"] == [0]
-    # the carrot dropped beside its basket; then the goal not seen: cannot tell, so the
-    # cycle counts as it did before the check
+    # the carrot dropped beside its basket, twice: the second time the basket is hidden
+    # at the check, and its box from this carry's grounding says the carrot is not in it
     p.on_transition(6, IMG)
     p.on_transition(1, IMG)
     assert p.commitment.target == "carrot" and p.report()["unplaced"] == 2
     p.on_transition(6, IMG)
     scene.visible.discard("red basket")
+    p.on_transition(1, IMG)
+    assert p.commitment.target == "carrot" and p.report()["unplaced"] == 3
+    # a goal never seen at all: cannot tell, so the cycle counts as it did before the check
+    scene = Scene()
+    scene.visible.discard("red basket")
+    p = _perception(scene)
+    p.on_reset("sort", IMG)
+    p.on_transition(1, IMG)
+    p.on_transition(6, IMG)
+    scene.boxes["apple"] = (12, 22)
+    p.on_transition(1, IMG)
+    p.on_transition(6, IMG)  # carrying the carrot to a basket never seen
     assert p.on_transition(1, IMG) == {} and p.report()["completed"] == [0, 1]
     # without the check every closed cycle completes its subtask
     blind = _perception(Scene())
@@ -91,6 +103,27 @@ def test_a_cycle_that_closes_without_the_object_at_its_goal_retries_the_subtask(
     for label in (1, 6, 1):
         blind.on_transition(label, IMG)
     assert blind.commitment.target == "carrot"
+
+
+def test_a_goal_hidden_at_the_check_is_taken_where_it_was_last_grounded():
+    scene = Scene()
+    p = _perception(scene)
+    p.on_reset("sort", IMG)
+    p.on_transition(1, IMG)
+    p.on_transition(6, IMG)  # the blue basket grounded in the global view
+    scene.visible.discard("blue basket")  # the arm over it hides it at the release ...
+    p.on_transition(1, IMG)  # ... and the apple never left its place: not at its goal
+    assert p.commitment.target == "apple" and p.report()["unplaced"] == 1
+    assert p.report()["completed"] == [] and p.rechecks == {}
+    p.on_transition(6, IMG)  # the basket still hidden: its last grounded box is kept
+    scene.boxes["apple"] = (11, 21)  # released inside where the basket was seen
+    p.on_transition(1, IMG)
+    assert p.commitment.target == "carrot" and p.report()["completed"] == [0]
+    p.on_reset("sort", IMG)  # a new episode forgets the goals' places
+    p.on_transition(1, IMG)
+    p.on_transition(6, IMG)  # the blue basket hidden from the start of this carry
+    p.on_transition(1, IMG)  # never seen: cannot tell, the cycle counts
+    assert p.commitment.target == "carrot" and p.report()["completed"] == [0]
 
 
 def test_lost_target_is_held_counted_and_retried():

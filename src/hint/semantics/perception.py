@@ -25,7 +25,7 @@ from hint.semantics.grounder import Grounder, GroundingError
 from hint.semantics.manager import Planner, TaskManager
 from hint.semantics.plan import Plan, SceneFacts, Subtask
 from hint.semantics.tracker import TargetTracking, Tracker, TrackingConfig
-from hint.types import Commitment, Role, TargetState, View
+from hint.types import Commitment, Role, TargetSource, TargetState, View
 
 
 class Placement(StrEnum):
@@ -80,6 +80,9 @@ class Perception:
         self._label: int | None = None  # the pattern of the phase now active
         self._rechecks: dict[int, int] = {}  # subtask completed on trust -> frames since
         self.rechecks: Counter[str] = Counter()  # trusted / confirmed / reopened / unresolved
+        # each goal's last box grounded in the global view: goals (baskets, slots, fixtures)
+        # do not move, and at a release the arm often covers the goal it stands over
+        self._goal_boxes: dict[str, tuple[float, float, float, float]] = {}
 
     @property
     def privileged(self) -> bool:
@@ -106,6 +109,7 @@ class Perception:
         self._label = None
         self._rechecks = {}
         self.rechecks = Counter()
+        self._goal_boxes = {}
         return self.manager.reset(instruction, images, scene)
 
     def on_transition(
@@ -117,7 +121,17 @@ class Perception:
         self.states = self.machine.on_transition(
             commitment, self.vocab.routed_views(pattern_label), images
         )
+        self._remember_goal(commitment)
         return self.states
+
+    def _remember_goal(self, c: Commitment | None) -> None:
+        """Keep the global-view box of a goal the grounder just found for commitment ``c``
+        (not a tracked or held one: a tracker can drift onto the arm that covers the goal)."""
+        state = self.states.get(View.GLOBAL)
+        if c is None or c.role is not Role.GOAL or state is None or state.box is None:
+            return
+        if state.source in (TargetSource.GROUNDED, TargetSource.REGROUNDED):
+            self._goal_boxes[c.target] = state.box.as_xyxy()
 
     def commit(
         self, pattern_label: int, images: Mapping[View, np.ndarray] | None = None
@@ -163,9 +177,11 @@ class Perception:
         """Where ``sub``'s object is in this global-view image: ``PLACED`` when its box
         centre lies inside the goal's box (widened by ``placement_margin``), ``ELSEWHERE``
         when seen outside it, ``HIDDEN`` when not seen (a placed object lies open to the
-        overhead view, but a gripper above it or holding it hides it), ``UNKNOWN`` when the
-        goal is not seen or grounding fails. ``seen`` keeps the groundings of one frame
-        (several subtasks share a goal)."""
+        overhead view, but a gripper above it or holding it hides it), ``UNKNOWN`` when
+        grounding fails or the goal is neither seen now nor was seen before (a goal hidden
+        now, e.g. under the arm that just stood over it, is taken where it was last
+        grounded). ``seen`` keeps the groundings of one frame (several subtasks share a
+        goal)."""
         seen = {} if seen is None else seen
         boxes = []
         for role in (Role.GOAL, Role.OBJECT):
@@ -178,6 +194,12 @@ class Perception:
                     self.machine.failures["placement_check"] += 1
                     return Placement.UNKNOWN
             found = seen[key]
+            if role is Role.GOAL:
+                if found is not None:
+                    self._goal_boxes[sub.target(role)] = found.box.as_xyxy()
+                elif sub.target(role) in self._goal_boxes:
+                    boxes.append(self._goal_boxes[sub.target(role)])
+                    continue
             if found is None:
                 return Placement.UNKNOWN if role is Role.GOAL else Placement.HIDDEN
             boxes.append(found.box.as_xyxy())
@@ -226,6 +248,7 @@ class Perception:
     ) -> dict[View, TargetState]:
         """Groundings computed off the control loop (asynchronous reasoning)."""
         self.states = self.machine.adopt(commitment, routed, found, images_then, images_now)
+        self._remember_goal(commitment)
         return self.states
 
     def on_frame(self, images: Mapping[View, np.ndarray]) -> dict[View, TargetState]:
@@ -236,6 +259,7 @@ class Perception:
             self.states = self.machine.on_transition(reopened, routed, images)
             return self.states
         self.states = self.machine.on_frame(images)
+        self._remember_goal(self.commitment)
         return self.states
 
     def report(self) -> dict[str, object]:
