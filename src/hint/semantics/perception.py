@@ -118,9 +118,14 @@ class Perception:
         commitment = self.commit(pattern_label, images)
         if commitment is None:  # plan complete: nothing to highlight
             return {}
-        self.states = self.machine.on_transition(
-            commitment, self.vocab.routed_views(pattern_label), images
-        )
+        return self.ground(commitment, self.vocab.routed_views(pattern_label), images)
+
+    def ground(
+        self, commitment: Commitment, routed: tuple[View, ...], images: Mapping[View, np.ndarray]
+    ) -> dict[View, TargetState]:
+        """The grounder's half of a transition: ``commitment``'s target in the ``routed``
+        views (the runtime calls it after ``commit`` to time the two halves apart)."""
+        self.states = self.machine.on_transition(commitment, routed, images)
         self._remember_goal(commitment)
         return self.states
 
