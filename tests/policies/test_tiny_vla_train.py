@@ -231,8 +231,6 @@ def test_cli_trains_tiny_vla_and_keeps_the_lerobot_mode(datasets, tmp_path, caps
     # the centres the gain acts on are standardised by the training targets
     from safetensors.torch import load_file
 
-    from hint.policies.tiny_vla.data import FrameCache
-
     xy = np.asarray(FrameCache(out / "cache").target_xy, np.float64).reshape(-1, 6)
     seen = ~np.isnan(xy).all(0)  # a view that never shows the target is left unscaled
     assert seen.any()
