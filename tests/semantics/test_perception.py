@@ -119,13 +119,12 @@ def test_a_goal_hidden_at_the_check_is_taken_where_it_was_last_grounded():
     scene.boxes["apple"] = (11, 21)  # released inside where the basket was seen
     p.on_transition(1, IMG)
     assert p.commitment.target == "carrot" and p.report()["completed"] == [0]
-    # the runtime's split transition (commit, then ground) remembers the goal the same way
+    # the runtime's split transition (commit, then the machine grounds) remembers it too
     split = _perception(Scene())
     split.on_reset("sort", IMG)
     split.on_transition(1, IMG)
-    goal = split.commit(6, IMG)
-    split.ground(goal, (G,), IMG)
-    assert split._goal_boxes == {"blue basket": (20, 10, 26, 16)}
+    split.machine.on_transition(split.commit(6, IMG), (G,), IMG)
+    assert split.machine.last_grounded[(G, "blue basket")].as_xyxy() == (20, 10, 26, 16)
     p.on_reset("sort", IMG)  # a new episode forgets the goals' places
     p.on_transition(1, IMG)
     p.on_transition(6, IMG)  # the blue basket hidden from the start of this carry

@@ -302,7 +302,7 @@ class HintAgent:
             if commitment is None:
                 return {}, False
             routed = self.perception.vocab.routed_views(label)
-            return self.perception.ground(commitment, routed, images), False
+            return self.perception.machine.on_transition(commitment, routed, images), False
         # asynchronous: decide the commitment now (cheap), ground in the background
         previous = self.perception.machine.commitment
         commitment = self._commit(label, images)

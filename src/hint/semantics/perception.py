@@ -25,7 +25,7 @@ from hint.semantics.grounder import Grounder, GroundingError
 from hint.semantics.manager import Planner, TaskManager
 from hint.semantics.plan import Plan, SceneFacts, Subtask
 from hint.semantics.tracker import TargetTracking, Tracker, TrackingConfig
-from hint.types import Commitment, Role, TargetSource, TargetState, View
+from hint.types import Commitment, Role, TargetState, View
 
 
 class Placement(StrEnum):
@@ -80,9 +80,6 @@ class Perception:
         self._label: int | None = None  # the pattern of the phase now active
         self._rechecks: dict[int, int] = {}  # subtask completed on trust -> frames since
         self.rechecks: Counter[str] = Counter()  # trusted / confirmed / reopened / unresolved
-        # each goal's last box grounded in the global view: goals (baskets, slots, fixtures)
-        # do not move, and at a release the arm often covers the goal it stands over
-        self._goal_boxes: dict[str, tuple[float, float, float, float]] = {}
 
     @property
     def privileged(self) -> bool:
@@ -109,7 +106,6 @@ class Perception:
         self._label = None
         self._rechecks = {}
         self.rechecks = Counter()
-        self._goal_boxes = {}
         return self.manager.reset(instruction, images, scene)
 
     def on_transition(
@@ -118,25 +114,10 @@ class Perception:
         commitment = self.commit(pattern_label, images)
         if commitment is None:  # plan complete: nothing to highlight
             return {}
-        return self.ground(commitment, self.vocab.routed_views(pattern_label), images)
-
-    def ground(
-        self, commitment: Commitment, routed: tuple[View, ...], images: Mapping[View, np.ndarray]
-    ) -> dict[View, TargetState]:
-        """The grounder's half of a transition: ``commitment``'s target in the ``routed``
-        views (the runtime calls it after ``commit`` to time the two halves apart)."""
-        self.states = self.machine.on_transition(commitment, routed, images)
-        self._remember_goal(commitment)
+        self.states = self.machine.on_transition(
+            commitment, self.vocab.routed_views(pattern_label), images
+        )
         return self.states
-
-    def _remember_goal(self, c: Commitment | None) -> None:
-        """Keep the global-view box of a goal the grounder just found for commitment ``c``
-        (not a tracked or held one: a tracker can drift onto the arm that covers the goal)."""
-        state = self.states.get(View.GLOBAL)
-        if c is None or c.role is not Role.GOAL or state is None or state.box is None:
-            return
-        if state.source in (TargetSource.GROUNDED, TargetSource.REGROUNDED):
-            self._goal_boxes[c.target] = state.box.as_xyxy()
 
     def commit(
         self, pattern_label: int, images: Mapping[View, np.ndarray] | None = None
@@ -199,11 +180,12 @@ class Perception:
                     self.machine.failures["placement_check"] += 1
                     return Placement.UNKNOWN
             found = seen[key]
-            if role is Role.GOAL:
+            if role is Role.GOAL:  # hidden now (the arm over it): where it was last grounded
+                last, where = self.machine.last_grounded, (View.GLOBAL, key[1])
                 if found is not None:
-                    self._goal_boxes[sub.target(role)] = found.box.as_xyxy()
-                elif sub.target(role) in self._goal_boxes:
-                    boxes.append(self._goal_boxes[sub.target(role)])
+                    last[where] = found.box
+                elif where in last:
+                    boxes.append(last[where].as_xyxy())
                     continue
             if found is None:
                 return Placement.UNKNOWN if role is Role.GOAL else Placement.HIDDEN
@@ -253,7 +235,6 @@ class Perception:
     ) -> dict[View, TargetState]:
         """Groundings computed off the control loop (asynchronous reasoning)."""
         self.states = self.machine.adopt(commitment, routed, found, images_then, images_now)
-        self._remember_goal(commitment)
         return self.states
 
     def on_frame(self, images: Mapping[View, np.ndarray]) -> dict[View, TargetState]:
@@ -264,7 +245,6 @@ class Perception:
             self.states = self.machine.on_transition(reopened, routed, images)
             return self.states
         self.states = self.machine.on_frame(images)
-        self._remember_goal(self.commitment)
         return self.states
 
     def report(self) -> dict[str, object]:

@@ -166,6 +166,10 @@ class TargetTracking:
         self.commitment: Commitment | None = None
         self.failures: Counter[str] = Counter()
         self.counts: Counter[str] = Counter()  # grounding / tracking calls, for reports
+        # the last box the grounder found per (view, phrase) this episode (not a tracked or
+        # held one: a tracker can drift onto an arm that covers its target). Goals do not
+        # move, so the placement check falls back on it when the arm hides a goal
+        self.last_grounded: dict[tuple[View, str], Box] = {}
 
     @property
     def privileged(self) -> bool:
@@ -179,6 +183,7 @@ class TargetTracking:
         self.commitment = None
         self.failures.clear()
         self.counts.clear()
+        self.last_grounded.clear()
         forget = getattr(self.grounder, "clear", None)
         if forget is not None:
             forget()
@@ -236,6 +241,7 @@ class TargetTracking:
                 self.failures["no_detection"] += 1
                 out[view] = self._held(view)
                 continue
+            self.last_grounded[(view, mem.phrase)] = g.box
             try:
                 self.tracker.start(view, self._image(images_then, view), g.box, mem.phrase)
                 track = self.tracker.update(view, self._image(images_now, view))
@@ -302,6 +308,7 @@ class TargetTracking:
             mem.tracking = False
             self.tracker.forget(view)
             return self._held(view)
+        self.last_grounded[(view, mem.phrase)] = found.box
         try:
             track = self.tracker.start(view, image, found.box, mem.phrase)
             mem.tracking = True
