@@ -108,6 +108,8 @@ def test_eval_cells_seeds_and_ablations_follow_the_issue(tmp_path):
     }
     # evaluation scenes are not training scenes
     first = min(int(_arg(c.argv, "--seed")) for c in evals)
+    specs = {d.name(p.task): d for p in EXPERIMENT.tasks for d in p.data}
+    assert specs["peg_id"].noise(EXPERIMENT) != EXPERIMENT.action_noise  # peg's own, smaller
     for c in cmds:
         if c.stage == "collect":
             if "--seeds" in c.argv:  # a set picked by layout: the seeds tried, in order
@@ -115,10 +117,12 @@ def test_eval_cells_seeds_and_ablations_follow_the_issue(tmp_path):
             else:
                 seed, n = int(_arg(c.argv, "--seed")), int(_arg(c.argv, "--episodes"))
                 assert seed + n <= first
-            # every set is collected with the recipe's recovery noise, or none when it is off
-            if any(EXPERIMENT.action_noise):
+            # every set is collected with the recipe's recovery noise (or its own, where
+            # its DataSpec names one), or none when it is off
+            want = specs[c.key.removeprefix("collect-")].noise(EXPERIMENT)
+            if any(want):
                 noise = _args_after(c.argv, "--action-noise")[:3]
-                assert [float(x) for x in noise] == list(EXPERIMENT.action_noise)
+                assert [float(x) for x in noise] == list(want)
                 tau = EXPERIMENT.action_noise_contact_tau
                 if tau > 0:
                     assert float(_arg(c.argv, "--action-noise-contact-tau")) == tau
@@ -222,6 +226,10 @@ def test_results_file_reports_the_cells_and_checks_the_targets(tmp_path):
     text = write_results(fading, out, tmp_path / "fading.md", ["sorting"]).read_text()
     assert "`--action-noise 0.012 0.003 0.06 --action-noise-contact-tau 0.3`" in text
     assert "fading out with a 0.3 s time constant while grasping" in text
+    # a set with its own noise is named with it; sorting alone has none
+    assert "own recovery noise" not in text
+    text = write_results(EXPERIMENT, out, tmp_path / "peg.md", ["sorting", "peg"]).read_text()
+    assert "`peg_id` is collected with its own recovery noise (`--action-noise 0.005" in text
 
 
 def test_dataset_seeds_are_the_written_episodes():

@@ -82,6 +82,11 @@ class DataSpec:
     first_object_outside: tuple[float, float] | None = None
     # seeds tried beyond ``episodes`` for a picked set, in case the expert fails on some
     spare_seeds: int = 4
+    # (x-y m, z m, yaw rad): this set's recovery noise instead of the experiment's
+    action_noise: tuple[float, float, float] | None = None
+
+    def noise(self, exp: Experiment) -> tuple[float, float, float]:
+        return exp.action_noise if self.action_noise is None else self.action_noise
 
     def name(self, task: str) -> str:
         parts = (task, self.split, self.setting, self.takeover.name if self.takeover else None)
@@ -235,7 +240,11 @@ EXPERIMENT = Experiment(
         ),
         TaskPlan(
             "peg",
-            data=(DataSpec("id", None, 150, 0),),
+            # half the x-y and z noise: at the recipe's the expert itself seated the block
+            # or inserted the peg in only 5 of 15 scenes (the carry keeps the full noise up
+            # to the release, and a seat or a 1.2 mm clearance has no room for 1 cm); at
+            # half, 10 of 12 (seeds 0-11, 2026-12-18)
+            data=(DataSpec("id", None, 150, 0, action_noise=(0.005, 0.002, 0.05)),),
             cells=(Cell("id", None, 20), Cell("ood", None, 10)),
             max_steps=320,
         ),
@@ -343,8 +352,8 @@ def commands(
             argv += ["--setting", d.setting] if d.setting else []
             argv += ["--episodes", str(d.episodes), *d.seed_flags(task), "--image-size", size]
             argv += ["--action-space", exp.action_space, "--out", str(p.data(name))]
-            if any(exp.action_noise):
-                argv += ["--action-noise", *(str(x) for x in exp.action_noise)]
+            if any(d.noise(exp)):
+                argv += ["--action-noise", *(str(x) for x in d.noise(exp))]
                 if exp.action_noise_contact_tau > 0:
                     argv += ["--action-noise-contact-tau", str(exp.action_noise_contact_tau)]
             argv += d.takeover.flags() if d.takeover else []

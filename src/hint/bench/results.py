@@ -267,6 +267,19 @@ def write_results(exp: Experiment, out: Path, dest: Path, tasks) -> Path:
             "`action` records the clean command (docs/bench.md).",
             "",
         ]
+    own = [
+        (d.name(t), d.action_noise)
+        for t in tasks
+        for d in exp.plan(t).data
+        if d.action_noise is not None and d.action_noise != exp.action_noise
+    ]
+    for name, (xy, z, yaw) in own:
+        lines += [
+            f"`{name}` is collected with its own recovery noise (`--action-noise {xy} {z} "
+            f"{yaw}`: {1000 * xy:g} mm x-y, {1000 * z:g} mm z, {yaw:g} rad yaw), since the "
+            "expert itself failed too often at the recipe's (hint.bench.reproduce).",
+            "",
+        ]
     for spec in takeover_specs(exp, tasks):
         (lo, hi), n, (elo, ehi) = spec.steps, spec.switches, spec.expert_steps
         flags = f"--takeover-policy {spec.policy} --takeover-steps {lo} {hi}"
