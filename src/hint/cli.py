@@ -495,7 +495,7 @@ def build_parser() -> argparse.ArgumentParser:
     tp.add_argument("--out", default=None, help="tiny_vla: run folder (created, or resumed)")
     tp.add_argument("--steps", type=int, default=None, help="tiny_vla: total steps (3000)")
     tp.add_argument("--batch", type=int, default=None, help="tiny_vla: batch size (32)")
-    tp.add_argument("--lr", type=float, default=None, help="tiny_vla: peak learning rate (3e-4)")
+    tp.add_argument("--lr", type=float, default=None, help="tiny_vla: peak learning rate (1e-3)")
     tp.add_argument(
         "--save-every", type=int, default=None, help="tiny_vla: checkpoint period (500)"
     )

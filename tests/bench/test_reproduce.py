@@ -59,7 +59,8 @@ def test_base_and_hint_train_on_the_same_episodes_with_the_same_budget(tmp_path)
     strip = [Path(d).name.rsplit(".", 1) for d in _args_after(hint, "--dataset")]
     assert strip == [[s, "hint"] for s in sets]
     # backbone-matched: the same budget and training options for both variants
-    flags = ("--steps", "--batch", "--action-space", "--threads", "--keypoints", "--target-loss")
+    flags = ("--steps", "--batch", "--lr", "--action-space", "--threads", "--keypoints")
+    flags += ("--target-loss",)
     for flag in (*flags, "--state-noise"):
         assert _arg(base, flag) == _arg(hint, flag) is not None
     assert "--relative-actions" in base and "--relative-actions" in hint
@@ -159,6 +160,11 @@ def test_the_stage_runner_skips_finished_commands_and_names_a_failure(tmp_path):
         run_stage([bad], out, hint_exe=exe, echo=lambda *_: None)
     assert "$ hint bad" in (out / "log" / "b.log").read_text()
     assert not (out / "log" / "done" / "b.json").exists()
+    # a recipe changed since a command finished: refused, naming both lines; nothing runs
+    changed = Command("c1", "train", "sorting", ("x", "1", "--lr", "0.001"), threads=1)
+    with pytest.raises(ValueError, match=r"(?s)c1\.json.*ran: hint x 1\n.*now: hint x 1 --lr"):
+        run_stage([cmds[0], changed], out, hint_exe=exe, echo=lambda *_: None)
+    assert len((tmp_path / "calls.txt").read_text().splitlines()) == 4  # 3 + the bad one
 
 
 def _results_folder(tmp_path, base_mixed, hint_mixed):
@@ -399,6 +405,11 @@ def test_reproduce_dry_run_and_bad_input(tmp_path, capsys):
     assert main([*argv, "--stage", "collect"]) == 0
     text = capsys.readouterr().out
     assert "[collect] 1 commands, 1 done" in text and "  (done) hint bench collect" in text
+    done.write_text('{"command": "hint bench collect --episodes 3"}')  # the recipe changed
+    assert main([*argv, "--stage", "collect"]) == 0
+    assert "  (done with another command) hint bench collect" in capsys.readouterr().out
+    assert main(["bench", "reproduce", "--out", str(tmp_path), "--task", "peg"]) == 2
+    assert "another command line than the recipe's" in capsys.readouterr().err
     assert main(["bench", "reproduce", "--out", str(tmp_path), "--stage", "fly"]) == 2
     assert "unknown stage" in capsys.readouterr().err
     assert main(["bench", "reproduce", "--out", str(tmp_path), "--task", "cooking"]) == 2

@@ -147,6 +147,11 @@ class Experiment:
     # a few minutes over the 45 min budget; 2500 would fit on an idle machine
     train_steps: int = 2700
     batch: int = 32
+    # peak learning rate (`--lr`). 3e-4 until 2026-12-18: at it the reach read the item's
+    # y and barely its x by the end of the schedule; at 1e-3 (nineteenth run, same data
+    # and budget) the HINT policy's first descent follows the item's x with slope 0.66
+    # (0.10) and misses it by 8 mm (25) (docs/tiny_vla.md)
+    lr: float = 1e-3
     # the options that made tiny_vla use its cameras at all (docs/results.md): without them
     # it ignored the images and extrapolated the demonstrated path from its own position
     keypoints: int = 16
@@ -369,7 +374,7 @@ def commands(
             argv = ["train-policy", "--policy", "tiny_vla", "--variant", variant]
             argv += ["--dataset", *sets, "--out", str(p.run(f"{task}_{variant}"))]
             argv += ["--steps", str(steps or exp.train_steps), "--batch", str(exp.batch)]
-            argv += ["--action-space", exp.action_space, "--threads", "1"]
+            argv += ["--lr", f"{exp.lr:g}", "--action-space", exp.action_space, "--threads", "1"]
             argv += ["--keypoints", str(exp.keypoints), "--target-loss", str(exp.target_loss)]
             argv += ["--state-noise", str(exp.state_noise)]
             argv += ["--relative-actions"] if exp.relative_actions else []
@@ -417,6 +422,31 @@ def _done_path(log: Path, cmd: Command) -> Path:
     return log / "done" / f"{cmd.key}.json"
 
 
+def marker_state(log: Path, cmd: Command) -> str:
+    """``todo``, ``done``, or ``changed``: finished, but its marker records another command
+    line (the recipe changed since), so its outputs are not this recipe's."""
+    path = _done_path(log, cmd)
+    if not path.is_file():
+        return "todo"
+    recorded = json.loads(path.read_text()).get("command")
+    return "done" if recorded in (None, cmd.line) else "changed"
+
+
+def _refuse_changed(log: Path, cmds: Sequence[Command]) -> None:
+    changed = [c for c in cmds if marker_state(log, c) == "changed"]
+    if changed:
+        lines = []
+        for c in changed:
+            recorded = json.loads(_done_path(log, c).read_text())["command"]
+            lines += [f"  {_done_path(log, c)}:", f"    ran: {recorded}", f"    now: {c.line}"]
+        raise ValueError(
+            "these commands finished with another command line than the recipe's now:\n"
+            + "\n".join(lines)
+            + "\nTheir outputs are not this recipe's. Use a new --out, or delete each marker "
+            "and what its command made (its --out folder) to run it again."
+        )
+
+
 def run_command(cmd: Command, log: Path, hint_exe: Sequence[str]) -> dict:
     """Run one command (its output to ``log/<key>.log``); returns its record."""
     log.mkdir(parents=True, exist_ok=True)
@@ -459,7 +489,8 @@ def run_stage(
     single-threaded), one at a time otherwise (router and eval use ``jobs`` themselves)."""
     log = Paths(Path(out)).log
     exe = list(hint_exe or [sys.executable, "-m", "hint"])
-    todo = [c for c in cmds if not _done_path(log, c).is_file()]
+    _refuse_changed(log, cmds)
+    todo = [c for c in cmds if marker_state(log, c) == "todo"]
     for c in cmds:
         if c not in todo:
             echo(f"  done already: {c.key}")
@@ -626,10 +657,12 @@ def reproduce(args: ReproduceArgs, exp: Experiment = EXPERIMENT, echo=print) -> 
         todo = [c for c in cmds if c.stage == stage]
         if args.dry_run:  # what a real run would do: finished commands are skipped
             log = Paths(Path(args.out)).log
-            done = [c for c in todo if _done_path(log, c).is_file()]
+            state = {c.key: marker_state(log, c) for c in todo}
+            done = [c for c in todo if state[c.key] == "done"]
             echo(f"[{stage}] {len(todo)} commands" + (f", {len(done)} done" if done else ""))
+            tag = {"todo": "  ", "done": "  (done) ", "changed": "  (done with another command) "}
             for c in todo:
-                echo(("  (done) " if c in done else "  ") + c.line)
+                echo(tag[state[c.key]] + c.line)
             continue
         echo(f"[{stage}] {len(todo)} commands")
         run_stage(todo, args.out, args.jobs, echo=echo)

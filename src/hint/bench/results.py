@@ -224,7 +224,8 @@ def write_results(exp: Experiment, out: Path, dest: Path, tasks) -> Path:
         )
         + ". Base and HINT (and the ablation variants) train on "
         "the same demonstrations, with the same architecture, optimiser, schedule, seed and "
-        f"budget ({exp.train_steps} steps, batch {exp.batch}; {exp.keypoints} keypoints per "
+        f"budget ({exp.train_steps} steps, batch {exp.batch}, peak lr {exp.lr:g}; {exp.keypoints} "
+        "keypoints per "
         f"view, target loss {exp.target_loss}, state noise {exp.state_noise}"
         + (
             f", the first {exp.recovery_frames} frames after each takeover drawn "

@@ -98,7 +98,9 @@ class TinyVLAConfig(PreTrainedConfig):
     # which action space the dataset's `action` holds ("joint" or "ee"); eval reads it
     action_space: str = "joint"
 
-    optimizer_lr: float = 3e-4
+    # 1e-3 since 2026-12-18: at 3e-4 the 2700-step runs learnt the item's y and still not
+    # its x when the cosine schedule ended (docs/tiny_vla.md "x is learnt late")
+    optimizer_lr: float = 1e-3
     optimizer_weight_decay: float = 1e-4
 
     def __post_init__(self):
