@@ -101,9 +101,17 @@ def test_resume_continues_from_the_saved_step_exactly(datasets, tmp_path, monkey
         datasets["hint"], part, TrainConfig(**(tc.to_json() | {"steps": 8})), progress=False
     )
     assert longer["resumed_from"] == 6 and len(_history(part)) == 8
+    # a rerun of the finished run trains nothing and keeps its record
+    record = json.loads((part / "metrics.json").read_text())
+    rerun = train_tiny_vla(
+        datasets["hint"], part, TrainConfig(**(tc.to_json() | {"steps": 8})), progress=False
+    )
+    assert rerun["wrote_checkpoint"] is False and len(_history(part)) == 8
+    assert json.loads((part / "metrics.json").read_text()) == record
+    assert record["resumed_from"] == 6 and record["prior_applied_calls"]
     with pytest.raises(ValueError, match="other options"):
         train_tiny_vla(
-            datasets["hint"], part, TrainConfig(**(tc.to_json() | {"lr": 1e-3})), progress=False
+            datasets["hint"], part, TrainConfig(**(tc.to_json() | {"lr": 5e-4})), progress=False
         )
 
 

@@ -248,7 +248,7 @@ EXPERIMENT = Experiment(
             # half the x-y and z noise: at the recipe's the expert itself seated the block
             # or inserted the peg in only 5 of 15 scenes (the carry keeps the full noise up
             # to the release, and a seat or a 1.2 mm clearance has no room for 1 cm); at
-            # half, 10 of 12 (seeds 0-11, 2026-12-18)
+            # half, 150 of 213 (seeds 0-212, 2026-12-18)
             data=(DataSpec("id", None, 150, 0, action_noise=(0.005, 0.002, 0.05)),),
             cells=(Cell("id", None, 20), Cell("ood", None, 10)),
             max_steps=320,

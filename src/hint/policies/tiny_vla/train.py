@@ -631,6 +631,12 @@ def train_tiny_vla(
     bar.close()
     train_s = time.perf_counter() - t1
     done = tc.steps - start
+    if done == 0 and (out / "metrics.json").is_file():
+        # a rerun of a finished run trains nothing: keep the run's own record (its time,
+        # speed and prior calls) instead of overwriting it with an empty one
+        metrics = json.loads((out / "metrics.json").read_text())
+        metrics["wrote_checkpoint"] = False
+        return metrics
     last = out / "checkpoints" / LAST
     losses = [h[1] for h in history]
     tail = losses[-max(1, min(50, len(losses) // 10)) :]
