@@ -478,6 +478,16 @@ def test_export_copies_the_reference_checkpoints_with_their_metrics(tmp_path):
     rel = _with_takeover(EXPERIMENT, TakeoverSpec("checkpoints/takeover/sorting_base"))
     readme = (export_checkpoints(rel, out, dest)[0].parent / "README.md").read_text()
     assert "`takeover/sorting_base/` is not written by the export" in readme
+    # an experiment whose router is the committed one (OUT/runs/router/checkpoint links to
+    # checkpoints/router): exporting leaves it in place, it does not delete its own source
+    import shutil
+
+    shutil.rmtree(p.router)
+    p.router.symlink_to((dest / ROUTER).resolve(), target_is_directory=True)
+    before = (dest / ROUTER / "model.safetensors").read_bytes()
+    export_checkpoints(EXPERIMENT, out, dest)
+    assert (dest / ROUTER / "model.safetensors").read_bytes() == before
+    assert not list(dest.glob("*.export-tmp"))
 
 
 def test_edge_sets_are_collected_from_scenes_picked_by_their_first_item(tmp_path):

@@ -551,27 +551,45 @@ def export_checkpoints(exp: Experiment, out: Path, dest: Path) -> list[Path]:
 
     p, dest = Paths(Path(out)), Path(dest)
     written = []
+
+    def replace(to: Path, fill) -> None:
+        """Fill a fresh folder, then swap it in: ``to`` is never left half-written, and a
+        source that lives in ``to`` (an experiment whose router links to checkpoints/) is
+        read before the old folder goes."""
+        tmp = to.with_name(to.name + ".export-tmp")
+        if tmp.exists():
+            shutil.rmtree(tmp)
+        fill(tmp)
+        if to.exists():
+            shutil.rmtree(to)
+        tmp.rename(to)
+        written.append(to)
+
     for variant in ("hint", "base"):
         name = f"{REFERENCE_TASK}_{variant}"
         src = p.policy(REFERENCE_TASK, variant)
         if not (src / "model.safetensors").is_file():
             raise FileNotFoundError(f"no trained policy at {src}; run --stage train first")
-        to = dest / f"tiny_vla_{name}"
-        if to.exists():
-            shutil.rmtree(to)
-        shutil.copytree(src.resolve(), to)
-        for extra in ("metrics.json", "loss.png"):
-            shutil.copy2(p.run(name) / extra, to / extra)
-        written.append(to)
+
+        def policy(tmp: Path, src=src, name=name) -> None:
+            shutil.copytree(src.resolve(), tmp)
+            for extra in ("metrics.json", "loss.png"):
+                shutil.copy2(p.run(name) / extra, tmp / extra)
+
+        replace(dest / f"tiny_vla_{name}", policy)
     if not (p.router / "model.safetensors").is_file():
         raise FileNotFoundError(f"no trained router at {p.router}; run --stage router first")
     to = dest / "router"
-    if to.exists():
-        shutil.rmtree(to)
-    PatternRouter.from_pretrained(p.router).save_pretrained(to, dtype=torch.float16)
-    shutil.copy2(p.metrics("router"), to / "metrics.json")
-    shutil.copy2(p.run("router") / "loss.png", to / "loss.png")
-    written.append(to)
+    if p.router.resolve() == to.resolve():  # the experiment uses the committed router itself
+        written.append(to)
+    else:
+
+        def router(tmp: Path) -> None:
+            PatternRouter.from_pretrained(p.router).save_pretrained(tmp, dtype=torch.float16)
+            shutil.copy2(p.metrics("router"), tmp / "metrics.json")
+            shutil.copy2(p.run("router") / "loss.png", tmp / "loss.png")
+
+        replace(to, router)
     (dest / "README.md").write_text(_checkpoints_readme(exp, p, written))
     return written
 
