@@ -59,8 +59,15 @@ def test_base_and_hint_train_on_the_same_episodes_with_the_same_budget(tmp_path)
     strip = [Path(d).name.rsplit(".", 1) for d in _args_after(hint, "--dataset")]
     assert strip == [[s, "hint"] for s in sets]
     # backbone-matched: the same budget and training options for both variants
-    flags = ("--steps", "--batch", "--lr", "--action-space", "--threads", "--keypoints")
-    flags += ("--target-loss",)
+    flags = (
+        "--steps",
+        "--batch",
+        "--lr",
+        "--action-space",
+        "--threads",
+        "--keypoints",
+        "--target-loss",
+    )
     for flag in (*flags, "--state-noise"):
         assert _arg(base, flag) == _arg(hint, flag) is not None
     assert "--relative-actions" in base and "--relative-actions" in hint

@@ -422,29 +422,44 @@ def _done_path(log: Path, cmd: Command) -> Path:
     return log / "done" / f"{cmd.key}.json"
 
 
+def _recorded(log: Path, cmd: Command) -> str | None:
+    """The command line its done marker records ("" for a marker without one), or None."""
+    path = _done_path(log, cmd)
+    return json.loads(path.read_text()).get("command", "") if path.is_file() else None
+
+
+def _state(recorded: str | None, cmd: Command) -> str:
+    if recorded is None:
+        return "todo"
+    return "done" if recorded in ("", cmd.line) else "changed"
+
+
 def marker_state(log: Path, cmd: Command) -> str:
     """``todo``, ``done``, or ``changed``: finished, but its marker records another command
     line (the recipe changed since), so its outputs are not this recipe's."""
-    path = _done_path(log, cmd)
-    if not path.is_file():
-        return "todo"
-    recorded = json.loads(path.read_text()).get("command")
-    return "done" if recorded in (None, cmd.line) else "changed"
+    return _state(_recorded(log, cmd), cmd)
 
 
-def _refuse_changed(log: Path, cmds: Sequence[Command]) -> None:
-    changed = [c for c in cmds if marker_state(log, c) == "changed"]
+def _states(log: Path, cmds: Sequence[Command]) -> dict[str, str]:
+    """Every command's marker state; refuses (naming both lines) if any is ``changed``."""
+    recorded = {c.key: _recorded(log, c) for c in cmds}
+    state = {c.key: _state(recorded[c.key], c) for c in cmds}
+    changed = [c for c in cmds if state[c.key] == "changed"]
     if changed:
         lines = []
         for c in changed:
-            recorded = json.loads(_done_path(log, c).read_text())["command"]
-            lines += [f"  {_done_path(log, c)}:", f"    ran: {recorded}", f"    now: {c.line}"]
+            lines += [
+                f"  {_done_path(log, c)}:",
+                f"    ran: {recorded[c.key]}",
+                f"    now: {c.line}",
+            ]
         raise ValueError(
             "these commands finished with another command line than the recipe's now:\n"
             + "\n".join(lines)
             + "\nTheir outputs are not this recipe's. Use a new --out, or delete each marker "
             "and what its command made (its --out folder) to run it again."
         )
+    return state
 
 
 def run_command(cmd: Command, log: Path, hint_exe: Sequence[str]) -> dict:
@@ -489,8 +504,8 @@ def run_stage(
     single-threaded), one at a time otherwise (router and eval use ``jobs`` themselves)."""
     log = Paths(Path(out)).log
     exe = list(hint_exe or [sys.executable, "-m", "hint"])
-    _refuse_changed(log, cmds)
-    todo = [c for c in cmds if marker_state(log, c) == "todo"]
+    state = _states(log, cmds)
+    todo = [c for c in cmds if state[c.key] == "todo"]
     for c in cmds:
         if c not in todo:
             echo(f"  done already: {c.key}")

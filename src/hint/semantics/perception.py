@@ -181,11 +181,10 @@ class Perception:
                     return Placement.UNKNOWN
             found = seen[key]
             if role is Role.GOAL:  # hidden now (the arm over it): where it was last grounded
-                last, where = self.machine.last_grounded, (View.GLOBAL, key[1])
                 if found is not None:
-                    last[where] = found.box
-                elif where in last:
-                    boxes.append(last[where].as_xyxy())
+                    self.machine.remember(View.GLOBAL, key[1], found.box)
+                elif (last := self.machine.last_grounded.get((View.GLOBAL, key[1]))) is not None:
+                    boxes.append(last.as_xyxy())
                     continue
             if found is None:
                 return Placement.UNKNOWN if role is Role.GOAL else Placement.HIDDEN

@@ -175,6 +175,10 @@ class TargetTracking:
     def privileged(self) -> bool:
         return bool(self.grounder.privileged or self.tracker.privileged)
 
+    def remember(self, view: View, phrase: str, box: Box) -> None:
+        """Record a box the grounder found (``last_grounded``)."""
+        self.last_grounded[(view, phrase)] = box
+
     def reset(self) -> None:
         for view in list(self.memory):
             self.tracker.forget(view)
@@ -241,7 +245,7 @@ class TargetTracking:
                 self.failures["no_detection"] += 1
                 out[view] = self._held(view)
                 continue
-            self.last_grounded[(view, mem.phrase)] = g.box
+            self.remember(view, mem.phrase, g.box)
             try:
                 self.tracker.start(view, self._image(images_then, view), g.box, mem.phrase)
                 track = self.tracker.update(view, self._image(images_now, view))
@@ -308,7 +312,7 @@ class TargetTracking:
             mem.tracking = False
             self.tracker.forget(view)
             return self._held(view)
-        self.last_grounded[(view, mem.phrase)] = found.box
+        self.remember(view, mem.phrase, found.box)
         try:
             track = self.tracker.start(view, image, found.box, mem.phrase)
             mem.tracking = True
