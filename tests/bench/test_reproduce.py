@@ -417,6 +417,27 @@ def test_reproduce_dry_run_and_bad_input(tmp_path, capsys):
     assert "  (done with another command) hint bench collect" in capsys.readouterr().out
     assert main(["bench", "reproduce", "--out", str(tmp_path), "--task", "peg"]) == 2
     assert "another command line than the recipe's" in capsys.readouterr().err
+
+
+def test_eval_marker_done_with_other_workers_counts_as_done(tmp_path, capsys):
+    """--jobs sets the eval workers; a cell evaluated with --jobs 2 is the same cell for a
+    later run with --jobs 1, while another trial count is not."""
+    argv = ["bench", "reproduce", "--out", str(tmp_path), "--task", "peg", "--stage", "eval"]
+    assert main([*argv, "--jobs", "2", "--dry-run"]) == 0
+    line = next(
+        x.strip()
+        for x in capsys.readouterr().out.splitlines()
+        if "--split id" in x and "no-hint" in x
+    )
+    assert "--workers 2" in line
+    done = tmp_path / "log" / "done" / "eval-peg_id-base.json"
+    done.parent.mkdir(parents=True)
+    done.write_text(json.dumps({"command": line}))
+    assert main([*argv, "--dry-run"]) == 0
+    assert "  (done) " + line.replace("--workers 2", "--workers 1") in capsys.readouterr().out
+    done.write_text(json.dumps({"command": line.replace("--episodes 20", "--episodes 5")}))
+    assert main([*argv, "--dry-run"]) == 0
+    assert "(done with another command)" in capsys.readouterr().out
     assert main(["bench", "reproduce", "--out", str(tmp_path), "--stage", "fly"]) == 2
     assert "unknown stage" in capsys.readouterr().err
     assert main(["bench", "reproduce", "--out", str(tmp_path), "--task", "cooking"]) == 2

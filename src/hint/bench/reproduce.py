@@ -428,10 +428,30 @@ def _recorded(log: Path, cmd: Command) -> str | None:
     return json.loads(path.read_text()).get("command", "") if path.is_file() else None
 
 
+# Options that say how a command runs, not what it computes (eval trials are seeded per
+# episode, so ``--workers`` follows ``--jobs`` and changes no result).
+_EXECUTION_OPTIONS = ("--workers",)
+
+
+def _recipe_part(line: str) -> list[str]:
+    """A command line without its execution options (and their values)."""
+    words, kept = shlex.split(line), []
+    skip = False
+    for w in words:
+        if skip:
+            skip = False
+        elif w in _EXECUTION_OPTIONS:
+            skip = True
+        else:
+            kept.append(w)
+    return kept
+
+
 def _state(recorded: str | None, cmd: Command) -> str:
     if recorded is None:
         return "todo"
-    return "done" if recorded in ("", cmd.line) else "changed"
+    same = recorded == "" or _recipe_part(recorded) == _recipe_part(cmd.line)
+    return "done" if same else "changed"
 
 
 def marker_state(log: Path, cmd: Command) -> str:
