@@ -29,6 +29,7 @@ def cmd_data_synth(args) -> int:
 
 def cmd_data_render(args) -> int:
     from hint.data.render import RenderOptions, render_dataset
+    from hint.injection.highlight import FIXED_CONTOUR_STYLE, HighlightStyle
 
     both = not (args.highlight or args.prior)  # neither flag: render both
     opts = RenderOptions(
@@ -36,6 +37,7 @@ def cmd_data_render(args) -> int:
         prior=args.prior or both,
         grid=args.grid,
         letterbox=args.letterbox,
+        style=FIXED_CONTOUR_STYLE if args.fixed_contour else HighlightStyle(),
     )
     out = render_dataset(args.input, args.out, opts)
     what = " + ".join(n for n, on in (("highlight", opts.highlight), ("prior", opts.prior)) if on)
@@ -458,6 +460,13 @@ def build_parser() -> argparse.ArgumentParser:
         default=None,
         metavar="SIZE",
         help="priors in the letterboxed SIZExSIZE frame (pi0.5 pads non-square cameras to 224)",
+    )
+    render.add_argument(
+        "--fixed-contour",
+        action="store_true",
+        help="draw the highlight's 3 px contour on every image size, as renders did before "
+        "2026-12-18 (for policies trained on those); by default it thins on images under "
+        "224 px (1 px at 96 px), where 3 px would cover a small object",
     )
     render.set_defaults(func=cmd_data_render)
 

@@ -102,7 +102,8 @@ def test_render_highlights_routed_views_and_writes_priors(gt_root, tmp_path):
         for v in VIEWS:
             mask = unpack_mask(a[mask_key(v)], H, W)
             img = _u8(a[image_key(v)])
-            expect = highlight(img, mask) if v in routed else img
+            # the paper's 3 px contour, scaled to this 28 px image: 1 px
+            expect = highlight(img, mask, contour_px=1) if v in routed else img
             assert np.array_equal(_u8(b[image_key(v)]), expect), (i, v)
             prior = np.asarray(b[prior_key(v)])
             assert prior.dtype == np.float32
@@ -175,3 +176,24 @@ def test_cli_data_render(gt_root, tmp_path, capsys):
     assert np.array_equal(_u8(dst[0][image_key("global")]), _u8(src[0][image_key("global")]))
     assert main(["data", "render", "--in", str(gt_root), "--out", str(gt_root / "x")]) == 2
     assert "outside the input" in capsys.readouterr().err
+    # --fixed-contour: the 3 px contour at every size (what pre-2026-12-18 policies saw)
+    fixed = tmp_path / "fixed"
+    argv = ["data", "render", "--in", str(gt_root), "--out", str(fixed), "--highlight"]
+    assert main([*argv, "--fixed-contour"]) == 0
+    style = json.loads((fixed / "meta" / "hint_render.json").read_text())["job"]["options"]
+    assert style["style"]["contour_px"] == 3 and style["style"]["contour_reference"] is None
+
+
+def test_render_jobs_compare_what_they_draw():
+    """A prior-only render draws no highlight (its style is irrelevant); a highlighted
+    render recorded before the contour scaled with the image was drawn at a fixed width."""
+    new = {"source": "/d", "options": RenderOptions(highlight=False, grid=8).key()}
+    old = json.loads(json.dumps(new))
+    old["options"]["style"].pop("contour_reference")  # a marker from before the field
+    assert render_mod.same_job(old, new)
+    new_h = {"source": "/d", "options": RenderOptions(grid=8).key()}
+    old_h = json.loads(json.dumps(new_h))
+    old_h["options"]["style"].pop("contour_reference")
+    assert not render_mod.same_job(old_h, new_h)  # fixed 3 px vs scaled: other pixels
+    old_h["options"]["style"]["contour_reference"] = 224
+    assert render_mod.same_job(old_h, new_h)

@@ -109,3 +109,28 @@ def test_opencv_and_numpy_paths_agree(rng, monkeypatch):
     slow = [highlight(im, m) for im, m in zip(imgs, masks, strict=True)]
     assert all(np.array_equal(a, b) for a, b in zip(fast, slow, strict=True))
     assert all(np.array_equal(contour(m, 3), r) for m, r in zip(masks, rings, strict=True))
+
+
+def test_contour_width_scales_below_the_papers_input_size(rng):
+    from hint.injection.highlight import FIXED_CONTOUR_STYLE, HighlightStyle
+
+    s = HighlightStyle()
+    # the paper's 3 px at its 224 / 448 px inputs; thinner on smaller images, never 0
+    assert [s.contour_width(n, n) for n in (448, 224, 150, 96, 28)] == [3, 3, 2, 1, 1]
+    assert s.contour_width(96, 640) == 1  # the short side counts
+    assert FIXED_CONTOUR_STYLE.contour_width(96, 96) == 3
+    assert HighlightStyle(contour_px=0).contour_width(96, 96) == 0
+    with pytest.raises(ValueError, match="contour_reference"):
+        HighlightStyle(contour_reference=0)
+    # apply() is highlight() at that width
+    img = rng.integers(0, 256, (96, 96, 3), dtype=np.uint8)
+    mask = np.zeros((96, 96), bool)
+    mask[30:50, 20:45] = True
+    assert np.array_equal(s.apply(img, mask), highlight(img, mask, contour_px=1))
+    assert np.array_equal(FIXED_CONTOUR_STYLE.apply(img, mask), highlight(img, mask))
+    # records: round trip, and a record from before contour_reference means a fixed width
+    assert HighlightStyle.from_dict(s.to_dict()) == s
+    legacy = {k: v for k, v in s.to_dict().items() if k != "contour_reference"}
+    assert HighlightStyle.from_dict(legacy) == FIXED_CONTOUR_STYLE
+    with pytest.raises(ValueError, match="unknown highlight style"):
+        HighlightStyle.from_dict({"colour": [0, 0, 0]})

@@ -5,7 +5,7 @@ import pytest
 import torch
 from tiny_policies import act_batch
 
-from hint.injection.highlight import highlight
+from hint.injection.highlight import HighlightStyle
 from hint.injection.processor import HighlightStep
 
 
@@ -29,7 +29,8 @@ def test_step_in_acts_real_preprocessor(act_policy):
     key = "observation.images.left_wrist"
     u8 = np.rint(obs[key][0].permute(1, 2, 0).numpy() * 255).astype(np.uint8)
     got = np.rint(out[key][0].permute(1, 2, 0).numpy() * 255).astype(np.uint8)
-    assert np.array_equal(got, highlight(u8, mask))
+    # the pixels `hint data render` writes (at 96 px: the paper's contour scaled to 1 px)
+    assert np.array_equal(got, HighlightStyle().apply(u8, mask))
     assert torch.equal(out["observation.images.global"], obs["observation.images.global"])
     assert torch.isfinite(act_policy.select_action(out)).all()
     step.clear()

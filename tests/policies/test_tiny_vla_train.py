@@ -63,6 +63,15 @@ def test_each_variant_overfits_one_batch_and_saves_a_loadable_policy(datasets, v
     }
     loaded = LeRobotPolicy.from_pretrained(str(folder))
     assert loaded.policy.config.grid == 8 and loaded.injector is not None
+    # the checkpoint says how its highlight was drawn, so deployment draws the same
+    from hint.injection.highlight import FIXED_CONTOUR_STYLE, HighlightStyle
+
+    recorded = json.loads((folder / "config.json").read_text())["highlight_style"]
+    if variant in ("highlight", "hint"):
+        assert recorded == HighlightStyle().to_dict()
+        assert loaded.highlight_style == HighlightStyle()
+    else:
+        assert recorded is None and loaded.highlight_style == FIXED_CONTOUR_STYLE
     loaded.close()
 
 
@@ -322,6 +331,17 @@ def test_several_datasets_are_pooled_without_crossing_their_episodes(datasets, t
         train_tiny_vla(
             [datasets["attention"], datasets["hint"]], tmp_path / "x", tc, progress=False
         )
+
+
+def test_datasets_highlighted_in_other_styles_are_not_pooled(datasets, tmp_path):
+    from hint.injection.highlight import FIXED_CONTOUR_STYLE
+    from hint.policies.tiny_vla.data import check_compatible, inspect_dataset
+
+    opts = RenderOptions(highlight=True, prior=True, grid=8, style=FIXED_CONTOUR_STYLE)
+    fixed = render_dataset(datasets["base"], tmp_path / "fixed", opts, progress=False)
+    assert inspect_dataset(fixed).highlight_style == FIXED_CONTOUR_STYLE.to_dict()
+    with pytest.raises(DatasetSchemaError, match="differ in highlight_style"):
+        check_compatible([inspect_dataset(datasets["hint"]), inspect_dataset(fixed)])
 
 
 # ------------------------------------------------------------------ relative ee actions

@@ -8,7 +8,8 @@ import pytest
 from hint.bench.facts import scene_facts
 from hint.bench.scoring import receptacle_at
 from hint.eval.runner import EvalConfig, make_agent, make_env, make_policy
-from hint.runtime.agent import AgentConfig, BadObservation, global_only
+from hint.injection.highlight import FIXED_CONTOUR_STYLE, HighlightStyle
+from hint.runtime.agent import AgentConfig, BadObservation, HintAgent, global_only
 from hint.runtime.policy import LeRobotPolicy
 from hint.types import Role, View
 
@@ -121,6 +122,14 @@ def test_routed_views_follow_the_pattern_and_only_they_are_highlighted(expert_so
                 assert v in rec.routed
                 seen_wrist |= v != View.GLOBAL
     assert seen_wrist  # pre-contact frames highlight a wrist view
+    assert agent.style == HighlightStyle()  # a policy that records no style: the default
+
+
+def test_an_explicit_style_overrides_the_policys(expert_sorting):
+    _, agent, _, _ = expert_sorting
+    style = HighlightStyle(contour_px=2, contour_reference=None)
+    other = HintAgent(agent.policy, agent.router, agent.perception, AgentConfig(style=style))
+    assert other.style == style
 
 
 def test_highlight_and_prior_reach_a_real_lerobot_policy(act_checkpoint):
@@ -133,6 +142,9 @@ def test_highlight_and_prior_reach_a_real_lerobot_policy(act_checkpoint):
     assert rec.highlighted == (View.GLOBAL,)  # free move: the global view, target visible
     assert rec.prior_mass > 0
     assert policy.injector.applied == {"act.decoder.1.cross_attn": 1, "act.decoder.2.cross_attn": 1}
+    # its config records no highlight style: it is drawn as every render drew it before
+    # the record existed (a fixed 3 px contour); tiny_vla checkpoints record theirs
+    assert agent.style == FIXED_CONTOUR_STYLE
     agent.close()  # hooks removed with the agent
     assert all(not m._forward_pre_hooks and not m._forward_hooks for m in policy.policy.modules())
 

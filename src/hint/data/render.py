@@ -35,7 +35,7 @@ from hint.data.schema import (
     unpack_mask,
 )
 from hint.injection.adapters.base import PRIOR_PREFIX
-from hint.injection.highlight import HighlightStyle, highlight
+from hint.injection.highlight import HighlightStyle
 from hint.injection.prior import view_priors
 from hint.patterns.vocabulary import BIMANUAL, Vocabulary
 
@@ -63,8 +63,24 @@ class RenderOptions:
 
     def key(self) -> dict:
         d = asdict(self)
-        d["style"] = asdict(self.style)
+        d["style"] = self.style.to_dict()
         return json.loads(json.dumps(d))  # tuples -> lists, as read back from JSON
+
+
+def same_job(recorded: dict, job: dict) -> bool:
+    """Whether a recorded render job is ``job``: a prior-only render's style draws nothing,
+    and a style recorded before ``contour_reference`` existed is read as it was meant."""
+
+    def norm(j: dict) -> dict:
+        j = json.loads(json.dumps(j))
+        o = j.get("options", {})
+        if not o.get("highlight", True):
+            o.pop("style", None)
+        elif "style" in o:
+            o["style"] = HighlightStyle.from_dict(o["style"]).to_dict()
+        return j
+
+    return norm(recorded) == norm(job)
 
 
 def _views(features: dict, vocab: Vocabulary) -> list[str]:
@@ -122,10 +138,7 @@ def render_frame(item: dict, features: dict, views: list[str], opts: RenderOptio
         h, w = features[image_key(v)]["shape"][:2]
         masks[v] = unpack_mask(item[mask_key(v)], h, w)
         if opts.highlight and v in routed:
-            s = opts.style
-            frame[image_key(v)] = highlight(
-                frame[image_key(v)], masks[v], s.color, s.alpha, s.contour_px, s.contour_color
-            )
+            frame[image_key(v)] = opts.style.apply(frame[image_key(v)], masks[v])
     if opts.prior:
         size = None if opts.letterbox is None else (opts.letterbox, opts.letterbox)
         for v, p in view_priors(masks, routed, grid=opts.grid, letterbox=size).items():
@@ -180,7 +193,7 @@ def render_dataset(
 
     done_marker = out_root / "meta" / MARKER
     if done_marker.is_file():
-        if json.loads(done_marker.read_text()).get("job") == job:
+        if same_job(json.loads(done_marker.read_text()).get("job", {}), job):
             return out_root  # already rendered with these options
         raise FileExistsError(f"'{out_root}' holds a different render; choose another --out")
     episodes = sorted(
@@ -191,7 +204,7 @@ def render_dataset(
         job_file = out_root / "meta" / JOB_FILE
         if not job_file.is_file():
             raise FileExistsError(f"'{out_root}' already exists; choose another --out")
-        if json.loads(job_file.read_text()) != job:
+        if not same_job(json.loads(job_file.read_text()), job):
             raise FileExistsError(
                 f"'{out_root}' is an unfinished render with other options; delete it or use them"
             )

@@ -36,24 +36,84 @@ GREEN = (0, 220, 120)
 WHITE = (255, 255, 255)
 
 
+# The paper draws its 3 px contour on 224 and 448 px policy inputs.
+PAPER_CONTOUR_REFERENCE = 224
+
+
 @dataclass(frozen=True)
 class HighlightStyle:
-    """The paper's defaults (supplement: RGB (0,220,120), opacity 0.32, 3 px white contour)."""
+    """The paper's defaults (supplement: RGB (0,220,120), opacity 0.32, 3 px white contour).
+
+    ``contour_px`` is the contour's width on an image whose short side is at least
+    ``contour_reference`` px; a smaller image gets a proportionally thinner one (at least
+    1 px), so that the "thin contour" stays thin: at 96 px a 3 px ring covers a whole
+    HINT-Bench item and the highlight becomes a white blob, like a white plate
+    (docs/injection.md). ``contour_reference=None``: ``contour_px`` at every size (how
+    every render was drawn before 2026-12-18).
+    """
 
     color: tuple[int, int, int] = GREEN
     alpha: float = 0.32
     contour_px: int = 3
     contour_color: tuple[int, int, int] = WHITE
+    contour_reference: int | None = PAPER_CONTOUR_REFERENCE
 
     def __post_init__(self) -> None:
         if not 0.0 <= self.alpha <= 1.0:
             raise ValueError(f"alpha must be in [0, 1], got {self.alpha}")
         if self.contour_px < 0:
             raise ValueError(f"contour_px must be >= 0, got {self.contour_px}")
+        if self.contour_reference is not None and self.contour_reference < 1:
+            raise ValueError(
+                f"contour_reference must be None or >= 1, got {self.contour_reference}"
+            )
         for name in ("color", "contour_color"):
             c = getattr(self, name)
             if len(c) != 3 or not all(0 <= int(v) <= 255 for v in c):
                 raise ValueError(f"{name} must be 3 integers in 0..255, got {c}")
+
+    def contour_width(self, height: int, width: int) -> int:
+        """The contour width, in pixels, on a ``height`` x ``width`` image."""
+        short = min(int(height), int(width))
+        if self.contour_px == 0 or self.contour_reference is None:
+            return self.contour_px
+        if short >= self.contour_reference:
+            return self.contour_px
+        return max(1, round(self.contour_px * short / self.contour_reference))
+
+    def apply(self, image: np.ndarray, mask: np.ndarray) -> np.ndarray:
+        """``highlight`` in this style, the contour width set by the image's size."""
+        width = self.contour_width(*image.shape[:2])
+        return highlight(image, mask, self.color, self.alpha, width, self.contour_color)
+
+    def to_dict(self) -> dict:
+        """JSON-ready (lists for colours), as render markers and policy configs record it."""
+        return {
+            "color": [int(c) for c in self.color],
+            "alpha": float(self.alpha),
+            "contour_px": int(self.contour_px),
+            "contour_color": [int(c) for c in self.contour_color],
+            "contour_reference": self.contour_reference,
+        }
+
+    @classmethod
+    def from_dict(cls, d: dict) -> HighlightStyle:
+        """Inverse of ``to_dict``; a record without ``contour_reference`` was written before
+        the width scaled with the image, so its width was ``contour_px`` at every size."""
+        unknown = set(d) - {"color", "alpha", "contour_px", "contour_color", "contour_reference"}
+        if unknown:
+            raise ValueError(f"unknown highlight style field(s) {sorted(unknown)}")
+        return cls(
+            color=tuple(int(c) for c in d.get("color", GREEN)),
+            alpha=float(d.get("alpha", 0.32)),
+            contour_px=int(d.get("contour_px", 3)),
+            contour_color=tuple(int(c) for c in d.get("contour_color", WHITE)),
+            contour_reference=d.get("contour_reference"),
+        )
+
+
+# What every policy trained before the width scaled with the image saw.
+FIXED_CONTOUR_STYLE = HighlightStyle(contour_reference=None)
 
 
 def blend_table(color=GREEN, alpha: float = 0.32) -> np.ndarray:
@@ -164,7 +224,7 @@ def highlight(
 ) -> np.ndarray:
     """Return a highlighted copy of ``image`` (uint8 HxWx3); an empty mask returns it unchanged."""
     _check(image, mask)
-    HighlightStyle(tuple(color), alpha, contour_px, tuple(contour_color))
+    HighlightStyle(tuple(color), alpha, contour_px, tuple(contour_color), None)
     out = image.copy()
     rows = np.flatnonzero(mask.any(axis=1))
     if rows.size == 0:
@@ -219,7 +279,7 @@ def highlight_torch(
         raise ValueError(
             f"masks shape {tuple(masks.shape)} does not match images {tuple(images.shape)}"
         )
-    HighlightStyle(tuple(color), alpha, contour_px, tuple(contour_color))
+    HighlightStyle(tuple(color), alpha, contour_px, tuple(contour_color), None)
     x = images.to(torch.float32)
     levels = torch.round(x * 255.0).clamp(0, 255)
     a = torch.tensor(alpha, dtype=torch.float32)

@@ -25,7 +25,13 @@ import torch
 from lerobot.processor import ObservationProcessorStep, ProcessorStepRegistry
 
 from hint.data.schema import IMAGE_PREFIX
-from hint.injection.highlight import GREEN, WHITE, highlight_torch
+from hint.injection.highlight import (
+    GREEN,
+    PAPER_CONTOUR_REFERENCE,
+    WHITE,
+    HighlightStyle,
+    highlight_torch,
+)
 
 
 @ProcessorStepRegistry.register("hint_highlight")
@@ -35,6 +41,8 @@ class HighlightStep(ObservationProcessorStep):
     alpha: float = 0.32
     contour_px: int = 3
     contour_color: tuple[int, int, int] = WHITE
+    # the contour thins on images smaller than this (HighlightStyle); None: fixed width
+    contour_reference: int | None = PAPER_CONTOUR_REFERENCE
     _masks: dict = field(default_factory=dict, init=False, repr=False)
 
     def set_masks(self, masks: dict) -> None:
@@ -69,17 +77,23 @@ class HighlightStep(ObservationProcessorStep):
                 raise ValueError(
                     f"mask for '{key}' is {tuple(m.shape[-2:])}, the image is {tuple(x.shape[-2:])}"
                 )
-            out = highlight_torch(x, m, self.color, self.alpha, self.contour_px, self.contour_color)
+            width = self.style.contour_width(*x.shape[-2:])
+            out = highlight_torch(x, m, self.color, self.alpha, width, self.contour_color)
             observation[key] = out if batched else out[0]
         return observation
 
+    @property
+    def style(self) -> HighlightStyle:
+        return HighlightStyle(
+            tuple(self.color),
+            self.alpha,
+            self.contour_px,
+            tuple(self.contour_color),
+            self.contour_reference,
+        )
+
     def get_config(self) -> dict:
-        return {
-            "color": list(self.color),
-            "alpha": self.alpha,
-            "contour_px": self.contour_px,
-            "contour_color": list(self.contour_color),
-        }
+        return self.style.to_dict()
 
     def transform_features(self, features):
         return features  # same keys, shapes and dtypes

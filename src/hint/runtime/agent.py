@@ -22,12 +22,12 @@ tracked target (see ``hint.runtime.worker``).
 from __future__ import annotations
 
 from collections.abc import Mapping
-from dataclasses import dataclass, field, replace
+from dataclasses import dataclass, replace
 
 import numpy as np
 
 from hint.data.schema import EE_POSE_KEY
-from hint.injection.highlight import HighlightStyle, highlight
+from hint.injection.highlight import HighlightStyle
 from hint.patterns.online import PatternStep
 from hint.patterns.vocabulary import FREE_MOVE_LABEL, Vocabulary
 from hint.runtime.policy import ActionPolicy, PolicyInput
@@ -58,7 +58,9 @@ class AgentConfig:
     verify_placement: bool = True
     async_reasoning: bool = False  # ground transitions in a background worker
     confidence: float = 0.5  # below it a target is neither highlighted nor given a prior
-    style: HighlightStyle = field(default_factory=HighlightStyle)
+    # None: the style the policy was trained on (LeRobotPolicy.highlight_style), so that
+    # deployment draws what training saw; else this one
+    style: HighlightStyle | None = None
     bad_observation: str = "raise"  # "raise" | "skip" (repeat the last action, count it)
 
     def __post_init__(self) -> None:
@@ -180,6 +182,9 @@ class HintAgent:
     ):
         self.policy, self.router = policy, router
         self.config = config or AgentConfig()
+        self.style = (
+            self.config.style or getattr(policy, "highlight_style", None) or HighlightStyle()
+        )
         self.clock = StepClock.for_device(getattr(policy, "device", "cpu"))
         # charge grounder/tracker calls to their modules on this clock (a perception reused
         # from another agent is unwrapped first: its old clock would get the time)
@@ -342,12 +347,9 @@ class HintAgent:
         shown = dict(images)
         highlighted = []
         if cfg.highlight:
-            s = cfg.style
             for v, m in masks.items():
                 if m is not None and m.any():
-                    shown[v] = highlight(
-                        images[v], m, s.color, s.alpha, s.contour_px, s.contour_color
-                    )
+                    shown[v] = self.style.apply(images[v], m)
                     highlighted.append(v)
         priors, mass = None, 0.0
         injector = getattr(self.policy, "injector", None)

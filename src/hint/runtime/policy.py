@@ -156,6 +156,15 @@ class LeRobotPolicy:
         self._plans: deque = deque()  # (step planned at, (chunk_size, A) absolute actions)
         self._step = 0
 
+    @property
+    def highlight_style(self):
+        """The highlight its training images had (the config's record); a policy without
+        one saw the fixed 3 px contour every render drew before the record existed."""
+        from hint.injection.highlight import FIXED_CONTOUR_STYLE, HighlightStyle
+
+        d = getattr(self.policy.config, "highlight_style", None)
+        return FIXED_CONTOUR_STYLE if d is None else HighlightStyle.from_dict(d)
+
     @classmethod
     def from_pretrained(cls, path: str, device: str = "cpu", attention: bool = True, **kw):
         """Load a ``lerobot-train`` checkpoint folder (``.../pretrained_model``)."""

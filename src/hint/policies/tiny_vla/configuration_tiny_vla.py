@@ -97,6 +97,10 @@ class TinyVLAConfig(PreTrainedConfig):
 
     # which action space the dataset's `action` holds ("joint" or "ee"); eval reads it
     action_space: str = "joint"
+    # the highlight style of the training images (HighlightStyle.to_dict()); hint's runtime
+    # draws its highlight the same way. None: not trained on highlights, or trained before
+    # the style was recorded (then it was the fixed 3 px contour)
+    highlight_style: dict | None = None
 
     # 1e-3 since 2026-12-18: at 3e-4 the 2700-step runs learnt the item's y and still not
     # its x when the cosine schedule ended (docs/tiny_vla.md "x is learnt late")

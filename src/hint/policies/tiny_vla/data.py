@@ -70,6 +70,8 @@ class DatasetInfo:
     # episode starts where a learned policy handed over. None: unknown (a render whose
     # source dataset, which holds the collect log, is gone)
     takeover: bool | None = False
+    # the highlight's style as rendered (HighlightStyle.to_dict()), None if not highlighted
+    highlight_style: dict | None = None
 
 
 def _collected_with_takeover(root: Path, job: dict) -> bool | None:
@@ -128,7 +130,16 @@ def inspect_dataset(root: str | Path) -> DatasetInfo:
         frames=int(info["total_frames"]),
         episodes=int(info["total_episodes"]),
         takeover=_collected_with_takeover(root, job),
+        highlight_style=_rendered_style(opts),
     )
+
+
+def _rendered_style(opts: dict) -> dict | None:
+    if not opts.get("highlight", False):
+        return None
+    from hint.injection.highlight import HighlightStyle
+
+    return HighlightStyle.from_dict(opts.get("style", {})).to_dict()
 
 
 def check_dataset_for(info: DatasetInfo, variant: str, grid: int) -> None:
@@ -341,7 +352,8 @@ def check_compatible(infos: list[DatasetInfo]) -> None:
     """Several training datasets must hold the same views, actions, images and priors."""
     first = infos[0]
     for info in infos[1:]:
-        for field in ("cameras", "action_space", "highlighted", "prior_grid", "letterbox"):
+        fields = ("cameras", "action_space", "highlighted", "highlight_style", "prior_grid")
+        for field in (*fields, "letterbox"):
             a, b = getattr(first, field), getattr(info, field)
             if a != b:
                 raise DatasetSchemaError(

@@ -254,6 +254,7 @@ def policy_config(info: DatasetInfo, tc: TrainConfig, ds_features: dict):
         device="cpu",
         push_to_hub=False,
         action_space=info.action_space,
+        highlight_style=info.highlight_style,
         **tc.policy_kwargs(),
     )
 
