@@ -611,3 +611,30 @@ def test_recovery_weight_without_takeover_sets_is_refused(datasets, tmp_path):
     tc = TrainConfig(variant="hint", steps=1, recovery_weight=3.0, **SMALL)
     with pytest.raises(DatasetSchemaError, match="none of the datasets has any"):
         train_tiny_vla(datasets["hint"], tmp_path / "run", tc, progress=False)
+
+
+def test_a_cache_is_not_reused_for_a_dataset_re_rendered_in_another_style(datasets, tmp_path):
+    import shutil
+
+    from hint.policies.tiny_vla.data import build_cache, inspect_dataset
+
+    data = shutil.copytree(datasets["hint"], tmp_path / "data")
+    build_cache(inspect_dataset(data), tmp_path / "cache", 48, progress=False)
+    meta_file = tmp_path / "cache" / "cache.json"
+    assert json.loads(meta_file.read_text())["highlight_style"]["contour_reference"] == 224
+    # the same folder re-rendered with the fixed 3 px contour: other pixels, same frames
+    marker = data / "meta" / "hint_render.json"
+    job = json.loads(marker.read_text())
+    job["job"]["options"]["style"]["contour_reference"] = None
+    marker.write_text(json.dumps(job))
+    with pytest.raises(FileExistsError, match="differs in highlight_style"):
+        build_cache(inspect_dataset(data), tmp_path / "cache", 48, progress=False)
+    # a cache written before the key existed was built from a fixed-contour render
+    meta = json.loads(meta_file.read_text())
+    meta.pop("highlight_style")
+    meta_file.write_text(json.dumps(meta))
+    build_cache(inspect_dataset(data), tmp_path / "cache", 48, progress=False)  # reused
+    job["job"]["options"]["style"]["contour_reference"] = 224
+    marker.write_text(json.dumps(job))
+    with pytest.raises(FileExistsError, match="differs in highlight_style"):
+        build_cache(inspect_dataset(data), tmp_path / "cache", 48, progress=False)

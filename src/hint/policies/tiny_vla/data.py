@@ -450,7 +450,17 @@ def _cache_key(info: DatasetInfo, size: int) -> dict:
         "size": size,
         "cameras": list(info.cameras),
         "prior": info.prior_grid is not None,
+        # a dataset re-rendered in place in another style has other pixels
+        "highlight_style": info.highlight_style,
     }
+
+
+def _legacy_cache_defaults(info: DatasetInfo) -> dict:
+    """What a cache written before a key existed was built from: before renders recorded a
+    scaled contour, every highlighted render had the fixed 3 px one."""
+    from hint.injection.highlight import FIXED_CONTOUR_STYLE
+
+    return {"highlight_style": FIXED_CONTOUR_STYLE.to_dict() if info.highlighted else None}
 
 
 def build_cache(
@@ -461,7 +471,7 @@ def build_cache(
     key = _cache_key(info, size)
     done = folder / "cache.json"
     if done.is_file():
-        meta = json.loads(done.read_text())
+        meta = _legacy_cache_defaults(info) | json.loads(done.read_text())
         if {k: meta.get(k) for k in key} == key:
             if not (folder / "target_xy.npy").is_file():  # a cache from before the targets
                 _save_target_xy(folder, None, info)
@@ -470,7 +480,11 @@ def build_cache(
             if not (folder / "pattern.npy").is_file():  # ... or before the pattern labels
                 _save_pattern(folder, None, info)
             return FrameCache(folder)
-        raise FileExistsError(f"'{folder}' caches another dataset or size; choose another --cache")
+        differs = sorted(k for k in key if meta.get(k) != key[k])
+        raise FileExistsError(
+            f"'{folder}' caches another dataset, size or render (it differs in "
+            f"{', '.join(differs)}); choose another --cache, or delete it to rebuild it"
+        )
     folder.mkdir(parents=True, exist_ok=True)
     t0 = time.perf_counter()
     ds = open_dataset(info.root)
