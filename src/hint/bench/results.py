@@ -14,6 +14,7 @@ from collections.abc import Sequence
 from pathlib import Path
 
 from hint.bench.reproduce import Experiment, Paths, read_log, takeover_specs, task_variants
+from hint.injection.highlight import HighlightStyle
 
 
 def _relative_action_steps() -> int:
@@ -235,7 +236,8 @@ def write_results(exp: Experiment, out: Path, dest: Path, tasks) -> Path:
         )
         + "); base reads a "
         "`--prior` render (raw pixels, re-encoded), HINT the highlight + prior render of the "
-        "same episodes.",
+        f"same episodes (contour {HighlightStyle().contour_width(exp.image_size, exp.image_size)}"
+        f" px at {exp.image_size} px: the paper's 3 px, scaled to the image; docs/injection.md).",
         "- Closed loop: `hint eval` with the learned Pattern Router "
         f"(`{_short(str(p.router), out)}`), the grammar planner with the placement check "
         "(an item hidden at the check completes on trust and is looked at again; "
