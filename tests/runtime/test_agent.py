@@ -8,7 +8,7 @@ import pytest
 from hint.bench.facts import scene_facts
 from hint.bench.scoring import receptacle_at
 from hint.eval.runner import EvalConfig, make_agent, make_env, make_policy
-from hint.injection.highlight import FIXED_CONTOUR_STYLE, HighlightStyle
+from hint.injection.highlight import HighlightStyle
 from hint.runtime.agent import AgentConfig, BadObservation, HintAgent, global_only
 from hint.runtime.policy import LeRobotPolicy
 from hint.types import Role, View
@@ -142,9 +142,9 @@ def test_highlight_and_prior_reach_a_real_lerobot_policy(act_checkpoint):
     assert rec.highlighted == (View.GLOBAL,)  # free move: the global view, target visible
     assert rec.prior_mass > 0
     assert policy.injector.applied == {"act.decoder.1.cross_attn": 1, "act.decoder.2.cross_attn": 1}
-    # its config records no highlight style: it is drawn as every render drew it before
-    # the record existed (a fixed 3 px contour); tiny_vla checkpoints record theirs
-    assert agent.style == FIXED_CONTOUR_STYLE
+    # ACT's config has no highlight record: it gets `hint data render`'s default style
+    # (tiny_vla checkpoints record theirs; test_tiny_vla_train checks it)
+    assert agent.style == HighlightStyle()
     agent.close()  # hooks removed with the agent
     assert all(not m._forward_pre_hooks and not m._forward_hooks for m in policy.policy.modules())
 

@@ -158,11 +158,15 @@ class LeRobotPolicy:
 
     @property
     def highlight_style(self):
-        """The highlight its training images had (the config's record); a policy without
-        one saw the fixed 3 px contour every render drew before the record existed."""
+        """The highlight its training images had. tiny_vla records it in its config (one
+        without the record was trained before 2026-12-18, on the fixed 3 px contour); other
+        policies (lerobot-train) record nothing, and get `hint data render`'s default."""
         from hint.injection.highlight import FIXED_CONTOUR_STYLE, HighlightStyle
 
-        d = getattr(self.policy.config, "highlight_style", None)
+        cfg = self.policy.config
+        if not hasattr(cfg, "highlight_style"):
+            return HighlightStyle()
+        d = cfg.highlight_style
         return FIXED_CONTOUR_STYLE if d is None else HighlightStyle.from_dict(d)
 
     @classmethod
