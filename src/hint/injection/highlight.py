@@ -23,7 +23,7 @@ frame gets no contour along the frame edge).
 
 from __future__ import annotations
 
-from dataclasses import dataclass
+from dataclasses import dataclass, fields
 
 import numpy as np
 
@@ -89,27 +89,19 @@ class HighlightStyle:
     def to_dict(self) -> dict:
         """JSON-ready (lists for colours), as render markers and policy configs record it."""
         return {
-            "color": [int(c) for c in self.color],
-            "alpha": float(self.alpha),
-            "contour_px": int(self.contour_px),
-            "contour_color": [int(c) for c in self.contour_color],
-            "contour_reference": self.contour_reference,
+            f.name: list(v) if isinstance(v := getattr(self, f.name), tuple) else v
+            for f in fields(self)
         }
 
     @classmethod
     def from_dict(cls, d: dict) -> HighlightStyle:
         """Inverse of ``to_dict``; a record without ``contour_reference`` was written before
         the width scaled with the image, so its width was ``contour_px`` at every size."""
-        unknown = set(d) - {"color", "alpha", "contour_px", "contour_color", "contour_reference"}
+        unknown = set(d) - {f.name for f in fields(cls)}
         if unknown:
             raise ValueError(f"unknown highlight style field(s) {sorted(unknown)}")
-        return cls(
-            color=tuple(int(c) for c in d.get("color", GREEN)),
-            alpha=float(d.get("alpha", 0.32)),
-            contour_px=int(d.get("contour_px", 3)),
-            contour_color=tuple(int(c) for c in d.get("contour_color", WHITE)),
-            contour_reference=d.get("contour_reference"),
-        )
+        kw = {k: tuple(v) if isinstance(v, list) else v for k, v in d.items()}
+        return cls(**{"contour_reference": None, **kw})
 
 
 # What every policy trained before the width scaled with the image saw.
