@@ -197,3 +197,32 @@ def test_render_jobs_compare_what_they_draw():
     assert not render_mod.same_job(old_h, new_h)  # fixed 3 px vs scaled: other pixels
     old_h["options"]["style"]["contour_reference"] = 224
     assert render_mod.same_job(old_h, new_h)
+
+
+@pytest.mark.parametrize("use_videos", [False, True], ids=["images", "videos"])
+def test_episode_items_match_dataset_items(tmp_path, use_videos):
+    """The per-episode reader (one forward decode per view) gives what ``dataset[i]`` gives,
+    pixel for pixel, with the cameras as uint8 HxWx3."""
+    from hint.data.schema import episode_items
+
+    ds = open_dataset(write_gt_dataset(tmp_path / "in", use_videos=use_videos))
+    episodes = np.asarray(ds.hf_dataset.with_format("numpy")["episode_index"])
+    for ep in np.unique(episodes):
+        rows = np.flatnonzero(episodes == ep)
+        items = episode_items(ds, rows)
+        assert len(items) == len(rows)
+        for row, item in zip(rows, items, strict=True):
+            ref = ds[int(row)]
+            assert set(item) == set(ref)
+            for key, want in ref.items():
+                if key.startswith("observation.images."):
+                    assert item[key].dtype == np.uint8 and item[key].shape == (H, W, 3)
+                    np.testing.assert_array_equal(item[key], _u8(want))
+                elif key == "task":
+                    assert item[key] == want
+                else:
+                    np.testing.assert_array_equal(np.asarray(item[key]), np.asarray(want))
+    with pytest.raises(DatasetSchemaError, match="contiguously"):
+        episode_items(ds, [0, 2])
+    with pytest.raises(ValueError, match="one episode"):
+        episode_items(ds, np.arange(len(ds)))

@@ -29,6 +29,7 @@ from tqdm.auto import tqdm
 from hint.data.schema import (
     PATTERN_KEY,
     DatasetSchemaError,
+    episode_items,
     image_key,
     mask_key,
     open_dataset,
@@ -114,7 +115,7 @@ def output_features(features: dict, views: list[str], opts: RenderOptions) -> di
 
 def _to_hwc_uint8(img) -> np.ndarray:
     arr = np.asarray(img)
-    if arr.ndim == 3 and arr.shape[0] == 3:  # LeRobot decodes CHW float in [0, 1]
+    if arr.ndim == 3 and arr.shape[0] == 3 and arr.shape[-1] != 3:  # CHW float in [0, 1]
         arr = arr.transpose(1, 2, 0)
     if arr.dtype != np.uint8:
         arr = np.rint(np.clip(arr, 0.0, 1.0) * 255.0).astype(np.uint8)
@@ -122,7 +123,8 @@ def _to_hwc_uint8(img) -> np.ndarray:
 
 
 def render_frame(item: dict, features: dict, views: list[str], opts: RenderOptions, vocab):
-    """One LeRobot item (as ``dataset[i]`` returns it) -> a frame dict for ``add_frame``."""
+    """One LeRobot item (as ``dataset[i]`` or ``episode_items`` returns it) -> a frame dict
+    for ``add_frame``."""
     label = int(np.asarray(item[PATTERN_KEY]).reshape(-1)[0])
     routed = [str(v) for v in vocab.routed_views(label)]
     frame, masks = {}, {}
@@ -167,8 +169,8 @@ def _render_episode(src, out_root: Path, rows, feats, views, opts, vocab, job, b
             use_videos=any(ft["dtype"] == "video" for ft in feats.values()),
         )
         (out_root / "meta" / JOB_FILE).write_text(json.dumps(job))
-    for i in rows:
-        out.add_frame(render_frame(src[int(i)], src.features, views, opts, vocab))
+    for item in episode_items(src, rows):
+        out.add_frame(render_frame(item, src.features, views, opts, vocab))
         bar.update(1)
     out.save_episode()
     out.finalize()

@@ -258,3 +258,54 @@ def read_episodes(
     if not out:
         raise DatasetSchemaError("dataset has no episodes")
     return out
+
+
+def episode_items(dataset, rows) -> list[dict]:
+    """``[dataset[i] for i in rows]`` for the (contiguous) rows of one episode, with every
+    camera as uint8 HxWx3 and each video decoded in one forward pass instead of a seek
+    per frame and view.
+
+    ``dataset[i]`` opens and seeks every view's video for every frame; over a long
+    episode that is most of a render's or a frame cache's time. The other columns are
+    ``dataset.hf_dataset``'s rows as ``dataset[i]`` returns them, plus ``task``."""
+    from lerobot.datasets.video_utils import decode_video_frames
+
+    rows = np.asarray(rows, dtype=np.int64)
+    if rows.size == 0:
+        return []
+    if np.any(np.diff(rows) != 1):
+        raise DatasetSchemaError(
+            "an episode's rows are not stored contiguously; rewrite the dataset with "
+            "LeRobot's tools (one save_episode per episode)"
+        )
+    hf = dataset.hf_dataset
+    batch = hf[int(rows[0]) : int(rows[-1]) + 1]
+    items = [{k: v[j] for k, v in batch.items()} for j in range(len(rows))]
+    episodes = {int(it["episode_index"]) for it in items}
+    if len(episodes) != 1:
+        raise ValueError(f"rows span episodes {sorted(episodes)}; pass one episode's rows")
+    (ep,) = episodes
+    meta = dataset.meta.episodes[ep]
+    timestamps = [float(it["timestamp"]) for it in items]
+    for key in dataset.meta.video_keys:
+        start = float(meta[f"videos/{key}/from_timestamp"])
+        frames = decode_video_frames(
+            dataset.root / dataset.meta.get_video_file_path(ep, key),
+            [start + t for t in timestamps],
+            dataset.tolerance_s,
+            video_backend(),
+            return_uint8=True,
+        )  # (T, 3, H, W)
+        hwc = frames.permute(0, 2, 3, 1).contiguous().numpy()
+        for it, img in zip(items, hwc, strict=True):
+            it[key] = img
+    for key in dataset.meta.camera_keys:
+        if key in dataset.meta.video_keys:
+            continue
+        for it in items:  # image columns come as CHW float in [0, 1]: the same layout
+            img = np.asarray(it[key], dtype=np.float32).transpose(1, 2, 0)
+            it[key] = np.rint(np.clip(img, 0.0, 1.0) * 255.0).astype(np.uint8)
+    tasks = dataset.meta.tasks
+    for it in items:
+        it["task"] = tasks.iloc[int(it["task_index"])].name
+    return items

@@ -38,6 +38,7 @@ from hint.data.schema import (
     STATE_KEY,
     TARGET_XY_KEY,
     DatasetSchemaError,
+    episode_items,
     open_dataset,
 )
 from hint.injection.adapters.base import PRIOR_PREFIX
@@ -511,9 +512,14 @@ def build_cache(
     images = np.lib.format.open_memmap(
         folder / "images.npy", mode="w+", dtype=np.uint8, shape=(n, v, 3, size, size)
     )
-    for i in tqdm(range(n), desc="decode frames", unit="frame", disable=not progress):
-        item = ds[i]  # LeRobot decodes the views (CHW float in [0, 1])
-        images[i] = np.stack([resize_uint8(item[c][None].float(), size)[0] for c in info.cameras])
+    starts = np.r_[0, bounds]
+    with tqdm(total=n, desc="decode frames", unit="frame", disable=not progress) as bar:
+        for start, end in zip(starts, np.r_[bounds, n], strict=True):
+            # one forward decode per episode and view (uint8 HWC), as dataset[i] would give
+            for i, item in enumerate(episode_items(ds, np.arange(start, end)), start=int(start)):
+                views = [torch.from_numpy(item[c]).permute(2, 0, 1) for c in info.cameras]
+                images[i] = resize_uint8(torch.stack(views).float().div_(255.0), size)
+                bar.update(1)
     images.flush()
     del images
     meta = key | {"tasks": [names[t] for t in order], "decode_s": time.perf_counter() - t0}
