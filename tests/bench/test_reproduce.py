@@ -245,6 +245,52 @@ def test_results_file_reports_the_cells_and_checks_the_targets(tmp_path):
     assert "`peg_id` is collected with its own recovery noise (`--action-noise 0.005" in text
 
 
+def test_a_task_evaluated_elsewhere_is_reported_from_its_snapshot(tmp_path):
+    """Sorting evaluated in one experiment folder, then that folder gone: a report from
+    another folder (another task) still shows sorting's tables, from its snapshot."""
+    import shutil
+
+    from hint.bench.results import read_snapshot
+
+    out = _results_folder(
+        tmp_path,
+        base_mixed=[[1, 1, 1, 1], [0, 0, 0, 0]],
+        hint_mixed=[[1, 1, 1, 1], [1, 1, 1, 1]],
+    )
+    log = out / "log"
+    log.mkdir()
+    ran = {"key": "eval-x", "stage": "eval", "task": "sorting", "started": "2026-12-18 10:00:00"}
+    ran |= {"command": f"hint eval --task sorting --out {out}/eval/sorting", "wall_s": 60, "rc": 0}
+    (log / "commands.jsonl").write_text(json.dumps(ran) + "\n")
+    snaps = tmp_path / "snapshots"
+    first = write_results(EXPERIMENT, out, tmp_path / "a.md", ["sorting"], snaps).read_text()
+    snap = read_snapshot(snaps, "sorting")
+    assert snap["out"] == str(out) and snap["trials"] == 8 and snap["log"] == [ran]
+    shutil.rmtree(out)
+    other = tmp_path / "other"
+    second = write_results(EXPERIMENT, other, tmp_path / "b.md", ["spelling"], snaps).read_text()
+
+    def section(text, start, end):
+        return text[text.index(start) : text.index(end)]
+
+    tables = section(first, "### IS / Sub.SR", "## The issue's targets")
+    assert section(second, "### IS / Sub.SR", "## spelling") == tables
+    assert "## spelling\n\nNot evaluated yet" in second
+    assert f"| sorting | `{out}` |" in second  # where the sorting numbers come from
+    assert "`hint eval --task sorting --out OUT/eval/sorting`" in second
+    assert "OOD: HINT IS above base on sorting/ood/mixed" in second  # targets from the snapshot
+    # without snapshots only the folder's tasks are reported
+    alone = write_results(EXPERIMENT, other, tmp_path / "c.md", ["spelling"]).read_text()
+    assert "## sorting" not in alone
+    # a report kept from before snapshots existed is pointed at, once its task has none
+    (snaps / "peg-2026-12-01.md").write_text("old")
+    text = write_results(EXPERIMENT, other, tmp_path / "d.md", ["spelling"], snaps).read_text()
+    assert "## Earlier reports" in text and "peg-2026-12-01.md" in text
+    (snaps / "sorting.json").write_text(json.dumps({"version": 0}))
+    with pytest.raises(ValueError, match="not a version-1 task snapshot"):
+        write_results(EXPERIMENT, other, tmp_path / "e.md", ["spelling"], snaps)
+
+
 def test_dataset_seeds_are_the_written_episodes():
     from hint.bench.results import seed_ranges
 
@@ -443,7 +489,13 @@ def test_eval_marker_done_with_other_workers_counts_as_done(tmp_path, capsys):
     assert main(["bench", "reproduce", "--out", str(tmp_path), "--task", "cooking"]) == 2
     assert "no task 'cooking'" in capsys.readouterr().err
     path = reproduce(
-        ReproduceArgs(out=tmp_path, stages=("report",), tasks=("peg",), results=tmp_path / "r.md")
+        ReproduceArgs(
+            out=tmp_path,
+            stages=("report",),
+            tasks=("peg",),
+            results=tmp_path / "r.md",
+            snapshots=tmp_path / "snapshots",
+        )
     )
     assert "Not evaluated yet" in path.read_text()
 

@@ -286,6 +286,13 @@ def add_bench_parser(sub) -> None:
         help="where --stage report writes (default: docs/results.md)",
     )
     rep.add_argument(
+        "--snapshots",
+        default="docs/results",
+        help="where --stage report keeps each evaluated task's snapshot (its tables, sets, "
+        "runs and commands as JSON) and reads the other tasks from (default: docs/results/); "
+        "'none': report only what OUT holds",
+    )
+    rep.add_argument(
         "--checkpoints",
         default="checkpoints",
         help="where --stage export copies the reference router and sorting policies "
@@ -327,6 +334,7 @@ def cmd_reproduce(args) -> int:
             tasks=tasks,
             jobs=args.jobs,
             results=Path(args.results),
+            snapshots=None if args.snapshots == "none" else Path(args.snapshots),
             checkpoints=Path(args.checkpoints),
             steps=args.steps,
             max_trials=args.max_trials,

@@ -689,6 +689,7 @@ class ReproduceArgs:
     tasks: tuple[str, ...] = ("sorting", "spelling", "peg")
     jobs: int = 1
     results: Path = Path("docs/results.md")
+    snapshots: Path | None = Path("docs/results")  # per-task snapshots (hint.bench.results)
     checkpoints: Path = Path("checkpoints")
     steps: int | None = None
     max_trials: int | None = None
@@ -722,7 +723,7 @@ def reproduce(args: ReproduceArgs, exp: Experiment = EXPERIMENT, echo=print) -> 
     if "report" in args.stages and not args.dry_run:
         from hint.bench.results import write_results
 
-        path = write_results(exp, args.out, args.results, args.tasks)
+        path = write_results(exp, args.out, args.results, args.tasks, args.snapshots)
         echo(f"[report] wrote {path}")
         return path
     return None

@@ -4,6 +4,11 @@ Everything in the file is read from the folder: the training sets' metadata,
 the runs' ``metrics.json``, each task's evaluation ``results.json`` and the
 command log (what ran, when, for how long). Tasks not evaluated yet are listed
 as pending, so the file can be regenerated after every stage.
+
+Each evaluated task is also kept as a snapshot (``docs/results/<task>.json``: its
+tables, sets, runs and commands), and tasks the folder has not evaluated are
+reported from their snapshots: an experiment folder need not outlive its session,
+and tasks run in different sessions or on different machines share one report.
 """
 
 from __future__ import annotations
@@ -194,24 +199,129 @@ def _short(command: str, out: Path) -> str:
     return command.replace(str(out), "OUT")
 
 
-def write_results(exp: Experiment, out: Path, dest: Path, tasks) -> Path:
-    from hint.eval.report import aggregate, load_results, outcome_tables_markdown
+SNAPSHOT_VERSION = 1
+
+
+def task_snapshot(exp: Experiment, out: Path, task: str) -> dict | None:
+    """What the report shows of ``task``, read from ``out``; None until it has trials.
+
+    A snapshot (a few hundred kB of JSON, committed under docs/results/) keeps a
+    task's tables, training sets, runs and commands after its experiment folder is
+    gone, so the report can join tasks evaluated in different sessions or machines."""
+    from hint.eval.report import aggregate, load_results
     from hint.machine import machine_info, machine_line
+
+    res = Paths(out).eval(task) / "results.json"
+    if not res.is_file():
+        return None
+    meta, records = load_results(res)
+    return {
+        "version": SNAPSHOT_VERSION,
+        "task": task,
+        "generated": time.strftime("%Y-%m-%d %H:%M", time.gmtime()),
+        "out": str(out),
+        "machine": machine_line(machine_info()),
+        "trials": len(records),
+        "datasets": _dataset_rows(exp, out, [task]),
+        "runs": _run_rows(exp, out, [task]),
+        "tables": aggregate(records, meta),
+        "log": [r for r in read_log(out) if r.get("task") == task],
+    }
+
+
+def snapshot_path(archive: Path, task: str) -> Path:
+    return Path(archive) / f"{task}.json"
+
+
+def write_snapshot(archive: Path, snap: dict) -> Path:
+    path = snapshot_path(archive, snap["task"])
+    path.parent.mkdir(parents=True, exist_ok=True)
+    path.write_text(json.dumps(snap, indent=1) + "\n")
+    return path
+
+
+def read_snapshot(archive: Path, task: str) -> dict | None:
+    path = snapshot_path(archive, task)
+    if not path.is_file():
+        return None
+    snap = json.loads(path.read_text())
+    if not isinstance(snap, dict) or snap.get("version") != SNAPSHOT_VERSION:
+        raise ValueError(
+            f"{path} is not a version-{SNAPSHOT_VERSION} task snapshot; regenerate it with "
+            f"`hint bench reproduce --task {task} --stage report` from its experiment folder, "
+            "or delete it"
+        )
+    if snap.get("task") != task:
+        raise ValueError(f"{path} holds the snapshot of task {snap.get('task')!r}, not {task!r}")
+    return snap
+
+
+def write_results(
+    exp: Experiment, out: Path, dest: Path, tasks, archive: Path | None = None
+) -> Path:
+    """Write the report of ``tasks`` from ``out``; with ``archive``, also keep each task
+    evaluated in ``out`` as a snapshot there, and report every other task of the
+    experiment from its snapshot (see ``task_snapshot``)."""
+    from hint.eval.report import outcome_tables_markdown
 
     out, dest = Path(out), Path(dest)
     p = Paths(out)
-    log = read_log(out)
+    snaps: dict[str, dict] = {}  # task -> its snapshot, fresh from OUT or from the archive
+    archived: set[str] = set()  # the tasks reported from the archive, not from OUT
+    for plan in exp.tasks:
+        task = plan.task
+        snap = task_snapshot(exp, out, task) if task in tasks else None
+        if snap is not None:
+            if archive is not None:
+                write_snapshot(archive, snap)
+        elif archive is not None:
+            snap = read_snapshot(archive, task)
+            if snap is not None:
+                archived.add(task)
+        if snap is not None:
+            snaps[task] = snap
+    shown = [pl.task for pl in exp.tasks if pl.task in tasks or pl.task in snaps]
+    pending = [t for t in shown if t not in snaps]
+    log = [r for r in read_log(out) if r.get("task") not in archived]
+    log += [r | {"out": snaps[t]["out"]} for t in sorted(archived) for r in snaps[t]["log"]]
+    machines = {snaps[t]["machine"] for t in snaps}
     lines = [
         "# HINT-Bench results",
         "",
         BEGIN,
         "",
-        f"Generated {time.strftime('%Y-%m-%d %H:%M UTC', time.gmtime())} from `{out}` by "
-        f"`hint bench reproduce --out {out} --stage report`.",
+        f"Generated {time.strftime('%Y-%m-%d %H:%M UTC', time.gmtime())} by "
+        f"`hint bench reproduce --out {out} --stage report`"
+        + (
+            f" from the task snapshots in `{archive}` and `{out}`."
+            if archive
+            else f" from `{out}`."
+        ),
         "",
-        f"Machine (at report time): {machine_line(machine_info())}. No GPU: every number "
-        "below was produced on this CPU.",
-        "",
+    ]
+    if snaps:
+        lines += [
+            "Where each task's numbers come from (`OUT` below is the task's experiment "
+            "folder; a snapshot keeps a task's tables when its folder is gone):",
+            "",
+        ]
+        lines += _table(
+            ["task", "experiment folder (OUT)", "reported (UTC)", "trials", "machine"],
+            [
+                [
+                    t,
+                    f"`{snaps[t]['out']}`",
+                    snaps[t]["generated"],
+                    snaps[t]["trials"],
+                    snaps[t]["machine"],
+                ]
+                for t in shown
+                if t in snaps
+            ],
+        )
+        if all("device cpu" in m for m in machines):
+            lines += ["No GPU: every number below was produced on a CPU.", ""]
+    lines += [
         "## Protocol",
         "",
         "- Policy: `tiny_vla` (docs/tiny_vla.md), one policy per task, "
@@ -272,7 +382,7 @@ def write_results(exp: Experiment, out: Path, dest: Path, tasks) -> Path:
         ]
     own = [
         (d.name(t), d.action_noise)
-        for t in tasks
+        for t in shown
         for d in exp.plan(t).data
         if d.action_noise is not None and d.action_noise != exp.action_noise
     ]
@@ -283,7 +393,7 @@ def write_results(exp: Experiment, out: Path, dest: Path, tasks) -> Path:
             "expert itself failed too often at the recipe's (hint.bench.reproduce).",
             "",
         ]
-    for spec in takeover_specs(exp, tasks):
+    for spec in takeover_specs(exp, shown):
         (lo, hi), n, (elo, ehi) = spec.steps, spec.switches, spec.expert_steps
         flags = f"--takeover-policy {spec.policy} --takeover-steps {lo} {hi}"
         if n > 1:
@@ -305,24 +415,25 @@ def write_results(exp: Experiment, out: Path, dest: Path, tasks) -> Path:
             f"{how} (docs/bench.md).",
             "",
         ]
+
+    def rows(key: str, fresh) -> list[list]:
+        return [r for t in shown for r in (snaps[t][key] if t in snaps else fresh(exp, out, [t]))]
+
     lines += _table(
-        ["task", "split", "setting", "episodes", "seeds", "frames"],
-        _dataset_rows(exp, out, tasks),
+        ["task", "split", "setting", "episodes", "seeds", "frames"], rows("datasets", _dataset_rows)
     )
     lines += ["## Training runs", ""]
     lines += _table(
         ["task", "variant", "steps", "batch", "parameters", "L1 first -> last", "prior"],
-        _run_rows(exp, out, tasks),
+        rows("runs", _run_rows),
     )
     tables_by_task = {}
-    for task in tasks:
-        res = p.eval(task) / "results.json"
+    for task in shown:
         lines += [f"## {task}", ""]
-        if not res.is_file():
+        if task in pending:
             lines += ["Not evaluated yet (run `--stage eval`).", ""]
             continue
-        meta, records = load_results(res)
-        tables = aggregate(records, meta)
+        tables = snaps[task]["tables"]
         tables_by_task[task] = tables
         plan = exp.plan(task)
         have = {}
@@ -338,9 +449,9 @@ def write_results(exp: Experiment, out: Path, dest: Path, tasks) -> Path:
             for c in plan.cells
         )
         lines += [
-            f"{len(records)} trials; full report with plots and videos: "
-            f"`{_short(str(p.eval(task)), out)}/report.md`. Trials run so far, per cell and "
-            f"method, of the recipe's count: {progress}.",
+            f"{snaps[task]['trials']} trials; full report with plots and videos: "
+            f"`{_short(str(p.eval(task)), out)}/report.md` (OUT: `{snaps[task]['out']}`). "
+            f"Trials run so far, per cell and method, of the recipe's count: {progress}.",
             "",
         ]
         lines += [
@@ -351,6 +462,19 @@ def write_results(exp: Experiment, out: Path, dest: Path, tasks) -> Path:
     if targets:
         lines += ["## The issue's targets", ""]
         lines += _table(["target", "measured", ""], targets)
+    earlier = sorted(
+        f
+        for f in (archive.glob("*.md") if archive is not None and archive.is_dir() else [])
+        if f.name.split("-")[0] not in snaps
+    )
+    if earlier:  # reports of tasks that have no snapshot yet, kept as they were generated
+        lines += ["## Earlier reports", ""]
+        lines += [
+            f"- `{f}`: a report generated before task snapshots existed; its experiment "
+            "folder is gone. Evaluate the task again to bring it here."
+            for f in earlier
+        ]
+        lines.append("")
     notes = out / "notes.md"
     if notes.is_file():  # the experimenter's observations, kept apart from the numbers
         lines += ["## Observations (written by hand, `OUT/notes.md`)", ""]
@@ -369,11 +493,11 @@ def write_results(exp: Experiment, out: Path, dest: Path, tasks) -> Path:
                 r["stage"],
                 f"{r['wall_s'] / 60:.1f}",
                 "ok" if r["rc"] == 0 else f"stopped ({r['rc']})",
-                f"`{_short(r['command'], out)}`",
+                f"`{_short(r['command'], Path(r.get('out', out)))}`",
             ]
             for r in sorted(log, key=lambda r: r["started"])
         ]
-        lines += [f"`OUT` = `{out}`.", ""]
+        lines += ["`OUT` = the task's experiment folder (above).", ""]
         lines += _table(["started (UTC)", "stage", "min", "exit", "command"], rows, "llrll")
         annotated = [r for r in log if r.get("note")]
         lines += [f"- {r['key']}: {r['note']}" for r in annotated]
