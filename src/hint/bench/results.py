@@ -14,6 +14,7 @@ and tasks run in different sessions or on different machines share one report.
 from __future__ import annotations
 
 import json
+import os
 import time
 from collections.abc import Sequence
 from pathlib import Path
@@ -470,7 +471,8 @@ def write_results(
     if earlier:  # reports of tasks that have no snapshot yet, kept as they were generated
         lines += ["## Earlier reports", ""]
         lines += [
-            f"- `{f}`: a report generated before task snapshots existed; its experiment "
+            f"- [{f}]({os.path.relpath(f, dest.parent)}): a report generated before task "
+            "snapshots existed; its experiment "
             "folder is gone. Evaluate the task again to bring it here."
             for f in earlier
         ]
