@@ -29,7 +29,7 @@ VIEWS = ("global", "left_wrist", "right_wrist")
 LABELS = [[1, 2, 4, 6], [3, 5, 6]]  # every routed label appears
 
 
-def write_gt_dataset(root, use_videos=False, ee=False, grippers=False):
+def write_gt_dataset(root, use_videos=False, ee=False, grippers=False, labels=LABELS):
     """Random frames with HINT ground truth; ``ee``: 10-d ee actions (named as `hint bench
     collect` names them) and the measured ee pose column; ``grippers`` (with ``ee``): both
     grippers open (1) for an episode's first two frames, closed (0) after."""
@@ -43,9 +43,9 @@ def write_gt_dataset(root, use_videos=False, ee=False, grippers=False):
         feats["action"] = feats[EE_POSE_KEY] = {"dtype": "float32", "shape": (10,), "names": names}
     ds = LeRobotDataset.create("local/gt", fps=10, features=feats, root=root, use_videos=use_videos)
     yy, xx = np.mgrid[:H, :W]
-    for labels in LABELS:
+    for episode_labels in labels:
         pose = None
-        for k, label in enumerate(labels):
+        for k, label in enumerate(episode_labels):
             frame = {}
             for v in VIEWS:
                 frame[image_key(v)] = rng.integers(0, 256, (H, W, 3), dtype=np.uint8)
@@ -126,30 +126,83 @@ def test_an_interrupted_render_resumes_after_the_last_finished_episode(
     gt_root, tmp_path, monkeypatch
 ):
     opts = RenderOptions(highlight=False, grid=2)
-    real, calls = render_mod._render_episode, []
+    real, calls = render_mod.render_frame, []
+    monkeypatch.setattr(render_mod, "FINALIZE_EVERY_S", 0.0)  # finalise after every episode
 
-    def crash_on_second(src, root, rows, *args):
-        calls.append(len(calls))
-        if len(calls) == 2:
+    def crash_in_second_episode(item, *args):
+        calls.append(int(item["episode_index"]))
+        if calls[-1] == 1:
             raise KeyboardInterrupt
-        return real(src, root, rows, *args)
+        return real(item, *args)
 
-    monkeypatch.setattr(render_mod, "_render_episode", crash_on_second)
+    monkeypatch.setattr(render_mod, "render_frame", crash_in_second_episode)
     with pytest.raises(KeyboardInterrupt):
         render_dataset(gt_root, tmp_path / "out", opts, progress=False)
     assert open_dataset(tmp_path / "out").num_episodes == 1  # the finished episode is kept
     calls.clear()
-    monkeypatch.setattr(render_mod, "_render_episode", lambda *a: (calls.append(a[2]), real(*a)))
+    monkeypatch.setattr(
+        render_mod, "render_frame", lambda it, *a: (calls.append(1), real(it, *a))[1]
+    )
     out = render_dataset(gt_root, tmp_path / "out", opts, progress=False)
-    assert len(calls) == 1  # only the unfinished episode
+    assert len(calls) == len(LABELS[1])  # only the unfinished episode
     dst, src = open_dataset(out), open_dataset(gt_root)
     assert dst.num_frames == src.num_frames and dst.num_episodes == 2
     assert np.array_equal(_u8(dst[0][image_key("global")]), _u8(src[0][image_key("global")]))
     assert json.loads((out / "meta" / "hint_render.json").read_text())["frames"] == 7
+    assert not (out / "meta" / render_mod.CHECKPOINT_FILE).exists()
     with pytest.raises(FileExistsError, match="other options"):
         (out / "meta" / "hint_render.json").unlink()
         (out / "meta" / render_mod.JOB_FILE).write_text("{}")
         render_dataset(gt_root, out, opts, progress=False)
+
+
+KILLED_RENDER = """
+import os, signal, sys
+import hint.data.render as r
+src, out = sys.argv[1:3]
+real_checkpoint, real_frame = r._write_checkpoint, r.render_frame
+r.FINALIZE_EVERY_S = 0.0  # the first episode is finalised (a checkpoint) ...
+
+def checkpoint(*a):
+    real_checkpoint(*a)
+    r.FINALIZE_EVERY_S = 1e9  # ... the second is saved but never finalised
+
+def frame(item, *a):
+    if int(item["episode_index"]) == 2:  # killed in the third: no finalize, no cleanup
+        os.kill(os.getpid(), signal.SIGKILL)
+    return real_frame(item, *a)
+
+r._write_checkpoint, r.render_frame = checkpoint, frame
+r.render_dataset(src, out, r.RenderOptions(grid=2), progress=False)
+"""
+
+
+@pytest.mark.parametrize("use_videos", [False, True], ids=["images", "videos"])
+def test_a_killed_render_rolls_back_to_its_last_checkpoint(tmp_path, use_videos):
+    """SIGKILL after an episode that was saved but not finalised (its files half written):
+    the next run removes them, resumes after the checkpoint and gives the clean render."""
+    import subprocess
+    import sys
+
+    labels = [[1, 2], [3, 4, 5], [6, 1]]
+    src = write_gt_dataset(tmp_path / "in", use_videos=use_videos, labels=labels)
+    out = tmp_path / "out"
+    run = subprocess.run([sys.executable, "-c", KILLED_RENDER, str(src), str(out)])
+    assert run.returncode == -9  # really killed
+    state = json.loads((out / "meta" / render_mod.CHECKPOINT_FILE).read_text())
+    assert state["episodes"] == 1
+    assert any(f not in state["files"] for f in render_mod._files(out))  # written after it
+    render_dataset(src, out, RenderOptions(grid=2), progress=False)
+    clean = render_dataset(src, tmp_path / "clean", RenderOptions(grid=2), progress=False)
+    got, want = open_dataset(out), open_dataset(clean)
+    assert (got.num_episodes, got.num_frames) == (3, 7)
+    for i in range(len(want)):
+        a, b = got[i], want[i]
+        for key in b:
+            if key == "task":
+                assert a[key] == b[key]
+            else:
+                np.testing.assert_array_equal(np.asarray(a[key]), np.asarray(b[key]), err_msg=key)
 
 
 def test_clear_errors(gt_root):

@@ -8,10 +8,12 @@ on non-routed views). These are the functions the online loop calls
 so what a policy is trained on is what it is shown at deployment (the paper's
 train-test symmetry). Every other column is copied as is.
 
-The input is only read. The output is written episode by episode, and LeRobot
-finalises it after each one, so an interrupted run loses at most the episode in
-flight and the next run resumes after the last finished episode (the job's
-options are kept in ``meta/hint_render_job.json``). At the end the frame and
+The input is only read. The output is written episode by episode and finalised
+every ``FINALIZE_EVERY_S`` (and at the end); after each finalize the output's files
+are recorded (``meta/hint_render_checkpoint.json``), so a run interrupted in any way,
+a kill included, loses at most the work since then: the next run removes what was
+written after the checkpoint and resumes after its last episode (the job's options
+are kept in ``meta/hint_render_job.json``). At the end the frame and
 episode counts are checked against the input. (Parts merged with LeRobot's
 ``aggregate_datasets`` were tried first: its pandas round trip turns the NaN of
 ``hint.box.<view>`` into nulls that the dataset then cannot load.)
@@ -19,7 +21,10 @@ episode counts are checked against the input. (Parts merged with LeRobot's
 
 from __future__ import annotations
 
+import base64
 import json
+import os
+import time
 from dataclasses import asdict, dataclass, field
 from pathlib import Path
 
@@ -150,30 +155,71 @@ def render_frame(item: dict, features: dict, views: list[str], opts: RenderOptio
 
 
 JOB_FILE = "hint_render_job.json"  # in meta/ while a render is in progress
+# in meta/ while a render is in progress: the output as it was at the last finalize
+CHECKPOINT_FILE = "hint_render_checkpoint.json"
+# How often an output is finalised. LeRobot's resume re-reads every episode's metadata,
+# so finalising (and resuming) after every episode made a render quadratic in its
+# episodes: half the time of an 80-episode spelling render went to it at episode 40.
+FINALIZE_EVERY_S = 120.0
+# what a resumed LeRobot writer rewrites; everything else it adds as new files
+_REWRITTEN = ("meta/info.json", "meta/stats.json", "meta/tasks.parquet")
 
 
-def _render_episode(src, out_root: Path, rows, feats, views, opts, vocab, job, bar) -> None:
-    """Append one episode to the output (created on the first call) and finalise it."""
+def _files(root: Path) -> list[str]:
+    return sorted(p.relative_to(root).as_posix() for p in root.rglob("*") if p.is_file())
+
+
+def _write_checkpoint(root: Path, episodes: int) -> None:
+    """Record the finalised output (its files, and the bytes of those a resume rewrites)."""
+    meta = root / "meta"
+    state = {
+        "episodes": episodes,
+        "files": [f for f in _files(root) if f != f"meta/{CHECKPOINT_FILE}"],
+        "rewritten": {
+            f: base64.b64encode((root / f).read_bytes()).decode()
+            for f in _REWRITTEN
+            if (root / f).is_file()
+        },
+    }
+    tmp = meta / (CHECKPOINT_FILE + ".tmp")
+    tmp.write_text(json.dumps(state))
+    os.replace(tmp, meta / CHECKPOINT_FILE)  # atomic: a kill leaves the old or the new
+
+
+def _roll_back(root: Path) -> int:
+    """Return an unfinished output to its last checkpoint (what an interrupted run wrote
+    after its last finalize is not readable); returns the episodes it holds."""
+    ck = root / "meta" / CHECKPOINT_FILE
+    state = json.loads(ck.read_text()) if ck.is_file() else {"episodes": 0, "files": []}
+    keep = set(state["files"]) | {f"meta/{CHECKPOINT_FILE}", f"meta/{JOB_FILE}"}
+    for f in _files(root):
+        if f not in keep:
+            (root / f).unlink()
+    for f, data in state.get("rewritten", {}).items():
+        (root / f).write_bytes(base64.b64decode(data))
+    for d in sorted((p for p in root.rglob("*") if p.is_dir()), key=lambda p: -len(p.parts)):
+        if not any(d.iterdir()):
+            d.rmdir()
+    return int(state["episodes"])
+
+
+def _open_output(src, out_root: Path, feats, job):
+    """The output dataset, resumed after its last finalised episode or created."""
     from lerobot.datasets.lerobot_dataset import LeRobotDataset
 
     repo_id = f"local/{out_root.name}"
     if (out_root / "meta" / "info.json").is_file():
-        out = LeRobotDataset.resume(repo_id, root=out_root)
-    else:
-        out = LeRobotDataset.create(
-            repo_id,
-            fps=src.fps,
-            features=feats,
-            root=out_root,
-            robot_type=src.meta.robot_type,
-            use_videos=any(ft["dtype"] == "video" for ft in feats.values()),
-        )
-        (out_root / "meta" / JOB_FILE).write_text(json.dumps(job))
-    for item in episode_items(src, rows):
-        out.add_frame(render_frame(item, src.features, views, opts, vocab))
-        bar.update(1)
-    out.save_episode()
-    out.finalize()
+        return LeRobotDataset.resume(repo_id, root=out_root)
+    out = LeRobotDataset.create(
+        repo_id,
+        fps=src.fps,
+        features=feats,
+        root=out_root,
+        robot_type=src.meta.robot_type,
+        use_videos=any(ft["dtype"] == "video" for ft in feats.values()),
+    )
+    (out_root / "meta" / JOB_FILE).write_text(json.dumps(job))
+    return out
 
 
 def render_dataset(
@@ -210,15 +256,23 @@ def render_dataset(
             raise FileExistsError(
                 f"'{out_root}' is an unfinished render with other options; delete it or use them"
             )
-        if (out_root / "meta" / "info.json").is_file():
-            done = int(json.loads((out_root / "meta" / "info.json").read_text())["total_episodes"])
+        done = _roll_back(out_root)
     ep_index = np.asarray(src.hf_dataset.with_format("numpy")["episode_index"])
     todo = episodes[done:]
     remaining = int(np.isin(ep_index, todo).sum())
+    out, since = None, 0.0
     with tqdm(total=remaining, desc="render frames", unit="frame", disable=not progress) as bar:
-        for ep in todo:
-            rows = np.flatnonzero(ep_index == ep)
-            _render_episode(src, out_root, rows, feats, views, opts, vocab, job, bar)
+        for k, ep in enumerate(todo, start=1):
+            if out is None:
+                out, since = _open_output(src, out_root, feats, job), time.monotonic()
+            for item in episode_items(src, np.flatnonzero(ep_index == ep)):
+                out.add_frame(render_frame(item, src.features, views, opts, vocab))
+                bar.update(1)
+            out.save_episode()
+            if k == len(todo) or time.monotonic() - since >= FINALIZE_EVERY_S:
+                out.finalize()
+                out = None
+                _write_checkpoint(out_root, done + k)
 
     result = open_dataset(out_root)
     if (result.num_frames, result.num_episodes) != (src.num_frames, src.num_episodes):
@@ -228,4 +282,5 @@ def render_dataset(
         )
     done_marker.write_text(json.dumps({"job": job, "frames": int(result.num_frames)}))
     (out_root / "meta" / JOB_FILE).unlink(missing_ok=True)
+    (out_root / "meta" / CHECKPOINT_FILE).unlink(missing_ok=True)
     return out_root
