@@ -262,6 +262,7 @@ def test_a_task_evaluated_elsewhere_is_reported_from_its_snapshot(tmp_path):
     ran = {"key": "eval-x", "stage": "eval", "task": "sorting", "started": "2026-12-18 10:00:00"}
     ran |= {"command": f"hint eval --task sorting --out {out}/eval/sorting", "wall_s": 60, "rc": 0}
     (log / "commands.jsonl").write_text(json.dumps(ran) + "\n")
+    (out / "notes.md").write_text("The router was trained elsewhere.\n")
     snaps = tmp_path / "snapshots"
     first = write_results(EXPERIMENT, out, tmp_path / "a.md", ["sorting"], snaps).read_text()
     snap = read_snapshot(snaps, "sorting")
@@ -279,6 +280,7 @@ def test_a_task_evaluated_elsewhere_is_reported_from_its_snapshot(tmp_path):
     assert f"| sorting | `{out}` |" in second  # where the sorting numbers come from
     assert "`hint eval --task sorting --out OUT/eval/sorting`" in second
     assert "OOD: HINT IS above base on sorting/ood/mixed" in second  # targets from the snapshot
+    assert "The router was trained elsewhere." in second  # the notes travel with it
     # without snapshots only the folder's tasks are reported
     alone = write_results(EXPERIMENT, other, tmp_path / "c.md", ["spelling"]).read_text()
     assert "## sorting" not in alone

@@ -227,7 +227,13 @@ def task_snapshot(exp: Experiment, out: Path, task: str) -> dict | None:
         "runs": _run_rows(exp, out, [task]),
         "tables": aggregate(records, meta),
         "log": [r for r in read_log(out) if r.get("task") == task],
+        "notes": _notes(out),
     }
+
+
+def _notes(out: Path) -> str | None:
+    f = Path(out) / "notes.md"
+    return f.read_text().strip() if f.is_file() else None
 
 
 def snapshot_path(archive: Path, task: str) -> Path:
@@ -477,10 +483,14 @@ def write_results(
             for f in earlier
         ]
         lines.append("")
-    notes = out / "notes.md"
-    if notes.is_file():  # the experimenter's observations, kept apart from the numbers
+    # the experimenters' observations, kept apart from the numbers: this folder's, and
+    # those kept with the snapshots of other folders
+    notes = {str(out): _notes(out)} | {snaps[t]["out"]: snaps[t].get("notes") for t in archived}
+    notes = {k: v for k, v in notes.items() if v}
+    if notes:
         lines += ["## Observations (written by hand, `OUT/notes.md`)", ""]
-        lines += [notes.read_text().strip(), ""]
+        for folder, text in notes.items():
+            lines += ([f"From `{folder}`:", ""] if len(notes) > 1 else []) + [text, ""]
     lines += ["## Commands, in the order they ran", ""]
     if log:
         total = sum(r["wall_s"] for r in log)
