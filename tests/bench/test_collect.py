@@ -219,3 +219,32 @@ def test_the_command_line_takes_a_seed_list(tmp_path, monkeypatch, capsys):
     assert "not allowed with argument --seed" in capsys.readouterr().err
     with pytest.raises(SystemExit, match="repeats a seed"):
         main(["bench", "collect", "--task", "sorting", "--seeds", "1", "1", "--out", out])
+
+
+def test_parallel_workers_write_the_serial_episodes(collected, tmp_path):
+    """Two simulation workers: the same seeds, records and frames as a serial collect
+    (each run depends on its seed alone); the seed simulated ahead is not logged."""
+    from hint.data.schema import open_dataset
+
+    serial_root, cfg, _ = collected
+    root = tmp_path / "par"
+    summary = collect(root, CollectConfig(**(cfg.__dict__ | {"episodes": 2})), False, workers=2)
+    assert summary["episodes"] == 2
+    log = [json.loads(x) for x in (root / "meta" / EPISODES_FILE).read_text().splitlines()]
+    serial = [
+        json.loads(x) for x in (serial_root / "meta" / EPISODES_FILE).read_text().splitlines()
+    ]
+    assert [r["seed"] for r in log] == [0, 1]
+    assert log[0] == serial[0]
+    got, want = open_dataset(root), open_dataset(serial_root)
+    rows = np.flatnonzero(np.asarray(got.hf_dataset.with_format("numpy")["episode_index"]) == 0)
+    assert len(rows) == len(want)
+    for i in (0, len(want) // 2, len(want) - 1):
+        a, b = got[int(rows[i])], want[i]
+        for key in b:
+            if key == "task":
+                assert a[key] == b[key]
+            elif key != "index":
+                np.testing.assert_array_equal(np.asarray(a[key]), np.asarray(b[key]), err_msg=key)
+    with pytest.raises(ValueError, match="workers"):
+        collect(tmp_path / "x", cfg, False, workers=0)

@@ -60,7 +60,9 @@ def cmd_collect(args) -> int:
         )
     except ValueError as e:
         raise SystemExit(f"hint bench collect: {e}") from None
-    summary = collect(args.out, cfg)
+    if args.workers < 1:
+        raise SystemExit(f"hint bench collect: --workers must be >= 1, got {args.workers}")
+    summary = collect(args.out, cfg, workers=args.workers)
     print(
         f"{summary['episodes']} episodes in {summary['root']} "
         f"({summary['failed_this_run']} failed expert runs skipped; see meta/hint_episodes.jsonl)"
@@ -118,6 +120,13 @@ def add_bench_parser(sub) -> None:
         help="episodes to write (default: 10, or every seed of --seeds)",
     )
     col.add_argument("--out", required=True, help="dataset folder (created, or resumed)")
+    col.add_argument(
+        "--workers",
+        type=int,
+        default=1,
+        help="simulate this many seeds at once in worker processes; the episodes are the "
+        "same as with 1 (default: 1)",
+    )
     which = col.add_mutually_exclusive_group()  # consecutive seeds, or a given list
     which.add_argument("--seed", type=int, default=0, help="first variant seed (default: 0)")
     which.add_argument(

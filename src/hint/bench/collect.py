@@ -18,6 +18,10 @@ plus correlated noise while ``action`` keeps the clean command: recovery
 demonstrations (``hint.bench.action_noise``). The expert plans from its own
 clean command, so every recorded label leads back to its path.
 
+``workers > 1`` (``--workers``) simulates that many seeds at once in spawned worker
+processes while this one writes, in seed order: every run depends on its seed alone,
+so the dataset and its log are those of a serial collect.
+
 ``takeover=Takeover(policy)`` (``--takeover-policy``) lets a learned policy drive
 the first steps of each episode and records only the expert's frames after it
 takes over from the state the policy reached: on-policy recovery data
@@ -223,13 +227,8 @@ def _expert_segment(env, expert, obs, limit, action_space, noisy):
     return frames, obs, False
 
 
-def collect(out: str | Path, cfg: CollectConfig, progress: bool = True) -> dict:
-    """Write (or resume) a demonstration dataset; returns a summary."""
-    from lerobot.datasets.lerobot_dataset import LeRobotDataset
-
-    root = Path(out)
-    repo_id = cfg.repo_id or f"local/{root.name}"
-    env = HintBenchEnv(
+def _make_env(cfg: CollectConfig) -> HintBenchEnv:
+    return HintBenchEnv(
         task=cfg.task,
         split=cfg.split,
         setting=cfg.setting,
@@ -238,6 +237,73 @@ def collect(out: str | Path, cfg: CollectConfig, progress: bool = True) -> dict:
         max_steps=cfg.max_steps,
         ground_truth=True,
     )
+
+
+def _simulate(env: HintBenchEnv, cfg: CollectConfig, driver, seed: int) -> tuple:
+    """One seed's expert run and what its log record needs of the env afterwards."""
+    segments, success, info = record_episode(env, seed, cfg.action_space, cfg.noise, driver)
+    return seed, segments, success, info, env.variant.instruction, env.variant_info()
+
+
+_WORKER: dict = {}  # a simulation worker's env and takeover driver (one per process)
+
+
+def _init_worker(cfg: CollectConfig, threads: int) -> None:
+    import torch
+
+    torch.set_num_threads(threads)  # the takeover policy's share of the cores
+    _WORKER["cfg"] = cfg
+    _WORKER["env"] = _make_env(cfg)
+    _WORKER["driver"] = PolicyDriver(cfg.takeover) if cfg.takeover.enabled else None
+
+
+def _simulate_in_worker(seed: int) -> tuple:
+    return _simulate(_WORKER["env"], _WORKER["cfg"], _WORKER["driver"], seed)
+
+
+def _simulated(cfg: CollectConfig, seeds, workers: int, env, driver):
+    """``_simulate`` for each seed, in seed order. With ``workers > 1`` the seeds run in
+    that many spawned processes, a few ahead of the writer; each run depends on its seed
+    alone, so the episodes are those of a serial collect (the ones simulated ahead and not
+    needed are dropped when the caller stops)."""
+    if workers <= 1:
+        for seed in seeds:
+            yield _simulate(env, cfg, driver, seed)
+        return
+    import multiprocessing as mp
+    import os
+    from collections import deque
+    from concurrent.futures import ProcessPoolExecutor
+
+    threads = max(1, (os.cpu_count() or 1) // workers)
+    pool = ProcessPoolExecutor(
+        workers,
+        mp_context=mp.get_context("spawn"),
+        initializer=_init_worker,
+        initargs=(cfg, threads),
+    )
+    ahead: deque = deque()
+    try:
+        for seed in seeds:
+            ahead.append(pool.submit(_simulate_in_worker, seed))
+            if len(ahead) > workers:  # the window: every worker busy, one result waiting
+                yield ahead.popleft().result()
+        while ahead:
+            yield ahead.popleft().result()
+    finally:
+        pool.shutdown(wait=True, cancel_futures=True)
+
+
+def collect(out: str | Path, cfg: CollectConfig, progress: bool = True, workers: int = 1) -> dict:
+    """Write (or resume) a demonstration dataset; returns a summary. ``workers > 1``
+    simulates that many seeds at once in worker processes (the same episodes)."""
+    from lerobot.datasets.lerobot_dataset import LeRobotDataset
+
+    if workers < 1:
+        raise ValueError(f"workers must be >= 1, got {workers}")
+    root = Path(out)
+    repo_id = cfg.repo_id or f"local/{root.name}"
+    env = _make_env(cfg)
     takeover = cfg.takeover.as_dict()
     log = read_episode_log(root)
     done = sum(1 for r in log if r["written"])  # episodes (seeds) written
@@ -287,7 +353,8 @@ def collect(out: str | Path, cfg: CollectConfig, progress: bool = True) -> dict:
     )
     ee_names = ee_action_names(a.side for a in env.robot.arms)
     features[EE_POSE_KEY] = {"dtype": "float32", "shape": (len(ee_names),), "names": ee_names}
-    driver = PolicyDriver(cfg.takeover) if cfg.takeover.enabled else None
+    # the workers bring their own drivers; this process then only writes
+    driver = PolicyDriver(cfg.takeover) if cfg.takeover.enabled and workers <= 1 else None
     if cfg.seeds is not None and log:
         tried = [r["seed"] for r in log]
         if tried != list(cfg.seeds[: len(tried)]):
@@ -312,57 +379,66 @@ def collect(out: str | Path, cfg: CollectConfig, progress: bool = True) -> dict:
         disable=not progress,
     )
     exhausted = False
-    while written < cfg.episodes:
-        seed = next(seeds, None)
-        if seed is None:  # every given seed tried
-            exhausted = True
-            break
-        segments, success, info = record_episode(env, seed, cfg.action_space, cfg.noise, driver)
-        record = {
-            "seed": seed,
-            "action_space": cfg.action_space,
-            "action_noise": cfg.noise.as_dict(),
-            "takeover": takeover,
-            "written": success,
-            "frames": sum(len(f) for f in segments),
-            "instruction": env.variant.instruction,
-            "variant": env.variant_info(),
-            **info,
-        }
-        if cfg.takeover.switches > 1:  # one dataset episode per expert segment
-            record["segments"] = [len(f) for f in segments]
-        if success:
-            if (root / "meta" / "info.json").is_file():
-                ds = LeRobotDataset.resume(repo_id, root=root)
+    runs = _simulated(cfg, seeds, workers, env, driver)
+    try:
+        for seed, segments, success, info, instruction, variant in (
+            runs if written < cfg.episodes else ()
+        ):
+            record = {
+                "seed": seed,
+                "action_space": cfg.action_space,
+                "action_noise": cfg.noise.as_dict(),
+                "takeover": takeover,
+                "written": success,
+                "frames": sum(len(f) for f in segments),
+                "instruction": instruction,
+                "variant": variant,
+                **info,
+            }
+            if cfg.takeover.switches > 1:  # one dataset episode per expert segment
+                record["segments"] = [len(f) for f in segments]
+            if success:
+                if (root / "meta" / "info.json").is_file():
+                    ds = LeRobotDataset.resume(repo_id, root=root)
+                else:
+                    if root.exists():  # an empty folder, or one left by a crash before finalize
+                        shutil.rmtree(root)
+                    if cfg.action_space == "ee":
+                        features["action"] = dict(features[EE_POSE_KEY])
+                    ds = LeRobotDataset.create(
+                        repo_id,
+                        fps=round(1 / env.dt),
+                        features=features,
+                        root=root,
+                        use_videos=True,
+                    )
+                    vocab = env.task_spec.entity_vocabulary()
+                    (root / "meta" / ENTITIES_FILE).write_text(
+                        json.dumps({str(i): n for i, n in enumerate(vocab)}, indent=1)
+                    )
+                record["episode_index"] = stored  # the first of its segments
+                for frames in segments:
+                    for f in frames:
+                        ds.add_frame(f)
+                    ds.save_episode()
+                    stored += 1
+                ds.finalize()
+                written += 1
+                bar.update(1)
             else:
-                if root.exists():  # an empty folder, or one left by a crash before finalize
-                    shutil.rmtree(root)
-                if cfg.action_space == "ee":
-                    features["action"] = dict(features[EE_POSE_KEY])
-                ds = LeRobotDataset.create(
-                    repo_id, fps=round(1 / env.dt), features=features, root=root, use_videos=True
-                )
-                vocab = env.task_spec.entity_vocabulary()
-                (root / "meta" / ENTITIES_FILE).write_text(
-                    json.dumps({str(i): n for i, n in enumerate(vocab)}, indent=1)
-                )
-            record["episode_index"] = stored  # the first of its segments
-            for frames in segments:
-                for f in frames:
-                    ds.add_frame(f)
-                ds.save_episode()
-                stored += 1
-            ds.finalize()
-            written += 1
-            bar.update(1)
-        else:
-            failed += 1
-        pending.append(record)
-        if (root / "meta" / "info.json").is_file():
-            for r in pending:
-                _append_log(root, r)
-            pending.clear()
-        bar.set_postfix(failed=failed)
+                failed += 1
+            pending.append(record)
+            if (root / "meta" / "info.json").is_file():
+                for r in pending:
+                    _append_log(root, r)
+                pending.clear()
+            bar.set_postfix(failed=failed)
+            if written >= cfg.episodes:
+                break
+        else:  # the given seeds ran out first
+            exhausted = written < cfg.episodes
+    finally:
+        runs.close()  # stops the workers (seeds simulated ahead are not logged)
     bar.close()
     env.close()
     if driver is not None:

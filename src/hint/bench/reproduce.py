@@ -342,6 +342,10 @@ def commands(
     p = Paths(Path(out))
     cmds: list[Command] = []
     size = str(exp.image_size)
+    # the cores the parallel collects leave: a task with one set (spelling, peg)
+    # simulates its seeds in `jobs` worker processes
+    n_collect = sum(len(exp.plan(t).data) for t in tasks)
+    collect_workers = max(1, jobs // max(1, n_collect))
     for task in tasks:
         plan = exp.plan(task)
         names = [d.name(task) for d in plan.data]
@@ -362,6 +366,7 @@ def commands(
                 if exp.action_noise_contact_tau > 0:
                     argv += ["--action-noise-contact-tau", str(exp.action_noise_contact_tau)]
             argv += d.takeover.flags() if d.takeover else []
+            argv += ["--workers", str(collect_workers)] if collect_workers > 1 else []
             cmds.append(Command(f"collect-{name}", "collect", task, tuple(argv), threads=1))
         for d in plan.data:
             name = d.name(task)
