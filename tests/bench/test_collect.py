@@ -186,10 +186,11 @@ def test_the_command_line_takes_a_seed_list(tmp_path, monkeypatch, capsys):
     import hint.bench.collect as collect_mod
     from hint.cli import main
 
-    seen = []
+    seen, workers_seen = [], []
 
-    def fake_collect(out, cfg, progress=True):  # records the config; collects nothing
+    def fake_collect(out, cfg, progress=True, workers=1):  # records the config only
         seen.append(cfg)
+        workers_seen.append(workers)
         return {"episodes": 0, "failed_this_run": 0, "root": str(out)}
 
     monkeypatch.setattr(collect_mod, "collect", fake_collect)
@@ -213,7 +214,11 @@ def test_the_command_line_takes_a_seed_list(tmp_path, monkeypatch, capsys):
     )
     assert seen[-1].episodes == 1
     assert main(["bench", "collect", "--task", "sorting", "--out", out]) == 0
-    assert seen[-1].seeds is None and seen[-1].episodes == 10
+    assert seen[-1].seeds is None and seen[-1].episodes == 10 and workers_seen[-1] == 1
+    assert main(["bench", "collect", "--task", "sorting", "--out", out, "--workers", "2"]) == 0
+    assert workers_seen[-1] == 2
+    with pytest.raises(SystemExit, match="--workers must be >= 1"):
+        main(["bench", "collect", "--task", "sorting", "--out", out, "--workers", "0"])
     with pytest.raises(SystemExit):  # one or the other
         main(["bench", "collect", "--task", "sorting", "--seed", "3", "--seeds", "1", "--out", out])
     assert "not allowed with argument --seed" in capsys.readouterr().err
