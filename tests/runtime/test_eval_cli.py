@@ -69,3 +69,26 @@ def test_action_space_comes_from_the_checkpoint(tmp_path):
     (tmp_path / "config.json").write_text(json.dumps({"type": "tiny_vla", "action_space": "ee"}))
     assert policy_action_space(str(tmp_path)) == "ee"
     assert policy_action_space("expert") == "joint"
+
+
+def test_a_missing_policy_folder_is_refused_and_crashed_trials_fail_the_command(
+    tmp_path, capsys, monkeypatch
+):
+    """A policy path that does not exist is an error before any episode (it once crashed
+    every trial and exited 0, so `hint bench reproduce` marked the cell done)."""
+    missing = str(tmp_path / "runs" / "x" / "pretrained_model")
+    code = main(["eval", "--policy", missing, "--out", str(tmp_path / "e")])
+    assert code == 2 and "no such folder" in capsys.readouterr().err
+    assert not (tmp_path / "e").exists()
+    # a trial that crashes is recorded, and the command says so with a non-zero exit
+    import sys
+    from pathlib import Path
+
+    monkeypatch.syspath_prepend(str(Path(__file__).parent))
+    sys.modules.pop("test_robustness", None)
+    argv = ["eval", "--task", "sorting", "--episodes", "2", "--seed", "0", "--image-size", "48"]
+    argv += ["--max-steps", "20", "--planner", "oracle", "--no-video"]
+    argv += ["--policy", "test_robustness:crashing_policy", "--out", str(tmp_path / "c")]
+    assert main(argv) == 1
+    assert "1 of 2 trials crashed (seed 1" in capsys.readouterr().err
+    assert len(list((tmp_path / "c" / "trials").rglob("*.json"))) == 2

@@ -142,6 +142,11 @@ def cmd_eval(args) -> int:
         raise ValueError(f"--episodes must be >= 1, got {args.episodes}")
     if args.no_hint and args.ablation:
         raise ValueError("--ablation needs HINT; drop --no-hint")
+    if _missing_local_path(args.policy):  # else every trial would crash on it
+        raise ValueError(
+            f"--policy {args.policy}: no such folder; train it first (hint train-policy) or "
+            "check the path"
+        )
     cfg = EvalConfig(
         task=args.task,
         split=args.split,
@@ -181,4 +186,20 @@ def cmd_eval(args) -> int:
     print(f"report: {report}")
     if cfg.video:
         print(f"videos: {out / 'videos'}")
+    if failed:  # kept as failed trials in the report, but the command did not succeed
+        first = failed[0].error.splitlines()[0] if failed[0].error else "?"
+        print(
+            f"hint eval: {len(failed)} of {len(records)} trials crashed (seed {failed[0].seed}: "
+            f"{first}); fix the cause and rerun the same command to retry them",
+            file=sys.stderr,
+        )
+        return 1
     return 0
+
+
+def _missing_local_path(policy: str) -> bool:
+    """A policy given as a local path (absolute, ./, or nested folders) that does not exist;
+    hub ids (``user/name``) and ``module:function`` specs are left to the loader."""
+    if ":" in policy or Path(policy).exists():
+        return False
+    return Path(policy).is_absolute() or policy.startswith(".") or policy.count("/") > 1
