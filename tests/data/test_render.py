@@ -194,6 +194,13 @@ def test_a_killed_render_rolls_back_to_its_last_checkpoint(tmp_path, use_videos)
     assert any(f not in state["files"] for f in render_mod._files(out))  # written after it
     render_dataset(src, out, RenderOptions(grid=2), progress=False)
     clean = render_dataset(src, tmp_path / "clean", RenderOptions(grid=2), progress=False)
+    # killed inside the first episode, before any checkpoint: rendered again from scratch
+    first = tmp_path / "first"
+    script = KILLED_RENDER.replace("== 2:  # killed", "== 0:  # killed")
+    assert subprocess.run([sys.executable, "-c", script, str(src), str(first)]).returncode == -9
+    assert not (first / "meta" / render_mod.CHECKPOINT_FILE).exists()
+    render_dataset(src, first, RenderOptions(grid=2), progress=False)
+    assert open_dataset(first).num_frames == 7
     got, want = open_dataset(out), open_dataset(clean)
     assert (got.num_episodes, got.num_frames) == (3, 7)
     for i in range(len(want)):

@@ -24,6 +24,7 @@ from __future__ import annotations
 import base64
 import json
 import os
+import shutil
 import time
 from dataclasses import asdict, dataclass, field
 from pathlib import Path
@@ -190,7 +191,10 @@ def _roll_back(root: Path) -> int:
     """Return an unfinished output to its last checkpoint (what an interrupted run wrote
     after its last finalize is not readable); returns the episodes it holds."""
     ck = root / "meta" / CHECKPOINT_FILE
-    state = json.loads(ck.read_text()) if ck.is_file() else {"episodes": 0, "files": []}
+    if not ck.is_file():  # killed before its first finalize: nothing in it is kept
+        shutil.rmtree(root)
+        return 0
+    state = json.loads(ck.read_text())
     keep = set(state["files"]) | {f"meta/{CHECKPOINT_FILE}", f"meta/{JOB_FILE}"}
     for f in _files(root):
         if f not in keep:
