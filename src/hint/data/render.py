@@ -39,6 +39,7 @@ from hint.data.schema import (
     image_key,
     mask_key,
     open_dataset,
+    to_hwc_uint8,
     unpack_mask,
 )
 from hint.injection.adapters.base import PRIOR_PREFIX
@@ -119,15 +120,6 @@ def output_features(features: dict, views: list[str], opts: RenderOptions) -> di
     return out
 
 
-def _to_hwc_uint8(img) -> np.ndarray:
-    arr = np.asarray(img)
-    if arr.ndim == 3 and arr.shape[0] == 3 and arr.shape[-1] != 3:  # CHW float in [0, 1]
-        arr = arr.transpose(1, 2, 0)
-    if arr.dtype != np.uint8:
-        arr = np.rint(np.clip(arr, 0.0, 1.0) * 255.0).astype(np.uint8)
-    return np.ascontiguousarray(arr)
-
-
 def render_frame(item: dict, features: dict, views: list[str], opts: RenderOptions, vocab):
     """One LeRobot item (as ``dataset[i]`` or ``episode_items`` returns it) -> a frame dict
     for ``add_frame``."""
@@ -139,7 +131,7 @@ def render_frame(item: dict, features: dict, views: list[str], opts: RenderOptio
             continue
         value = item[key]
         if ft["dtype"] in ("video", "image"):
-            frame[key] = _to_hwc_uint8(value)
+            frame[key] = to_hwc_uint8(value)
         else:
             frame[key] = np.asarray(value).astype(ft["dtype"]).reshape(ft["shape"])
     for v in views:

@@ -260,6 +260,16 @@ def read_episodes(
     return out
 
 
+def to_hwc_uint8(img) -> np.ndarray:
+    """An image as LeRobot returns it (CHW float in [0, 1], or HWC uint8) -> HWC uint8."""
+    arr = np.asarray(img)
+    if arr.ndim == 3 and arr.shape[0] == 3 and arr.shape[-1] != 3:  # CHW float in [0, 1]
+        arr = arr.transpose(1, 2, 0)
+    if arr.dtype != np.uint8:
+        arr = np.rint(np.clip(arr, 0.0, 1.0) * 255.0).astype(np.uint8)
+    return np.ascontiguousarray(arr)
+
+
 def episode_items(dataset, rows) -> list[dict]:
     """``[dataset[i] for i in rows]`` for the (contiguous) rows of one episode, with every
     camera as uint8 HxWx3 and each video decoded in one forward pass instead of a seek
@@ -303,8 +313,7 @@ def episode_items(dataset, rows) -> list[dict]:
         if key in dataset.meta.video_keys:
             continue
         for it in items:  # image columns come as CHW float in [0, 1]: the same layout
-            img = np.asarray(it[key], dtype=np.float32).transpose(1, 2, 0)
-            it[key] = np.rint(np.clip(img, 0.0, 1.0) * 255.0).astype(np.uint8)
+            it[key] = to_hwc_uint8(it[key])
     tasks = dataset.meta.tasks
     for it in items:
         it["task"] = tasks.iloc[int(it["task_index"])].name
