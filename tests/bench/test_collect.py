@@ -253,3 +253,117 @@ def test_parallel_workers_write_the_serial_episodes(collected, tmp_path):
                 np.testing.assert_array_equal(np.asarray(a[key]), np.asarray(b[key]), err_msg=key)
     with pytest.raises(ValueError, match="workers"):
         collect(tmp_path / "x", cfg, False, workers=0)
+
+
+# The writer under test, not the expert: every seed gets the env reset to it (its log
+# record is its own) and the frames of one real episode of seed 0, cut to 4 frames.
+SHORT_RECORDER = """
+import pickle
+import hint.bench.collect as c
+
+def short_recorder(episode_file):
+    segments, info = pickle.loads(open(episode_file, "rb").read())
+
+    def record(env, seed, *rest):
+        env.reset(seed=seed)
+        return [[dict(x) for x in f] for f in segments], True, info  # add_frame pops keys
+
+    return record
+"""
+
+# A 3-episode collect killed with SIGKILL when asked for its call KILL_AT (0-based),
+# finalising after every episode until the checkpoint of FINALIZE_UNTIL episodes.
+KILLED_COLLECT = (
+    SHORT_RECORDER
+    + """
+import os, signal, sys
+root, episode_file, kill_at, finalize_until = sys.argv[1], sys.argv[2], *map(int, sys.argv[3:])
+recorded, real_checkpoint, calls = short_recorder(episode_file), c.checkpoint.write_checkpoint, []
+
+def record(env, seed, *rest):
+    calls.append(seed)
+    if len(calls) == kill_at + 1:  # no finalize, no clean-up
+        os.kill(os.getpid(), signal.SIGKILL)
+    return recorded(env, seed, *rest)
+
+def checkpoint(root, name, episodes, *rest):
+    real_checkpoint(root, name, episodes, *rest)
+    c.FINALIZE_EVERY_S = 0.0 if episodes < finalize_until else 1e9
+
+c.record_episode, c.checkpoint.write_checkpoint = record, checkpoint
+c.FINALIZE_EVERY_S = 0.0 if finalize_until > 0 else 1e9
+c.collect(root, c.CollectConfig(task="spelling", episodes=3, seed=0, image_size=48), False)
+"""
+)
+
+
+@pytest.fixture(scope="module")
+def short_episode(tmp_path_factory):
+    """One real spelling episode at 48 px, cut to 4 frames, pickled; and a clean
+    3-episode collect of it."""
+    import pickle
+
+    import hint.bench.collect as collect_mod
+    from hint.bench.action_noise import ActionNoise
+
+    cfg = CollectConfig(task="spelling", episodes=3, seed=0, image_size=48)
+    env = collect_mod._make_env(cfg)
+    segments, _, info = collect_mod.record_episode(env, 0, "joint", ActionNoise(), None)
+    env.close()
+    path = tmp_path_factory.mktemp("short") / "episode.pkl"
+    path.write_bytes(pickle.dumps(([f[:4] for f in segments], info)))
+    scope: dict = {}
+    exec(SHORT_RECORDER, scope)
+    record = scope["short_recorder"](path)
+    clean = path.parent / "clean"
+    real = collect_mod.record_episode
+    collect_mod.record_episode = record
+    try:
+        collect(clean, cfg, progress=False)
+    finally:
+        collect_mod.record_episode = real
+    return path, record, cfg, clean
+
+
+@pytest.mark.parametrize(
+    "kill_at, finalize_until, kept",
+    [(2, 1, 1), (1, -1, 0), (1, -1, 1)],
+    ids=["after-a-finalize", "before-the-first", "reopened-before-its-first"],
+)
+def test_a_killed_collect_rolls_back_and_resumes(
+    tmp_path, monkeypatch, short_episode, kill_at, finalize_until, kept
+):
+    """SIGKILL with episodes saved but not finalised: the next run rolls back to the
+    last checkpoint (the one written when the dataset was created or reopened, if no
+    finalize came after), resumes, and gives the dataset and log of a clean collect."""
+    import subprocess
+    import sys
+
+    import hint.bench.collect as collect_mod
+    from hint.data.checkpoint import dataset_files
+    from hint.data.schema import open_dataset
+
+    episode_file, record, cfg, clean = short_episode
+    monkeypatch.setattr(collect_mod, "record_episode", record)
+    root = tmp_path / "killed"
+    if kept == 1 and finalize_until < 0:  # a finished one-episode dataset, reopened
+        collect(root, CollectConfig(**(cfg.__dict__ | {"episodes": 1})), progress=False)
+        assert not (root / "meta" / collect_mod.CHECKPOINT_FILE).exists()
+    args = [str(root), str(episode_file), str(kill_at), str(finalize_until)]
+    assert subprocess.run([sys.executable, "-c", KILLED_COLLECT, *args]).returncode == -9
+    state = json.loads((root / "meta" / collect_mod.CHECKPOINT_FILE).read_text())
+    assert state["episodes"] == kept
+    assert any(f not in state["files"] for f in dataset_files(root))  # written after it
+    assert collect(root, cfg, progress=False)["episodes"] == 3
+    assert not (root / "meta" / collect_mod.CHECKPOINT_FILE).exists()
+    log, want_log = ((r / "meta" / EPISODES_FILE).read_text().splitlines() for r in (root, clean))
+    assert log == want_log
+    got, want = open_dataset(root), open_dataset(clean)
+    assert (got.num_episodes, got.num_frames) == (want.num_episodes, want.num_frames) == (3, 12)
+    for i in range(len(want)):
+        a, b = got[i], want[i]
+        for key in b:
+            if key == "task":
+                assert a[key] == b[key]
+            else:
+                np.testing.assert_array_equal(np.asarray(a[key]), np.asarray(b[key]), err_msg=key)

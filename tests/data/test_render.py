@@ -6,6 +6,7 @@ import numpy as np
 import pytest
 
 from hint.data import render as render_mod
+from hint.data.checkpoint import dataset_files
 from hint.data.render import RenderOptions, prior_key, render_dataset
 from hint.data.schema import (
     EE_POSE_KEY,
@@ -191,7 +192,7 @@ def test_a_killed_render_rolls_back_to_its_last_checkpoint(tmp_path, use_videos)
     assert run.returncode == -9  # really killed
     state = json.loads((out / "meta" / render_mod.CHECKPOINT_FILE).read_text())
     assert state["episodes"] == 1
-    assert any(f not in state["files"] for f in render_mod._files(out))  # written after it
+    assert any(f not in state["files"] for f in dataset_files(out))  # written after it
     render_dataset(src, out, RenderOptions(grid=2), progress=False)
     clean = render_dataset(src, tmp_path / "clean", RenderOptions(grid=2), progress=False)
     # killed inside the first episode, before any checkpoint: rendered again from scratch

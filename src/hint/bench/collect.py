@@ -1,10 +1,11 @@
 """Expert demonstrations -> a LeRobotDataset v3 with HINT's ground-truth columns.
 
-Each episode is written and the dataset finalized before the next one starts,
-so a crash loses at most the episode in flight; running the same command
-again resumes after the last complete episode (episode k always uses seed
-``seed + k`` plus however many seeds failed before it, recorded in
-``meta/hint_episodes.jsonl``). Failed expert runs are not written as
+Episodes are added to one open dataset, finalised every ``FINALIZE_EVERY_S`` and at
+the end, each time with a checkpoint (``hint.data.checkpoint``), so a run stopped in
+any way, a kill included, loses at most the episodes since then; running the same
+command again rolls back to the checkpoint and resumes after its last episode
+(episode k always uses seed ``seed + k`` plus however many seeds failed before it,
+recorded in ``meta/hint_episodes.jsonl``). Failed expert runs are not written as
 demonstrations but are listed there with ``"written": false``.
 
 ``action_space="ee"`` stores the expert's end-effector command
@@ -37,6 +38,7 @@ from __future__ import annotations
 import itertools
 import json
 import shutil
+import time
 from dataclasses import dataclass, field
 from pathlib import Path
 
@@ -48,6 +50,7 @@ from hint.bench.env import HintBenchEnv
 from hint.bench.expert import ScriptedExpert, resume_plan
 from hint.bench.scene import VIEWS, mask_box
 from hint.bench.takeover import PolicyDriver, Takeover
+from hint.data import checkpoint
 from hint.data.schema import (
     EE_FIELDS,
     EE_POSE_KEY,
@@ -67,6 +70,11 @@ from hint.data.schema import (
 )
 
 EPISODES_FILE = "hint_episodes.jsonl"
+# in meta/ while a collect is writing: the dataset (and log) as of its last finalize
+CHECKPOINT_FILE = "hint_collect_checkpoint.json"
+LOGGED = (f"meta/{EPISODES_FILE}",)  # the log grows in place, so a roll back restores it
+# how often the dataset is finalised (hint.data.checkpoint says why not after every episode)
+FINALIZE_EVERY_S = checkpoint.FINALIZE_EVERY_S
 
 
 def action_space_of(features: dict) -> str:
@@ -303,6 +311,8 @@ def collect(out: str | Path, cfg: CollectConfig, progress: bool = True, workers:
         raise ValueError(f"workers must be >= 1, got {workers}")
     root = Path(out)
     repo_id = cfg.repo_id or f"local/{root.name}"
+    # a run that was stopped leaves what it wrote since its last finalize unreadable
+    checkpoint.roll_back(root, CHECKPOINT_FILE)
     env = _make_env(cfg)
     takeover = cfg.takeover.as_dict()
     log = read_episode_log(root)
@@ -369,9 +379,41 @@ def collect(out: str | Path, cfg: CollectConfig, progress: bool = True, workers:
         else itertools.count(cfg.seed + len(log))
     )
     written, failed = done, 0
-    # LeRobotDataset.create needs a folder that does not exist yet, so the records of
-    # failed runs before the first written episode wait here (rerunning repeats them).
+    # The log records of the episodes since the last finalize (and of failed runs) wait
+    # here: the log must list exactly what a reader of the dataset finds.
     pending: list[dict] = []
+    ds, since = None, 0.0
+
+    def open_writer():
+        if (root / "meta" / "info.json").is_file():
+            if not (root / "meta" / CHECKPOINT_FILE).is_file():  # what a kill returns to
+                checkpoint.write_checkpoint(root, CHECKPOINT_FILE, written, LOGGED)
+            return LeRobotDataset.resume(repo_id, root=root)
+        if root.exists():  # an empty folder
+            shutil.rmtree(root)
+        if cfg.action_space == "ee":
+            features["action"] = dict(features[EE_POSE_KEY])
+        new = LeRobotDataset.create(
+            repo_id, fps=round(1 / env.dt), features=features, root=root, use_videos=True
+        )
+        vocab = env.task_spec.entity_vocabulary()
+        (root / "meta" / ENTITIES_FILE).write_text(
+            json.dumps({str(i): n for i, n in enumerate(vocab)}, indent=1)
+        )
+        checkpoint.write_checkpoint(root, CHECKPOINT_FILE, 0, LOGGED)  # a kill starts over
+        return new
+
+    def finalize():
+        nonlocal ds
+        if ds is not None:
+            ds.finalize()
+            ds = None
+        if (root / "meta" / "info.json").is_file():
+            for r in pending:
+                _append_log(root, r)
+            pending.clear()
+            checkpoint.write_checkpoint(root, CHECKPOINT_FILE, written, LOGGED)
+
     bar = tqdm(
         total=cfg.episodes,
         initial=done,
@@ -398,45 +440,28 @@ def collect(out: str | Path, cfg: CollectConfig, progress: bool = True, workers:
             if cfg.takeover.switches > 1:  # one dataset episode per expert segment
                 record["segments"] = [len(f) for f in segments]
             if success:
-                if (root / "meta" / "info.json").is_file():
-                    ds = LeRobotDataset.resume(repo_id, root=root)
-                else:
-                    if root.exists():  # an empty folder, or one left by a crash before finalize
-                        shutil.rmtree(root)
-                    if cfg.action_space == "ee":
-                        features["action"] = dict(features[EE_POSE_KEY])
-                    ds = LeRobotDataset.create(
-                        repo_id,
-                        fps=round(1 / env.dt),
-                        features=features,
-                        root=root,
-                        use_videos=True,
-                    )
-                    vocab = env.task_spec.entity_vocabulary()
-                    (root / "meta" / ENTITIES_FILE).write_text(
-                        json.dumps({str(i): n for i, n in enumerate(vocab)}, indent=1)
-                    )
+                if ds is None:
+                    ds, since = open_writer(), time.monotonic()
                 record["episode_index"] = stored  # the first of its segments
                 for frames in segments:
                     for f in frames:
                         ds.add_frame(f)
                     ds.save_episode()
                     stored += 1
-                ds.finalize()
                 written += 1
                 bar.update(1)
             else:
                 failed += 1
             pending.append(record)
-            if (root / "meta" / "info.json").is_file():
-                for r in pending:
-                    _append_log(root, r)
-                pending.clear()
             bar.set_postfix(failed=failed)
             if written >= cfg.episodes:
                 break
+            if ds is not None and time.monotonic() - since >= FINALIZE_EVERY_S:
+                finalize()
         else:  # the given seeds ran out first
             exhausted = written < cfg.episodes
+        finalize()
+        (root / "meta" / CHECKPOINT_FILE).unlink(missing_ok=True)  # all of it is readable
     finally:
         runs.close()  # stops the workers (seeds simulated ahead are not logged)
     bar.close()

@@ -10,7 +10,7 @@ train-test symmetry). Every other column is copied as is.
 
 The input is only read. The output is written episode by episode and finalised
 every ``FINALIZE_EVERY_S`` (and at the end); after each finalize the output's files
-are recorded (``meta/hint_render_checkpoint.json``), so a run interrupted in any way,
+are recorded (``meta/hint_render_checkpoint.json``, ``hint.data.checkpoint``), so a run interrupted in any way,
 a kill included, loses at most the work since then: the next run removes what was
 written after the checkpoint and resumes after its last episode (the job's options
 are kept in ``meta/hint_render_job.json``). At the end the frame and
@@ -21,9 +21,7 @@ episode counts are checked against the input. (Parts merged with LeRobot's
 
 from __future__ import annotations
 
-import base64
 import json
-import os
 import shutil
 import time
 from dataclasses import asdict, dataclass, field
@@ -32,6 +30,7 @@ from pathlib import Path
 import numpy as np
 from tqdm.auto import tqdm
 
+from hint.data import checkpoint
 from hint.data.schema import (
     PATTERN_KEY,
     DatasetSchemaError,
@@ -150,53 +149,21 @@ def render_frame(item: dict, features: dict, views: list[str], opts: RenderOptio
 JOB_FILE = "hint_render_job.json"  # in meta/ while a render is in progress
 # in meta/ while a render is in progress: the output as it was at the last finalize
 CHECKPOINT_FILE = "hint_render_checkpoint.json"
-# How often an output is finalised. LeRobot's resume re-reads every episode's metadata,
-# so finalising (and resuming) after every episode made a render quadratic in its
-# episodes: half the time of an 80-episode spelling render went to it at episode 40.
-FINALIZE_EVERY_S = 120.0
-# what a resumed LeRobot writer rewrites; everything else it adds as new files
-_REWRITTEN = ("meta/info.json", "meta/stats.json", "meta/tasks.parquet")
-
-
-def _files(root: Path) -> list[str]:
-    return sorted(p.relative_to(root).as_posix() for p in root.rglob("*") if p.is_file())
+# how often the output is finalised (hint.data.checkpoint says why not after every episode)
+FINALIZE_EVERY_S = checkpoint.FINALIZE_EVERY_S
 
 
 def _write_checkpoint(root: Path, episodes: int) -> None:
-    """Record the finalised output (its files, and the bytes of those a resume rewrites)."""
-    meta = root / "meta"
-    state = {
-        "episodes": episodes,
-        "files": [f for f in _files(root) if f != f"meta/{CHECKPOINT_FILE}"],
-        "rewritten": {
-            f: base64.b64encode((root / f).read_bytes()).decode()
-            for f in _REWRITTEN
-            if (root / f).is_file()
-        },
-    }
-    tmp = meta / (CHECKPOINT_FILE + ".tmp")
-    tmp.write_text(json.dumps(state))
-    os.replace(tmp, meta / CHECKPOINT_FILE)  # atomic: a kill leaves the old or the new
+    checkpoint.write_checkpoint(root, CHECKPOINT_FILE, episodes)
 
 
 def _roll_back(root: Path) -> int:
-    """Return an unfinished output to its last checkpoint (what an interrupted run wrote
-    after its last finalize is not readable); returns the episodes it holds."""
-    ck = root / "meta" / CHECKPOINT_FILE
-    if not ck.is_file():  # killed before its first finalize: nothing in it is kept
+    """Return an unfinished output to its last checkpoint; returns the episodes it holds."""
+    done = checkpoint.roll_back(root, CHECKPOINT_FILE, keep=(f"meta/{JOB_FILE}",))
+    if done is None:  # killed before its first finalize: nothing in it is kept
         shutil.rmtree(root)
         return 0
-    state = json.loads(ck.read_text())
-    keep = set(state["files"]) | {f"meta/{CHECKPOINT_FILE}", f"meta/{JOB_FILE}"}
-    for f in _files(root):
-        if f not in keep:
-            (root / f).unlink()
-    for f, data in state.get("rewritten", {}).items():
-        (root / f).write_bytes(base64.b64decode(data))
-    for d in sorted((p for p in root.rglob("*") if p.is_dir()), key=lambda p: -len(p.parts)):
-        if not any(d.iterdir()):
-            d.rmdir()
-    return int(state["episodes"])
+    return done
 
 
 def _open_output(src, out_root: Path, feats, job):
