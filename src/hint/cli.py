@@ -61,6 +61,8 @@ def cmd_train_tiny_vla(args) -> int:
         "action_space": args.action_space,
         "alpha": args.alpha,
         "state_noise": args.state_noise,
+        "color_jitter": args.color_jitter,
+        "hue_jitter": args.hue_jitter,
         "recovery_weight": args.recovery_weight,
         "recovery_frames": args.recovery_frames,
         "reach_weight": args.reach_weight,
@@ -119,6 +121,8 @@ def cmd_train_policy(args) -> int:
                 "action_space",
                 "cache",
                 "state_noise",
+                "color_jitter",
+                "hue_jitter",
                 "recovery_weight",
                 "recovery_frames",
                 "reach_weight",
@@ -523,6 +527,22 @@ def build_parser() -> argparse.ArgumentParser:
         help="tiny_vla: std of Gaussian noise on the normalised proprio input while training "
         "(default 0); makes the policy find objects in the image instead of extrapolating the "
         "demonstrated path from the arm's own position",
+    )
+    tp.add_argument(
+        "--color-jitter",
+        type=float,
+        default=None,
+        metavar="J",
+        help="tiny_vla: colour augmentation of the training images: saturation, contrast and "
+        "brightness scaled by U(1-J, 1+J), one draw per sample for all its views (default 0: "
+        "off); give base and HINT variants the same value",
+    )
+    tp.add_argument(
+        "--hue-jitter",
+        type=float,
+        default=None,
+        metavar="DEG",
+        help="tiny_vla: turn the hue of the training images by U(-DEG, DEG) degrees (default 0)",
     )
     tp.add_argument(
         "--recovery-weight",

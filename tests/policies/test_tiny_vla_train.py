@@ -638,3 +638,59 @@ def test_a_cache_is_not_reused_for_a_dataset_re_rendered_in_another_style(datase
     marker.write_text(json.dumps(job))
     with pytest.raises(FileExistsError, match="differs in highlight_style"):
         build_cache(inspect_dataset(data), tmp_path / "cache", 48, progress=False)
+
+
+def test_hue_and_saturation_matrices_keep_grey_and_luma():
+    from hint.policies.tiny_vla.augment import hue_saturation_matrices
+
+    eye = hue_saturation_matrices(torch.zeros(1), torch.ones(1))[0]
+    torch.testing.assert_close(eye, torch.eye(3), atol=1e-6, rtol=0)
+    turn = hue_saturation_matrices(torch.tensor([0.7, -0.7]), torch.ones(2))
+    torch.testing.assert_close(turn[1] @ turn[0], torch.eye(3), atol=1e-5, rtol=0)  # undone
+    grey = torch.full((3,), 0.4)
+    torch.testing.assert_close(turn[0] @ grey, grey, atol=1e-6, rtol=0)  # no chroma to turn
+    luma = torch.tensor([0.299, 0.587, 0.114])
+    rgb = torch.tensor([0.9, 0.2, 0.1])
+    assert float(luma @ (turn[0] @ rgb)) == pytest.approx(float(luma @ rgb), abs=1e-6)
+    washed = hue_saturation_matrices(torch.zeros(1), torch.zeros(1))[0] @ rgb
+    torch.testing.assert_close(washed, torch.full((3,), float(luma @ rgb)), atol=1e-5, rtol=0)
+
+
+def test_color_jitter_changes_each_sample_once_for_all_its_views():
+    from hint.policies.tiny_vla.augment import jitter_colors
+
+    gen = torch.Generator().manual_seed(0)
+    img = torch.rand(64, 3, 8, 8, generator=gen)
+    before = gen.get_state()
+    views = [img, img.clone()]
+    assert jitter_colors(views, 0.0, 0.0, gen) is views  # off: untouched, and no random draw
+    assert torch.equal(gen.get_state(), before)
+    a, b = jitter_colors(views, 0.3, 40.0, gen)
+    assert torch.equal(a, b)  # one draw per sample, the same for both views
+    assert a.min() >= 0 and a.max() <= 1 and not torch.allclose(a, img)
+    assert torch.equal(views[0], img)  # the input is not modified
+    change = (a - img).abs().mean(dim=(1, 2, 3))
+    assert change.std() > 0.01  # samples get different draws
+    again = jitter_colors([img], 0.3, 40.0, torch.Generator().manual_seed(0).set_state(before))
+    assert torch.equal(again[0], a)  # the generator alone decides
+    bright = jitter_colors([torch.full((512, 3, 2, 2), 0.5)], 0.2, 0.0, gen)[0]
+    gain = bright[:, 0, 0, 0] / 0.5  # grey: only the brightness gain moves it
+    assert gain.min() >= 0.8 - 1e-6 and gain.max() <= 1.2 + 1e-6 and gain.std() > 0.08
+    with pytest.raises(ValueError, match="color_jitter"):
+        TrainConfig(color_jitter=1.0)
+    with pytest.raises(ValueError, match="hue_jitter"):
+        TrainConfig(hue_jitter=200)
+
+
+def test_training_with_color_jitter_is_seeded_and_differs_from_without(datasets, tmp_path):
+    tc = TrainConfig(variant="hint", steps=3, **SMALL)
+    jit = TrainConfig(**(tc.to_json() | {"color_jitter": 0.3, "hue_jitter": 30.0}))
+    runs = [
+        train_tiny_vla(datasets["hint"], tmp_path / name, c, progress=False)
+        for name, c in (("plain", tc), ("jit1", jit), ("jit2", jit))
+    ]
+    losses = [[h[1] for h in _history(tmp_path / n)] for n in ("plain", "jit1", "jit2")]
+    assert losses[1] == losses[2] and losses[1] != losses[0]
+    assert runs[1]["config"]["color_jitter"] == 0.3 and runs[0]["config"]["hue_jitter"] == 0.0
+    saved = json.loads((tmp_path / "jit1" / "train_config.json").read_text())
+    assert (saved["color_jitter"], saved["hue_jitter"]) == (0.3, 30.0)

@@ -53,6 +53,7 @@ from hint.data.schema import (
     WAYPOINT_KEY,
     DatasetSchemaError,
 )
+from hint.policies.tiny_vla.augment import jitter_colors
 from hint.policies.tiny_vla.configuration_tiny_vla import TinyVLAConfig
 from hint.policies.tiny_vla.data import (
     WITH_PRIOR,
@@ -115,6 +116,11 @@ class TrainConfig:
     # Without it the policy learns to extrapolate the demonstrated path from the arm's own
     # position and never learns to find the object in the image (see docs/results.md).
     state_noise: float = 0.0
+    # colour augmentation of the camera images (hint.policies.tiny_vla.augment): saturation,
+    # contrast and brightness scaled by U(1 - color_jitter, 1 + color_jitter), hue turned
+    # by U(-hue_jitter, hue_jitter) degrees, one draw per sample for all its views; 0: off
+    color_jitter: float = 0.0
+    hue_jitter: float = 0.0
     # sample the first `recovery_frames` frames of every takeover-set episode (the expert's
     # answer to a state the policy reached) `recovery_weight` times as often as the others;
     # 1: uniform over frames. They are ~5% of the eighth run's frames, and that run's
@@ -159,6 +165,12 @@ class TrainConfig:
             raise ValueError(f"action_space must be joint or ee, got {self.action_space!r}")
         if not self.state_noise >= 0:
             raise ValueError(f"state_noise must be >= 0, got {self.state_noise}")
+        if not 0 <= self.color_jitter < 1:
+            raise ValueError(
+                f"color_jitter must be in [0, 1) (a scale of 1 +- it), got {self.color_jitter}"
+            )
+        if not 0 <= self.hue_jitter <= 180:
+            raise ValueError(f"hue_jitter must be 0-180 degrees, got {self.hue_jitter}")
         if not self.recovery_weight > 0 or self.recovery_frames < 1:
             raise ValueError(
                 f"recovery_weight must be > 0 and recovery_frames >= 1, got "
@@ -584,6 +596,7 @@ def train_tiny_vla(
         )
     applied: dict[str, int] = {}
     n = len(frames)
+    jitter = (tc.color_jitter, tc.hue_jitter)
     fixed = draw_frames(n, tc.batch_size, draw, gen) if tc.overfit else None
     t1 = time.perf_counter()
     bar = tqdm(
@@ -599,6 +612,9 @@ def train_tiny_vla(
             idx = fixed if fixed is not None else draw_frames(n, tc.batch_size, draw, gen)
             raw, priors = frames.batch(idx, cfg.chunk_size, with_prior)
             target_xy = raw.pop(TARGET_XY_KEY, None)  # not a LeRobot feature: kept out of `pre`
+            cams = list(frames.cameras)
+            for c, v in zip(cams, jitter_colors([raw[c] for c in cams], *jitter, gen), strict=True):
+                raw[c] = v
             batch = pre(raw)
             if tc.target_loss_weight > 0:
                 batch[TARGET_XY_KEY] = target_xy
