@@ -3,7 +3,7 @@
 import numpy as np
 import pytest
 
-from hint.eval.reach import ReachTracker, reach_funnel
+from hint.eval.reach import ReachTracker, place_funnel, reach_funnel
 from hint.eval.records import TrialRecord
 
 
@@ -17,6 +17,23 @@ def test_tracker_keeps_the_closest_approach_and_the_lowest_height_near_the_item(
     assert apple == {"object": "apple", "arm": "left", "min_xy_mm": 10.0, "min_z_mm": 31.0}
     # the right gripper stayed over a metre away: never near, no height
     assert pear["min_z_mm"] is None and pear["min_xy_mm"] == pytest.approx(1170.5, abs=0.1)
+
+
+def test_tracker_follows_each_item_to_its_goal():
+    items = [("apple", "left", "basket", 0.05), ("pear", "right", "hole"), ("fig", "left")]
+    t = ReachTracker(items, ["left", "right"], 5)
+    basket, hole = np.array([0.3, 0.4, 0.0]), np.array([0.0, 0.5, 0.0])
+    # the apple is carried over the basket's footprint (half 50 mm), then dropped 40 mm
+    # beyond its edge; the pear (a goal without a footprint: its centre) ends 3, 4 mm off
+    for apple in ([0.10, 0.40, 0.0], [0.32, 0.41, 0.1], [0.39, 0.40, 0.0]):
+        pos = {"apple": np.array(apple), "pear": np.array([0.003, 0.504, 0]), "basket": basket}
+        t.update(np.zeros(10), pos | {"hole": hole, "fig": np.zeros(3)})
+    apple, pear, fig = t.summary()
+    assert apple["goal"] == "basket" and apple["goal_min_xy_mm"] == 0.0
+    assert apple["goal_end_xy_mm"] == pytest.approx(40.0)
+    assert pear["goal_min_xy_mm"] == pear["goal_end_xy_mm"] == pytest.approx(5.0)
+    assert "goal" not in fig  # no goal given: the reach fields only
+    assert t.names() == {"apple", "pear", "fig", "basket", "hole"}
 
 
 def test_the_expert_reaches_descends_to_grasp_height_and_grasps(tmp_path):
@@ -34,3 +51,18 @@ def test_the_expert_reaches_descends_to_grasp_height_and_grasps(tmp_path):
     # records from before the field are not counted (None when none has it)
     old = TrialRecord.from_dict({**rec.as_dict(), "reach": []})
     assert reach_funnel([old]) is None
+    # ... and the expert carries the item into its basket: it rests near the centre
+    assert first["goal"] == rec.plan[0]["goal"]
+    assert rec.cycles[0]["place"] == first["goal"]
+    assert first["goal_min_xy_mm"] == first["goal_end_xy_mm"] == 0  # inside its footprint
+    placed = place_funnel([rec, old])
+    assert placed["trials"] == placed["grasped"] == placed["brought"] == placed["placed"] == 1
+    assert placed["median_goal_end_xy_mm"] == first["goal_end_xy_mm"]
+    assert place_funnel([old]) is None
+    # the report's two tables count them (the record without reach data is left out)
+    from hint.eval.report import aggregate, outcome_tables_markdown
+
+    md = "\n".join(outcome_tables_markdown(aggregate([rec, old])))
+    assert "## Reaching the first item" in md and "## Placing the first item" in md
+    rows = [ln for ln in md.split("## Placing the first item")[1].splitlines() if ln[:1] == "|"]
+    assert [c.strip() for c in rows[2].split("|")[3:8]] == ["1/1", "1/1", "1/1", "0", "0"]

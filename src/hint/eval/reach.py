@@ -11,7 +11,16 @@ effector of the arm the reference plan assigns to each item (HINT-Bench's measur
   ``NEAR_MM`` of it in x-y (None: never that close). The scripted expert grasps at
   ``ExpertConfig.grasp_height`` (29 mm) and approaches at 10 cm above the item's top.
 
-``reach_funnel`` turns a cell's records into counts for the report.
+and, for a ``place`` failure, where the item went relative to its plan goal (the
+basket, plate or slot it belongs in):
+
+- ``goal_min_xy_mm``: the closest the item's centre came to its goal's footprint in
+  x-y (0: over it; goals without a footprint, like a peg's hole, by their centre);
+- ``goal_end_xy_mm``: how far from it the item was when the episode ended.
+
+An item carried to the wrong slot, dropped on the way or let go beside the goal reads
+differently here. ``reach_funnel`` and ``place_funnel`` turn a cell's records into
+counts for the report.
 """
 
 from __future__ import annotations
@@ -28,38 +37,73 @@ def xy_distance_mm(ee_xy: np.ndarray, item_xy: np.ndarray) -> float:
     return float(np.linalg.norm(np.asarray(ee_xy, float) - np.asarray(item_xy, float)) * 1000.0)
 
 
-class ReachTracker:
-    """Per plan item (object, arm): the closest x-y approach and the lowest height near it."""
+def outside_mm(item_xy: np.ndarray, goal_xy: np.ndarray, half: float) -> float:
+    """x-y distance from ``item_xy`` to the square of half-size ``half`` m around
+    ``goal_xy`` (0 inside it; the distance to the centre when ``half`` is 0), in mm."""
+    d = np.maximum(np.abs(np.asarray(item_xy, float) - np.asarray(goal_xy, float)) - half, 0.0)
+    return float(np.linalg.norm(d) * 1000.0)
 
-    def __init__(self, items: Sequence[tuple[str, str]], sides: Sequence[str], ee_dim: int):
-        self.items = [(str(o), str(a)) for o, a in items]
+
+class ReachTracker:
+    """Per plan item (object, arm[, goal[, goal half-size m]]): the closest x-y approach
+    and the lowest height near it, and the item's closest and last x-y distance to its
+    goal's square footprint (to its centre when the half-size is None)."""
+
+    def __init__(self, items: Sequence[tuple], sides: Sequence[str], ee_dim: int):
+        self.items = [(str(it[0]), str(it[1])) for it in items]
+        self.goals = [str(it[2]) if len(it) > 2 and it[2] else None for it in items]
+        self.halves = [float(it[3]) if len(it) > 3 and it[3] else 0.0 for it in items]
         self.col = {s: i * ee_dim for i, s in enumerate(sides)}
         self.min_xy = [np.inf] * len(self.items)
         self.min_z: list[float | None] = [None] * len(self.items)
+        self.goal_min: list[float | None] = [None] * len(self.items)
+        self.goal_end: list[float | None] = [None] * len(self.items)
+
+    def names(self) -> set[str]:
+        """The entities whose positions ``update`` needs."""
+        return {o for o, _ in self.items} | {g for g in self.goals if g}
 
     def update(self, ee_state: np.ndarray, positions: dict[str, np.ndarray]) -> None:
-        """One step: ``ee_state`` in the ee layout (per arm x, y, z, ...), item positions."""
+        """One step: ``ee_state`` in the ee layout (per arm x, y, z, ...), entity positions."""
         ee = np.asarray(ee_state, float)
         for k, (obj, arm) in enumerate(self.items):
-            if obj not in positions or arm not in self.col:
+            if obj not in positions:
+                continue
+            item_xy = np.asarray(positions[obj])[:2]
+            goal = self.goals[k]
+            if goal in positions:
+                g = outside_mm(item_xy, np.asarray(positions[goal])[:2], self.halves[k])
+                self.goal_end[k] = g
+                self.goal_min[k] = g if self.goal_min[k] is None else min(self.goal_min[k], g)
+            if arm not in self.col:
                 continue
             c = self.col[arm]
-            d = xy_distance_mm(ee[c : c + 2], np.asarray(positions[obj])[:2])
+            d = xy_distance_mm(ee[c : c + 2], item_xy)
             self.min_xy[k] = min(self.min_xy[k], d)
             if d <= NEAR_MM:
                 z = float(ee[c + 2]) * 1000.0
                 self.min_z[k] = z if self.min_z[k] is None else min(self.min_z[k], z)
 
     def summary(self) -> list[dict]:
-        return [
-            {
+        def mm(v):
+            return None if v is None or not np.isfinite(v) else round(float(v), 1)
+
+        out = []
+        for k, (obj, arm) in enumerate(self.items):
+            row = {
                 "object": obj,
                 "arm": arm,
-                "min_xy_mm": None if not np.isfinite(d) else round(d, 1),
-                "min_z_mm": None if z is None else round(z, 1),
+                "min_xy_mm": mm(self.min_xy[k]),
+                "min_z_mm": mm(self.min_z[k]),
             }
-            for (obj, arm), d, z in zip(self.items, self.min_xy, self.min_z, strict=True)
-        ]
+            if self.goals[k] is not None:
+                row |= {
+                    "goal": self.goals[k],
+                    "goal_min_xy_mm": mm(self.goal_min[k]),
+                    "goal_end_xy_mm": mm(self.goal_end[k]),
+                }
+            out.append(row)
+        return out
 
 
 def reach_funnel(records: Sequence, item: int = 0) -> dict | None:
@@ -79,4 +123,37 @@ def reach_funnel(records: Sequence, item: int = 0) -> dict | None:
         "descended": len(low),
         "grasped": len(grasped),
         "median_min_xy_mm": float(np.median(xy)) if xy else None,
+    }
+
+
+BROUGHT_MM = 10.0  # "brought to its goal": the item's centre within 1 cm of its footprint
+
+
+def place_funnel(records: Sequence, item: int = 0) -> dict | None:
+    """For plan item ``item`` over the cell's trials that grasped it: how many brought it
+    within ``BROUGHT_MM`` of its goal and how many placed it there (a cycle on it that
+    rests in the goal), with the median closest and final distances; None when no
+    record carries goal data (older records, tasks without goals)."""
+    rows = [
+        (r, r.reach[item])
+        for r in records
+        if len(getattr(r, "reach", []) or []) > item and r.reach[item].get("goal")
+    ]
+    if not rows:
+        return None
+    grasped = [(r, x) for r, x in rows if any(c.get("object") == x["object"] for c in r.cycles)]
+    closest = [x["goal_min_xy_mm"] for _, x in grasped if x.get("goal_min_xy_mm") is not None]
+    end = [x["goal_end_xy_mm"] for _, x in grasped if x.get("goal_end_xy_mm") is not None]
+    placed = [
+        r
+        for r, x in grasped
+        if any(c.get("object") == x["object"] and c.get("place") == x["goal"] for c in r.cycles)
+    ]
+    return {
+        "trials": len(rows),
+        "grasped": len(grasped),
+        "brought": sum(1 for v in closest if v <= BROUGHT_MM),
+        "placed": len(placed),
+        "median_goal_min_xy_mm": float(np.median(closest)) if closest else None,
+        "median_goal_end_xy_mm": float(np.median(end)) if end else None,
     }

@@ -47,7 +47,7 @@ from hint.eval.metrics import (
     trial_pattern_sr,
     wilson_interval,
 )
-from hint.eval.reach import DESCENDED_MM, NEAR_MM, reach_funnel
+from hint.eval.reach import BROUGHT_MM, DESCENDED_MM, NEAR_MM, place_funnel, reach_funnel
 from hint.eval.records import TrialRecord
 from hint.patterns.vocabulary import Vocabulary, get_vocabulary
 
@@ -239,6 +239,7 @@ def aggregate(records: Sequence[TrialRecord], meta: Mapping | None = None) -> di
                     "routing": routing_counts(trials, vocab, k),
                     "perception": perception_counts(trials),
                     "reach": reach_funnel(trials),
+                    "place": place_funnel(trials),
                 }
             )
     latency = {}
@@ -457,6 +458,30 @@ def outcome_tables_markdown(tables: dict) -> list[str]:
             xy = f["median_min_xy_mm"]
             counts = [f"{f[k]}/{n}" for k in ("above", "descended", "grasped")]
             rows.append([g["method"], g["cell"], *counts, "--" if xy is None else f"{xy:.0f}"])
+        out += [_table(header, rows, "ll" + "r" * (len(header) - 2)), ""]
+
+    place = [g for g in tables["cells_table"] if (g.get("place") or {}).get("grasped")]
+    if place:
+        out += [
+            "## Placing the first item",
+            "",
+            "Where the first subtask's place goes wrong, over the trials that grasped its "
+            "item (hint.eval.reach, privileged simulator positions): the item's centre came "
+            f"within {BROUGHT_MM:g} mm of its goal's footprint in x-y (brought), came to rest "
+            "in the goal (placed); the closest it came to the footprint and where it was at "
+            "the end (0: over it).",
+            "",
+        ]
+        header = ["method", "cell", "grasped", "brought", "placed", "closest (median mm)"]
+        header.append("at the end (median mm)")
+        rows = []
+        for g in place:
+            f = g["place"]
+            n = f["grasped"]
+            counts = [f"{n}/{f['trials']}", f"{f['brought']}/{n}", f"{f['placed']}/{n}"]
+            mm = [f[k] for k in ("median_goal_min_xy_mm", "median_goal_end_xy_mm")]
+            mm = ["--" if v is None else f"{v:.0f}" for v in mm]
+            rows.append([g["method"], g["cell"], *counts, *mm])
         out += [_table(header, rows, "ll" + "r" * (len(header) - 2)), ""]
     return out
 

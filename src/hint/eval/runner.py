@@ -370,12 +370,17 @@ def _reach_tracker(env):
     if scene is None or v is None or not hasattr(scene, "ee_state"):
         return None
     sides = [a.side for a in scene.robot.arms]
-    return ReachTracker([(s.object, s.arm) for s in v.plan], sides, EE_DIM_PER_ARM)
+    ents = scene.entities
+
+    def half(goal):  # a receptacle's or slot's footprint; None for a peg's block (its hole)
+        return ents[goal].attrs.get("half") if goal in ents else None
+
+    items = [(s.object, s.arm, s.goal, half(s.goal)) for s in v.plan]
+    return ReachTracker(items, sides, EE_DIM_PER_ARM)
 
 
 def _item_positions(env, reach) -> dict:
-    names = {obj for obj, _ in reach.items}
-    return {n: env.scene.entity_pose(n)[0] for n in names if n in env.scene.entities}
+    return {n: env.scene.entity_pose(n)[0] for n in reach.names() if n in env.scene.entities}
 
 
 def _bar(total: int, desc: str, enabled: bool):
