@@ -601,3 +601,20 @@ def test_edge_sets_are_collected_from_scenes_picked_by_their_first_item(tmp_path
     text = write_results(exp, tmp_path / "out", tmp_path / "r.md", ["sorting"]).read_text()
     assert "| sorting | id | easy (first item outside x [-0.24, -0.155] m) | pending (20) |" in text
     assert "picked from 200 on" in text
+
+
+def test_the_progress_line_counts_the_ablation_rows(tmp_path):
+    from hint.eval.report import write_report
+
+    recs = [
+        record(task="spelling", method=m, seed=s, split="ood")
+        for m, n in (("base", 10), ("hint", 10), ("hint/no_highlight", 3))
+        for s in range(n)
+    ]
+    out = tmp_path / "exp"
+    write_report(recs, out / "eval" / "spelling", plots=False)
+    text = write_results(EXPERIMENT, out, tmp_path / "r.md", ["spelling"]).read_text()
+    assert (
+        "spelling/ood: base 10, hint 10 of 10; spelling/ood: hint/no_highlight 3 of 10; "
+        "spelling/ood: hint/no_attention 0 of 10." in text
+    )

@@ -455,6 +455,10 @@ def write_results(
             + f" of {c.trials}"
             for c in plan.cells
         )
+        for a in plan.ablations:  # the ablation rows, each its own method in its cell
+            name = _cell_name(task, a.cell.split, a.cell.setting)
+            progress += f"; {name}: hint/{a.flag} {have.get(name, {}).get(f'hint/{a.flag}', 0)}"
+            progress += f" of {a.cell.trials}"
         lines += [
             f"{snaps[task]['trials']} trials; full report with plots and videos: "
             f"`{_short(str(p.eval(task)), out)}/report.md` (OUT: `{snaps[task]['out']}`). "
