@@ -10,11 +10,11 @@ train-test symmetry). Every other column is copied as is.
 
 The input is only read. The output is written episode by episode and finalised
 every ``FINALIZE_EVERY_S`` (and at the end); after each finalize the output's files
-are recorded (``meta/hint_render_checkpoint.json``, ``hint.data.checkpoint``), so a run interrupted in any way,
-a kill included, loses at most the work since then: the next run removes what was
-written after the checkpoint and resumes after its last episode (the job's options
-are kept in ``meta/hint_render_job.json``). At the end the frame and
-episode counts are checked against the input. (Parts merged with LeRobot's
+are recorded (``meta/hint_render_checkpoint.json``; ``hint.data.checkpoint``), so a
+run interrupted in any way, a kill included, loses at most the work since then: the
+next run removes what was written after the checkpoint and resumes after its last
+episode (the job's options are kept in ``meta/hint_render_job.json``). At the end the
+frame and episode counts are checked against the input. (Parts merged with LeRobot's
 ``aggregate_datasets`` were tried first: its pandas round trip turns the NaN of
 ``hint.box.<view>`` into nulls that the dataset then cannot load.)
 """
