@@ -1,10 +1,15 @@
 import json
+import sys
+from pathlib import Path
 
 import numpy as np
 import pytest
 
 from hint.bench.collect import EPISODES_FILE, CollectConfig, collect
 from hint.data.schema import ENTITIES_FILE, box_key, mask_key, unpack_mask, video_backend
+
+sys.path.insert(0, str(Path(__file__).parents[1] / "data"))
+from test_render import assert_same_frames
 
 
 @pytest.fixture(scope="module")
@@ -360,10 +365,4 @@ def test_a_killed_collect_rolls_back_and_resumes(
     assert log == want_log
     got, want = open_dataset(root), open_dataset(clean)
     assert (got.num_episodes, got.num_frames) == (want.num_episodes, want.num_frames) == (3, 12)
-    for i in range(len(want)):
-        a, b = got[i], want[i]
-        for key in b:
-            if key == "task":
-                assert a[key] == b[key]
-            else:
-                np.testing.assert_array_equal(np.asarray(a[key]), np.asarray(b[key]), err_msg=key)
+    assert_same_frames(got, want)

@@ -204,6 +204,11 @@ def test_a_killed_render_rolls_back_to_its_last_checkpoint(tmp_path, use_videos)
     assert open_dataset(first).num_frames == 7
     got, want = open_dataset(out), open_dataset(clean)
     assert (got.num_episodes, got.num_frames) == (3, 7)
+    assert_same_frames(got, want)
+
+
+def assert_same_frames(got, want) -> None:
+    """Every item of dataset ``got`` equals ``want``'s, column by column."""
     for i in range(len(want)):
         a, b = got[i], want[i]
         for key in b:
