@@ -596,7 +596,7 @@ def train_tiny_vla(
         )
     applied: dict[str, int] = {}
     n = len(frames)
-    jitter = (tc.color_jitter, tc.hue_jitter)
+    jitter, cams = (tc.color_jitter, tc.hue_jitter), list(frames.cameras)
     fixed = draw_frames(n, tc.batch_size, draw, gen) if tc.overfit else None
     t1 = time.perf_counter()
     bar = tqdm(
@@ -612,7 +612,6 @@ def train_tiny_vla(
             idx = fixed if fixed is not None else draw_frames(n, tc.batch_size, draw, gen)
             raw, priors = frames.batch(idx, cfg.chunk_size, with_prior)
             target_xy = raw.pop(TARGET_XY_KEY, None)  # not a LeRobot feature: kept out of `pre`
-            cams = list(frames.cameras)
             for c, v in zip(cams, jitter_colors([raw[c] for c in cams], *jitter, gen), strict=True):
                 raw[c] = v
             batch = pre(raw)
