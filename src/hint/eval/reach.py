@@ -26,6 +26,7 @@ counts for the report.
 from __future__ import annotations
 
 from collections.abc import Sequence
+from dataclasses import dataclass
 
 import numpy as np
 
@@ -44,63 +45,84 @@ def outside_mm(item_xy: np.ndarray, goal_xy: np.ndarray, half: float) -> float:
     return float(np.linalg.norm(d) * 1000.0)
 
 
+@dataclass
+class _ItemReach:
+    """One plan item's spec and what the tracker has seen of it so far."""
+
+    object: str
+    arm: str
+    goal: str | None = None
+    half: float = 0.0  # the goal's footprint half-size, m (0: its centre)
+    min_xy: float = np.inf
+    min_z: float | None = None
+    goal_min: float | None = None
+    goal_end: float | None = None
+
+    def see_goal(self, item_xy: np.ndarray, goal_xy: np.ndarray) -> None:
+        g = outside_mm(item_xy, goal_xy, self.half)
+        self.goal_end = g
+        self.goal_min = g if self.goal_min is None else min(self.goal_min, g)
+
+    def see_hand(self, hand: np.ndarray, item_xy: np.ndarray) -> None:
+        """``hand``: the arm's x, y, z (m)."""
+        d = xy_distance_mm(hand[:2], item_xy)
+        self.min_xy = min(self.min_xy, d)
+        if d <= NEAR_MM:
+            z = float(hand[2]) * 1000.0
+            self.min_z = z if self.min_z is None else min(self.min_z, z)
+
+
 class ReachTracker:
     """Per plan item (object, arm[, goal[, goal half-size m]]): the closest x-y approach
     and the lowest height near it, and the item's closest and last x-y distance to its
     goal's square footprint (to its centre when the half-size is None)."""
 
     def __init__(self, items: Sequence[tuple], sides: Sequence[str], ee_dim: int):
-        self.items = [(str(it[0]), str(it[1])) for it in items]
-        self.goals = [str(it[2]) if len(it) > 2 and it[2] else None for it in items]
-        self.halves = [float(it[3]) if len(it) > 3 and it[3] else 0.0 for it in items]
+        self.items = [
+            _ItemReach(
+                str(it[0]),
+                str(it[1]),
+                goal=str(it[2]) if len(it) > 2 and it[2] else None,
+                half=float(it[3]) if len(it) > 3 and it[3] else 0.0,
+            )
+            for it in items
+        ]
         self.col = {s: i * ee_dim for i, s in enumerate(sides)}
-        self.min_xy = [np.inf] * len(self.items)
-        self.min_z: list[float | None] = [None] * len(self.items)
-        self.goal_min: list[float | None] = [None] * len(self.items)
-        self.goal_end: list[float | None] = [None] * len(self.items)
 
     def names(self) -> set[str]:
         """The entities whose positions ``update`` needs."""
-        return {o for o, _ in self.items} | {g for g in self.goals if g}
+        return {it.object for it in self.items} | {it.goal for it in self.items if it.goal}
 
     def update(self, ee_state: np.ndarray, positions: dict[str, np.ndarray]) -> None:
         """One step: ``ee_state`` in the ee layout (per arm x, y, z, ...), entity positions."""
         ee = np.asarray(ee_state, float)
-        for k, (obj, arm) in enumerate(self.items):
-            if obj not in positions:
+        for it in self.items:
+            if it.object not in positions:
                 continue
-            item_xy = np.asarray(positions[obj])[:2]
-            goal = self.goals[k]
-            if goal in positions:
-                g = outside_mm(item_xy, np.asarray(positions[goal])[:2], self.halves[k])
-                self.goal_end[k] = g
-                self.goal_min[k] = g if self.goal_min[k] is None else min(self.goal_min[k], g)
-            if arm not in self.col:
-                continue
-            c = self.col[arm]
-            d = xy_distance_mm(ee[c : c + 2], item_xy)
-            self.min_xy[k] = min(self.min_xy[k], d)
-            if d <= NEAR_MM:
-                z = float(ee[c + 2]) * 1000.0
-                self.min_z[k] = z if self.min_z[k] is None else min(self.min_z[k], z)
+            item_xy = np.asarray(positions[it.object])[:2]
+            if it.goal in positions:
+                it.see_goal(item_xy, np.asarray(positions[it.goal])[:2])
+            if it.arm in self.col:
+                c = self.col[it.arm]
+                it.see_hand(ee[c : c + 3], item_xy)
 
     def summary(self) -> list[dict]:
         def mm(v):
             return None if v is None or not np.isfinite(v) else round(float(v), 1)
 
         out = []
-        for k, (obj, arm) in enumerate(self.items):
+        for it in self.items:
             row = {
-                "object": obj,
-                "arm": arm,
-                "min_xy_mm": mm(self.min_xy[k]),
-                "min_z_mm": mm(self.min_z[k]),
+                "object": it.object,
+                "arm": it.arm,
+                "min_xy_mm": mm(it.min_xy),
+                "min_z_mm": mm(it.min_z),
             }
-            if self.goals[k] is not None:
+            if it.goal is not None:
                 row |= {
-                    "goal": self.goals[k],
-                    "goal_min_xy_mm": mm(self.goal_min[k]),
-                    "goal_end_xy_mm": mm(self.goal_end[k]),
+                    "goal": it.goal,
+                    "goal_min_xy_mm": mm(it.goal_min),
+                    "goal_end_xy_mm": mm(it.goal_end),
                 }
             out.append(row)
         return out
