@@ -152,8 +152,9 @@ class Experiment:
     # and budget) the HINT policy's first descent follows the item's x with slope 0.66
     # (0.10) and misses it by 8 mm (25) (docs/tiny_vla.md)
     lr: float = 1e-3
-    # the options that made tiny_vla use its cameras at all (docs/results.md): without them
-    # it ignored the images and extrapolated the demonstrated path from its own position
+    # the options that made tiny_vla use its cameras at all (docs/results.md at commit
+    # f4f5df7): without them it ignored the images and extrapolated the demonstrated
+    # path from its own position
     keypoints: int = 16
     target_loss: float = 1.0
     # 0.5 until the sixth run: in normalised units that is 3.5 cm of noise on the ee height
@@ -164,7 +165,8 @@ class Experiment:
     # the regulariser at 7 mm
     state_noise: float = 0.1
     # offsets from the measured end effector (re-planning every step): with world targets
-    # the arm stopped 1-2 cm off the object on its own training frames (docs/results.md)
+    # the arm stopped 1-2 cm off the object on its own training frames (docs/results.md at
+    # commit cda284f)
     relative_actions: bool = True
     # recovery demonstrations (`hint bench collect --action-noise`, x-y m, z m, yaw rad).
     # The fourth run (0.012, 0.003, 0.06, scaled 0.3x while grasping, absolute actions and

@@ -114,7 +114,8 @@ class TrainConfig:
     overfit: bool = False  # sanity check: train on one fixed batch
     # std of Gaussian noise added to the normalised proprio input in training (0: off).
     # Without it the policy learns to extrapolate the demonstrated path from the arm's own
-    # position and never learns to find the object in the image (see docs/results.md).
+    # position and never learns to find the object in the image (docs/results.md at
+    # commit f4f5df7).
     state_noise: float = 0.0
     # colour augmentation of the camera images (hint.policies.tiny_vla.augment): saturation,
     # contrast and brightness scaled by U(1 - color_jitter, 1 + color_jitter), hue turned
