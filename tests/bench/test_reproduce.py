@@ -618,3 +618,51 @@ def test_the_progress_line_counts_the_ablation_rows(tmp_path):
         "spelling/ood: base 10, hint 10 of 10; spelling/ood: hint/no_highlight 3 of 10; "
         "spelling/ood: hint/no_attention 0 of 10." in text
     )
+
+
+def test_colour_augmentation_reaches_every_variant_and_the_report(tmp_path, capsys):
+    from hint.bench.results import read_snapshot, write_snapshot
+
+    plain = [c for c in commands(EXPERIMENT, tmp_path, ["spelling"]) if c.stage == "train"]
+    assert all("--color-jitter" not in c.argv and "--hue-jitter" not in c.argv for c in plain)
+    jitter = dataclasses.replace(EXPERIMENT, color_jitter=0.3, hue_jitter=30.0)
+    train = [c for c in commands(jitter, tmp_path, ["spelling"]) if c.stage == "train"]
+    assert len(train) == 4  # base, hint and both ablation variants, alike
+    for c in train:
+        assert _arg(c.argv, "--color-jitter") == "0.3" and _arg(c.argv, "--hue-jitter") == "30"
+    # from the command line, checked before anything runs
+    argv = ["bench", "reproduce", "--out", str(tmp_path), "--task", "peg", "--stage", "train"]
+    assert main([*argv, "--dry-run", "--color-jitter", "0.3", "--hue-jitter", "30"]) == 0
+    text = capsys.readouterr().out
+    assert text.count("--color-jitter 0.3 --hue-jitter 30") == 2
+    assert main([*argv, "--color-jitter", "1.5"]) == 2
+    assert "color jitter must be in [0, 1), got 1.5" in capsys.readouterr().err
+    assert not (tmp_path / "log").exists()
+    with pytest.raises(ValueError, match="hue jitter must be 0-180"):
+        dataclasses.replace(EXPERIMENT, hue_jitter=200.0)
+    # the report names each run's augmentation (from its metrics) and the protocol's
+    out = _results_folder(tmp_path, base_mixed=[[1, 1, 1, 1]], hint_mixed=[[1, 1, 1, 1]])
+    for variant, config in (("base", {"color_jitter": 0.3, "hue_jitter": 30.0}), ("hint", {})):
+        run = out / "runs" / f"sorting_{variant}"
+        run.mkdir(parents=True)
+        metrics = {"steps": 10, "batch_size": 4, "parameters": 1000, "first_loss": 1.0}
+        metrics |= {"final_loss": 0.5, "prior_applied_calls": 0, "config": config}
+        (run / "metrics.json").write_text(json.dumps(metrics))
+    text = write_results(jitter, out, tmp_path / "r.md", ["sorting"]).read_text()
+    assert (
+        "| sorting | base | 10 | 4 | 1,000 | 1.000 -> 0.5000 | no | colour +-0.3, hue +-30 deg |"
+        in text
+    )
+    assert "| sorting | hint | 10 | 4 | 1,000 | 1.000 -> 0.5000 | no | none |" in text
+    assert "colour jitter 0.3 and hue jitter 30 deg" in text
+    assert (
+        "colour jitter"
+        not in write_results(EXPERIMENT, out, tmp_path / "p.md", ["sorting"]).read_text()
+    )
+    # a snapshot written before the column existed reads as runs without augmentation
+    snaps = tmp_path / "snaps"
+    write_results(EXPERIMENT, out, tmp_path / "s.md", ["sorting"], snaps)
+    snap = read_snapshot(snaps, "sorting")
+    snap["runs"] = [r[:7] for r in snap["runs"]]
+    write_snapshot(snaps, snap)
+    assert [r[7] for r in read_snapshot(snaps, "sorting")["runs"]] == ["none", "none"]

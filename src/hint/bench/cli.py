@@ -316,6 +316,22 @@ def add_bench_parser(sub) -> None:
         help=f"override the training steps (default {EXPERIMENT.train_steps})",
     )
     rep.add_argument(
+        "--color-jitter",
+        type=float,
+        default=EXPERIMENT.color_jitter,
+        metavar="J",
+        help="train every variant with this colour augmentation (`hint train-policy "
+        f"--color-jitter`; default {EXPERIMENT.color_jitter:g}: off). Changes the train "
+        "commands: use a new --out, or the finished runs count as done with another command",
+    )
+    rep.add_argument(
+        "--hue-jitter",
+        type=float,
+        default=EXPERIMENT.hue_jitter,
+        metavar="DEG",
+        help=f"likewise `--hue-jitter` (default {EXPERIMENT.hue_jitter:g}: off)",
+    )
+    rep.add_argument(
         "--max-trials",
         type=int,
         default=None,
@@ -327,6 +343,8 @@ def add_bench_parser(sub) -> None:
 
 
 def cmd_reproduce(args) -> int:
+    import dataclasses
+
     from hint.bench.reproduce import EXPERIMENT, STAGES, ReproduceArgs, reproduce
 
     stages = tuple(args.stage or STAGES)
@@ -348,6 +366,7 @@ def cmd_reproduce(args) -> int:
             steps=args.steps,
             max_trials=args.max_trials,
             dry_run=args.dry_run,
-        )
+        ),
+        dataclasses.replace(EXPERIMENT, color_jitter=args.color_jitter, hue_jitter=args.hue_jitter),
     )
     return 0

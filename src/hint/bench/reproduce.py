@@ -181,6 +181,11 @@ class Experiment:
     # every takeover more often (1: uniform, the runs so far)
     recovery_weight: float = 1.0
     recovery_frames: int = 10
+    # `hint train-policy --color-jitter / --hue-jitter` for every variant alike (0: off, the
+    # runs so far). Sorting's OOD HINT policy goes to the unseen item and hovers over it
+    # (docs/tiny_vla.md): the candidate remedy is appearance augmentation, not more data
+    color_jitter: float = 0.0
+    hue_jitter: float = 0.0
     # a short, higher-lr router schedule (the paper's 50 epochs do not fit a CPU session);
     # `hint router train` alone keeps the paper's defaults
     router_epochs: int = 1
@@ -189,6 +194,13 @@ class Experiment:
     router_lr: float = 1e-3
     eval_seed: int = 10_000  # eval scenes are never training scenes (those start at 0 / 1000)
     variants: tuple[str, ...] = ("base", "hint")
+
+    def __post_init__(self):
+        # the trainer checks these too, but only once the train stage starts
+        if not 0 <= self.color_jitter < 1:
+            raise ValueError(f"color jitter must be in [0, 1), got {self.color_jitter}")
+        if not 0 <= self.hue_jitter <= 180:
+            raise ValueError(f"hue jitter must be 0-180 degrees, got {self.hue_jitter}")
 
     def plan(self, task: str) -> TaskPlan:
         for p in self.tasks:
@@ -388,6 +400,8 @@ def commands(
             if exp.recovery_weight != 1:
                 argv += ["--recovery-weight", str(exp.recovery_weight)]
                 argv += ["--recovery-frames", str(exp.recovery_frames)]
+            argv += ["--color-jitter", f"{exp.color_jitter:g}"] if exp.color_jitter else []
+            argv += ["--hue-jitter", f"{exp.hue_jitter:g}"] if exp.hue_jitter else []
             cmds.append(Command(f"train-{task}_{variant}", "train", task, tuple(argv), 1))
     r_task, r_setting = exp.router_data
     if r_task in tasks:

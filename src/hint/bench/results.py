@@ -179,7 +179,7 @@ def _run_rows(exp: Experiment, out: Path, tasks) -> list[list]:
         for variant in task_variants(exp, exp.plan(task)):
             mfile = p.run(f"{task}_{variant}") / "metrics.json"
             if not mfile.is_file():
-                rows.append([task, variant, "pending", "--", "--", "--", "--"])
+                rows.append([task, variant, "pending", "--", "--", "--", "--", "--"])
                 continue
             m = json.loads(mfile.read_text())
             rows.append(
@@ -191,9 +191,21 @@ def _run_rows(exp: Experiment, out: Path, tasks) -> list[list]:
                     f"{m['parameters']:,}",
                     f"{m['first_loss']:.3f} -> {m['final_loss']:.4f}",
                     "yes" if m["prior_applied_calls"] else "no",
+                    augmentation(m.get("config", {})),
                 ]
             )
     return rows
+
+
+def augmentation(config: dict) -> str:
+    """A training run's image augmentation, from its metrics' config (runs trained before
+    the option existed have none)."""
+    parts = []
+    if config.get("color_jitter"):
+        parts.append(f"colour +-{config['color_jitter']:g}")
+    if config.get("hue_jitter"):
+        parts.append(f"hue +-{config['hue_jitter']:g} deg")
+    return ", ".join(parts) or "none"
 
 
 def _short(command: str, out: Path) -> str:
@@ -260,6 +272,8 @@ def read_snapshot(archive: Path, task: str) -> dict | None:
         )
     if snap.get("task") != task:
         raise ValueError(f"{path} holds the snapshot of task {snap.get('task')!r}, not {task!r}")
+    # rows written before the augmentation column: their runs predate the option (none)
+    snap["runs"] = [r if len(r) >= 8 else [*r, "none"] for r in snap.get("runs", [])]
     return snap
 
 
@@ -351,6 +365,11 @@ def write_results(
             if exp.recovery_weight != 1
             else ""
         )
+        + (
+            f", colour jitter {exp.color_jitter:g} and hue jitter {exp.hue_jitter:g} deg"
+            if exp.color_jitter or exp.hue_jitter
+            else ""
+        )
         + "); base reads a "
         "`--prior` render (raw pixels, re-encoded), HINT the highlight + prior render of the "
         f"same episodes (contour {HighlightStyle().contour_width(exp.image_size, exp.image_size)}"
@@ -431,7 +450,16 @@ def write_results(
     )
     lines += ["## Training runs", ""]
     lines += _table(
-        ["task", "variant", "steps", "batch", "parameters", "L1 first -> last", "prior"],
+        [
+            "task",
+            "variant",
+            "steps",
+            "batch",
+            "parameters",
+            "L1 first -> last",
+            "prior",
+            "augmentation",
+        ],
         rows("runs", _run_rows),
     )
     tables_by_task = {}
