@@ -270,7 +270,7 @@ def cmd_router_train(args) -> int:
     from hint.patterns.router import RouterConfig
     from hint.patterns.train import TrainConfig, train_router
 
-    ds = open_dataset(args.dataset)
+    datasets = [open_dataset(d) for d in args.dataset]
     rcfg = RouterConfig(vocabulary=args.vocabulary, backbone_weights=args.backbone_weights)
     tcfg = TrainConfig(
         epochs=args.epochs,
@@ -283,7 +283,7 @@ def cmd_router_train(args) -> int:
         max_steps=args.max_steps,
         seed=args.seed,
     )
-    result = train_router(ds, args.out, rcfg, tcfg)
+    result = train_router(datasets, args.out, rcfg, tcfg)
     last = result.history[-1]
     acc = last.get("val_frame_accuracy")
     print(
@@ -693,12 +693,19 @@ def build_parser() -> argparse.ArgumentParser:
     tr = rsub.add_parser(
         "train",
         help="train a router (paper recipe by default)",
-        description="Trains PatternRouter on a dataset with observation.images.{global,"
+        description="Trains PatternRouter on one or more datasets with observation.images.{global,"
         "left_wrist,right_wrist}, observation.state, observation.effort and hint.pattern. "
         "Defaults are the paper's: 90/10 episode split (seed 0), AdamW wd 5e-4, lr 5e-5 -> "
         "3e-7 cosine, 5 warm-up epochs of 50, batch 64, label smoothing 0.05, clip 5.0.",
     )
-    tr.add_argument("--dataset", required=True, help="LeRobotDataset v3 folder")
+    tr.add_argument(
+        "--dataset",
+        required=True,
+        nargs="+",
+        help="one or more LeRobotDataset v3 folders of one robot, trained on jointly (the "
+        "paper trains one router on all three tasks' annotations); each is split 90/10 by "
+        "episode on its own",
+    )
     tr.add_argument("--out", required=True, help="run folder (checkpoint/, train_log.json)")
     tr.add_argument("--epochs", type=int, default=50)
     tr.add_argument("--warmup-epochs", type=int, default=5)

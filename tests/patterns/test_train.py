@@ -1,6 +1,7 @@
 """A tiny end-to-end training run on a LeRobotDataset written in the test."""
 
 import json
+from types import SimpleNamespace
 
 import numpy as np
 import pytest
@@ -74,6 +75,9 @@ def test_tiny_training_run_beats_chance(synth_dataset, synth_frames, tmp_path):
 
     model = PatternRouter.from_pretrained(result.checkpoint)
     assert model.config.metadata["val_episodes"] == result.val_episodes
+    # one set: its root and its own episode ids, as before joint training existed
+    assert model.config.metadata["dataset"] == str(synth_dataset.root)
+    assert model.config.metadata["datasets"][0]["val_episodes"] == result.val_episodes
     report = evaluate_router(model, frames, result.val_episodes, progress=False)
     val_labels = frames.labels[np.isin(frames.episode, result.val_episodes)]
     majority = np.bincount(val_labels).max() / len(val_labels)
@@ -129,3 +133,69 @@ def test_training_rejects_missing_cuda(synth_dataset, tmp_path):
         pytest.skip("machine has CUDA")
     with pytest.raises(RuntimeError, match="no CUDA device"):
         train_router(synth_dataset, tmp_path, SMALL, TrainConfig(device="cuda"), progress=False)
+
+
+def test_one_router_trains_on_several_sets_each_split_on_its_own(
+    synth_dataset, synth_frames, tmp_path
+):
+    """The paper's joint router: two data sets (a second synthetic one, 4 episodes, other
+    seed) train one checkpoint; episode ids never collide, every set holds out episodes
+    of its own, and `router eval` finds a set's held-out episodes by its folder."""
+    from hint.data.synthetic import SynthConfig, write_synthetic_dataset
+    from hint.patterns.dataset import StackedImages, concat_frames
+    from hint.patterns.evaluate import held_out_episodes
+
+    other_root = tmp_path / "other"
+    write_synthetic_dataset(
+        other_root,
+        SynthConfig(episodes=4, image_size=(60, 80), seed=11),
+        use_videos=False,
+        progress=False,
+    )
+    other = open_dataset(other_root)
+    a, b = synth_frames, load_router_frames(other, BIMANUAL, (48, 64), progress=False)
+    joint, offsets = concat_frames([a, b])
+    assert offsets == [0, 10] and isinstance(joint.images, StackedImages)
+    assert joint.episodes == list(range(14)) and len(joint) == len(a) + len(b)
+    row = len(a) + 5  # a row of the second set reads that set's frame
+    np.testing.assert_array_equal(joint.images[row], b.images[5])
+    np.testing.assert_array_equal(joint.images[-1], b.images[-1])
+    assert joint.episode[row] == 10 + b.episode[5] and joint.frame[row] == b.frame[5]
+    # a history window never reaches into the previous set's last episode
+    assert history_rows(joint, 12)[len(a)].tolist() == [len(a)] * 12
+    with pytest.raises(IndexError, match="out of range"):
+        joint.images[len(joint)]
+
+    cfg = TrainConfig(epochs=1, warmup_epochs=0, batch_size=32, val_fraction=0.25, max_steps=2)
+    result = train_router(
+        [synth_dataset, other], tmp_path / "run", SMALL, cfg, frames=[a, b], progress=False
+    )
+    meta = PatternRouter.from_pretrained(result.checkpoint).config.metadata
+    sets = meta["datasets"]
+    assert [s["root"] for s in sets] == [str(synth_dataset.root), str(other.root)]
+    for s, n in zip(sets, (10, 4), strict=True):
+        assert sorted(s["train_episodes"] + s["val_episodes"]) == list(range(n))
+        assert s["val_episodes"]  # every set is validated
+    assert result.val_episodes == sets[0]["val_episodes"] + [
+        10 + e for e in sets[1]["val_episodes"]
+    ]
+    log = json.loads((tmp_path / "run" / "train_log.json").read_text())
+    assert [d["frames"] for d in log["datasets"]] == [len(a), len(b)]
+    assert log["train_frames"] + log["val_frames"] == len(a) + len(b)
+    assert held_out_episodes(meta, other_root) == (sets[1]["val_episodes"], None)
+    with pytest.raises(ValueError, match="holds out no episodes of it"):
+        held_out_episodes(meta, tmp_path / "elsewhere")
+    # a checkpoint of one set (or from before joint training: no "datasets") elsewhere
+    legacy = {"dataset": str(other_root), "val_episodes": [2]}
+    eps, note = held_out_episodes(legacy, tmp_path / "elsewhere")
+    assert eps == [2] and "may not be held out here" in note
+    assert held_out_episodes(legacy, other_root) == ([2], None)
+    # sets of different robots cannot share a router
+    small = _write(tmp_path / "small", 3)
+    features = dict(small.features)
+    features["observation.state"] = {**features["observation.state"], "shape": (6,)}
+    odd = SimpleNamespace(root=tmp_path / "odd", features=features)  # checked before reading
+    with pytest.raises(ValueError, match="differ in \\(state, effort\\) size"):
+        train_router([small, odd], tmp_path / "bad", SMALL, cfg, progress=False)
+    with pytest.raises(ValueError, match="1 sets of frames for 2 data sets"):
+        train_router([synth_dataset, other], tmp_path / "x", SMALL, cfg, frames=a, progress=False)

@@ -30,7 +30,7 @@ from hint.types import View
 class RouterFrames:
     """Whole episodes at router resolution; each episode's rows are contiguous."""
 
-    images: np.ndarray  # (N, V, 3, h, w) uint8 (memory-mapped when cached)
+    images: np.ndarray  # (N, V, 3, h, w) uint8 (memory-mapped when cached; or StackedImages)
     state: np.ndarray  # (N, S) float32
     effort: np.ndarray  # (N, E) float32
     labels: np.ndarray  # (N,) int64, 1-based
@@ -162,6 +162,51 @@ def load_router_frames(
         (cache / "meta.json").write_text(json.dumps(meta))
         images = np.load(cache / "images.npy", mmap_mode="r")
     return RouterFrames(images=images, **arrays)
+
+
+class StackedImages:
+    """Several sets' (N_i, V, 3, h, w) image arrays read as one, row by row; the memory
+    maps stay on disk (three tasks' frames at router resolution are ~8 GB)."""
+
+    def __init__(self, parts: list[np.ndarray]) -> None:
+        if not parts:
+            raise ValueError("no image arrays to stack")
+        tails = {tuple(p.shape[1:]) for p in parts}
+        if len(tails) > 1:
+            raise ValueError(f"image arrays differ in view count or size: {sorted(tails)}")
+        self.parts = parts
+        self.starts = np.cumsum([0] + [len(p) for p in parts])
+        self.shape = (int(self.starts[-1]), *parts[0].shape[1:])
+        self.dtype = parts[0].dtype
+
+    def __len__(self) -> int:
+        return self.shape[0]
+
+    def __getitem__(self, row) -> np.ndarray:
+        if not isinstance(row, (int, np.integer)):
+            raise TypeError(f"StackedImages is read one row at a time, got {type(row).__name__}")
+        r = int(row) + (self.shape[0] if row < 0 else 0)
+        if not 0 <= r < self.shape[0]:
+            raise IndexError(f"row {row} out of range for {self.shape[0]} frames")
+        i = int(np.searchsorted(self.starts, r, side="right")) - 1
+        return self.parts[i][r - self.starts[i]]
+
+
+def concat_frames(parts: list[RouterFrames]) -> tuple[RouterFrames, list[int]]:
+    """The frames of several data sets as one, and each set's episode-id offset: set i's
+    episode e becomes ``offsets[i] + e``, so episodes of different sets never share an id
+    (the split and the history windows are per episode)."""
+    if len(parts) == 1:
+        return parts[0], [0]
+    offsets, next_id = [], 0
+    for f in parts:
+        offsets.append(next_id)
+        next_id += int(f.episode.max()) + 1 if len(f) else 0
+    arrays = {k: np.concatenate([getattr(f, k) for f in parts]) for k in _LOW_DIM}
+    arrays["episode"] = np.concatenate(
+        [f.episode + off for f, off in zip(parts, offsets, strict=True)]
+    )
+    return RouterFrames(images=StackedImages([f.images for f in parts]), **arrays), offsets
 
 
 def history_rows(frames: RouterFrames, history: int) -> np.ndarray:

@@ -49,6 +49,32 @@ def evaluate_router(
     )
 
 
+def held_out_episodes(meta: dict, dataset: str | Path) -> tuple[list[int], str | None]:
+    """The episodes of ``dataset`` a checkpoint held out from training, and a warning when
+    it cannot tell (trained on another folder)."""
+    here = Path(dataset).resolve()
+    sets = meta.get("datasets") or []
+    for s in sets:
+        if Path(s["root"]).resolve() == here:
+            return [int(e) for e in s["val_episodes"]], None
+    if len(sets) > 1:  # jointly trained, and not on this folder
+        roots = ", ".join(s["root"] for s in sets)
+        raise ValueError(
+            f"the checkpoint was trained on {roots}, not on '{dataset}': it holds out no "
+            "episodes of it; evaluate one of those folders or use --split all"
+        )
+    episodes = [int(e) for e in meta.get("val_episodes", [])]
+    if not episodes:
+        raise ValueError("the checkpoint records no validation episodes; use --split all")
+    trained_on = meta.get("dataset")
+    if trained_on and Path(trained_on).resolve() != here:
+        return episodes, (
+            f"the checkpoint was trained on '{trained_on}', not '{dataset}': its validation "
+            "episode ids may not be held out here"
+        )
+    return episodes, None
+
+
 def evaluate_checkpoint(
     checkpoint: str | Path,
     dataset: str | Path,
@@ -65,17 +91,10 @@ def evaluate_checkpoint(
     ds = open_dataset(dataset)
     notes = []
     if split == "val":
-        meta = model.config.metadata
-        episodes = [int(e) for e in meta.get("val_episodes", [])]
-        if not episodes:
-            raise ValueError("the checkpoint records no validation episodes; use --split all")
-        trained_on = meta.get("dataset")
-        if trained_on and Path(trained_on).resolve() != Path(dataset).resolve():
-            notes.append(
-                f"the checkpoint was trained on '{trained_on}', not '{dataset}': its validation "
-                "episode ids may not be held out here"
-            )
-            print(f"warning: {notes[-1]}")
+        episodes, note = held_out_episodes(model.config.metadata, dataset)
+        if note:
+            notes.append(note)
+            print(f"warning: {note}")
     elif split == "all":
         episodes = None
     else:

@@ -24,7 +24,12 @@ from torch.utils.data import DataLoader
 from tqdm.auto import tqdm
 
 from hint.data.schema import check_columns
-from hint.patterns.dataset import RouterFrames, RouterSamples, load_router_frames
+from hint.patterns.dataset import (
+    RouterFrames,
+    RouterSamples,
+    concat_frames,
+    load_router_frames,
+)
 from hint.patterns.router import PatternRouter, RouterConfig, to_unit_range
 
 
@@ -133,15 +138,25 @@ class TrainResult:
 
 
 def train_router(
-    dataset,
+    datasets,
     out_dir: str | Path,
     router_config: RouterConfig | None = None,
     cfg: TrainConfig | None = None,
-    frames: RouterFrames | None = None,
+    frames: RouterFrames | list[RouterFrames] | None = None,
     progress: bool = True,
 ) -> TrainResult:
-    """Train on a LeRobotDataset; write ``out_dir/checkpoint`` and ``train_log.json``."""
+    """Train on one LeRobotDataset or a list of them (the paper trains one router on all
+    three tasks' annotations); write ``out_dir/checkpoint`` and ``train_log.json``.
+
+    Each set is split 90/10 by episode on its own, so every set has held-out episodes;
+    the checkpoint's ``metadata["datasets"]`` lists each set's root and its (own) train
+    and validation episode indices. ``frames``: each set's frames already decoded
+    (``load_router_frames``), in the same order."""
     cfg = cfg or TrainConfig()
+    if not isinstance(datasets, (list, tuple)):
+        datasets = [datasets]
+    if not datasets:
+        raise ValueError("no dataset to train the router on")
     out_dir = Path(out_dir)
     out_dir.mkdir(parents=True, exist_ok=True)
     torch.manual_seed(cfg.seed)
@@ -150,23 +165,56 @@ def train_router(
             "--device cuda requested but torch sees no CUDA device; use --device cpu"
         )
 
-    check_columns(dataset.features, (router_config or RouterConfig()).views)
-    state_dim = dataset.features["observation.state"]["shape"][0]
-    effort_dim = dataset.features["observation.effort"]["shape"][0]
-    router_config = replace(
-        router_config or RouterConfig(), state_dim=state_dim, effort_dim=effort_dim
-    )
+    router_config = router_config or RouterConfig()
+    dims = []
+    for ds in datasets:
+        check_columns(ds.features, router_config.views)
+        dims.append(
+            (
+                ds.features["observation.state"]["shape"][0],
+                ds.features["observation.effort"]["shape"][0],
+            )
+        )
+    if len(set(dims)) > 1:
+        listing = ", ".join(f"{ds.root}: {d}" for ds, d in zip(datasets, dims, strict=True))
+        raise ValueError(
+            "one router reads one robot: the data sets differ in (state, effort) size "
+            f"({listing}); train a router per robot"
+        )
+    state_dim, effort_dim = dims[0]
+    router_config = replace(router_config, state_dim=state_dim, effort_dim=effort_dim)
     vocab = router_config.vocab
     if frames is None:
-        frames = load_router_frames(
-            dataset,
-            vocab,
-            router_config.image_size,
-            cache=out_dir / "cache",
-            workers=cfg.workers,
-            progress=progress,
+        parts = [
+            load_router_frames(
+                ds,
+                vocab,
+                router_config.image_size,
+                cache=out_dir / "cache" if len(datasets) == 1 else out_dir / "cache" / str(i),
+                workers=cfg.workers,
+                progress=progress,
+            )
+            for i, ds in enumerate(datasets)
+        ]
+    else:
+        parts = [frames] if isinstance(frames, RouterFrames) else list(frames)
+        if len(parts) != len(datasets):
+            raise ValueError(f"{len(parts)} sets of frames for {len(datasets)} data sets")
+    frames, offsets = concat_frames(parts)
+    per_set, train_eps, val_eps = [], [], []
+    for ds, part, off in zip(datasets, parts, offsets, strict=True):
+        tr, va = split_episodes(part.episodes, cfg.val_fraction, cfg.seed)
+        per_set.append(
+            {
+                "root": str(ds.root),
+                "episode_offset": off,
+                "frames": len(part),
+                "train_episodes": tr,
+                "val_episodes": va,
+            }
         )
-    train_eps, val_eps = split_episodes(frames.episodes, cfg.val_fraction, cfg.seed)
+        train_eps += [e + off for e in tr]
+        val_eps += [e + off for e in va]
     train_rows = np.flatnonzero(np.isin(frames.episode, train_eps))
     val_rows = np.flatnonzero(np.isin(frames.episode, val_eps))
 
@@ -174,7 +222,9 @@ def train_router(
         router_config,
         metadata={
             **router_config.metadata,
-            "dataset": str(dataset.root),
+            # one set: its root, as before; the per-set record below holds every set
+            "dataset": str(datasets[0].root) if len(datasets) == 1 else None,
+            "datasets": per_set,
             "train_episodes": train_eps,
             "val_episodes": val_eps,
             "train_config": asdict(cfg),
@@ -248,6 +298,11 @@ def train_router(
         "train_frames": len(train_rows),
         "val_frames": len(val_rows),
         "class_weights": weights.cpu().tolist(),
+        "datasets": [
+            {k: d[k] for k in ("root", "frames")}
+            | {"episodes": len(d["train_episodes"]) + len(d["val_episodes"])}
+            for d in per_set
+        ],
     }
     (out_dir / "train_log.json").write_text(json.dumps(log, indent=2))
     _plot_history(history, out_dir / "loss.png")
