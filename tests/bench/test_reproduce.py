@@ -666,3 +666,35 @@ def test_colour_augmentation_reaches_every_variant_and_the_report(tmp_path, caps
     snap["runs"] = [r[:7] for r in snap["runs"]]
     write_snapshot(snaps, snap)
     assert [r[7] for r in read_snapshot(snaps, "sorting")["runs"]] == ["none", "none"]
+
+
+def test_a_joint_router_trains_on_every_listed_task_or_says_what_it_needs(tmp_path):
+    plain = next(c for c in commands(EXPERIMENT, tmp_path, ["sorting"]) if c.stage == "router")
+    assert _args_after(plain.argv, "--dataset") == [str(tmp_path / "data" / "sorting_id_easy")]
+    joint = dataclasses.replace(
+        EXPERIMENT, router_data=(("sorting", "easy"), ("spelling", None), ("peg", None))
+    )
+    cmds = commands(joint, tmp_path, ["sorting", "spelling", "peg"])
+    router = next(c for c in cmds if c.stage == "router")
+    names = ["sorting_id_easy", "spelling_id", "peg_id"]
+    assert _args_after(router.argv, "--dataset") == [str(tmp_path / "data" / n) for n in names]
+    assert router.task == "sorting" and router.key == "router"
+    # each set the router reads is one the collect stage writes
+    collected = {_arg(c.argv, "--out") for c in cmds if c.stage == "collect"}
+    assert set(_args_after(router.argv, "--dataset")) <= collected
+    # one task alone cannot train it: no command, and the stage says what to run instead
+    assert not [c for c in commands(joint, tmp_path, ["sorting"]) if c.stage == "router"]
+    said = []
+    reproduce(
+        ReproduceArgs(out=tmp_path, stages=("router",), tasks=("sorting",), dry_run=True),
+        joint,
+        echo=said.append,
+    )
+    assert said == [
+        "[router] trains on sorting_id_easy, spelling_id, peg_id: run this stage with "
+        "--task sorting spelling peg"
+    ]
+    text = write_results(joint, tmp_path, tmp_path / "r.md", ["spelling"], None).read_text()
+    assert "trained on `sorting_id_easy`, `spelling_id`, `peg_id`" in text
+    with pytest.raises(ValueError, match="peg has no plain expert set of setting='easy'"):
+        commands(dataclasses.replace(EXPERIMENT, router_data=(("peg", "easy"),)), tmp_path, ["peg"])

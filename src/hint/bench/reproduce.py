@@ -138,7 +138,10 @@ class TaskPlan:
 @dataclass(frozen=True)
 class Experiment:
     tasks: tuple[TaskPlan, ...]
-    router_data: tuple[str, str | None] = ("sorting", "easy")  # (task, setting) of its dataset
+    # (task, setting) of each plain expert set the one Pattern Router trains on. The paper
+    # trains it on all three tasks; the runs so far used sorting's easy set alone (several
+    # sets: `hint router train --dataset A B C`, its command then needs all their tasks)
+    router_data: tuple[tuple[str, str | None], ...] = (("sorting", "easy"),)
     image_size: int = 96  # tiny_vla's input; the prior grid is image_size / 12
     grid: int = 8
     action_space: str = "ee"
@@ -336,6 +339,30 @@ def takeover_drivers(exp: Experiment) -> list[Path]:
     return [p for i, p in enumerate(paths) if p not in paths[:i]]
 
 
+def router_tasks(exp: Experiment) -> list[str]:
+    """The tasks whose data the router trains on, in recipe order."""
+    return list(dict.fromkeys(t for t, _ in exp.router_data))
+
+
+def router_set_names(exp: Experiment) -> list[str]:
+    """The data sets (names under OUT/data) the router trains on: each router_data entry's
+    plain expert set (not a takeover or edge set) of that task and setting."""
+    names = []
+    for task, setting in exp.router_data:
+        spec = next(
+            (
+                d
+                for d in exp.plan(task).data
+                if d.setting == setting and not d.takeover and not d.first_object_outside
+            ),
+            None,
+        )
+        if spec is None:
+            raise ValueError(f"the router's data: {task} has no plain expert set of {setting=}")
+        names.append(spec.name(task))
+    return names
+
+
 def task_variants(exp: Experiment, plan: TaskPlan) -> list[str]:
     return [*exp.variants, *(a.variant for a in plan.ablations if a.variant not in exp.variants)]
 
@@ -403,16 +430,15 @@ def commands(
             argv += ["--color-jitter", f"{exp.color_jitter:g}"] if exp.color_jitter else []
             argv += ["--hue-jitter", f"{exp.hue_jitter:g}"] if exp.hue_jitter else []
             cmds.append(Command(f"train-{task}_{variant}", "train", task, tuple(argv), 1))
-    r_task, r_setting = exp.router_data
-    if r_task in tasks:
-        plan = exp.plan(r_task)
-        spec = next(d for d in plan.data if d.setting == r_setting and not d.takeover)
-        argv = ["router", "train", "--dataset", str(p.data(spec.name(r_task)))]
+    if set(router_tasks(exp)) <= set(tasks):
+        sets = [str(p.data(name)) for name in router_set_names(exp)]
+        argv = ["router", "train", "--dataset", *sets]
         argv += ["--out", str(p.run("router")), "--epochs", str(exp.router_epochs)]
         argv += ["--warmup-epochs", str(exp.router_warmup_epochs)]
         argv += ["--batch-size", str(exp.router_batch)]
         argv += ["--lr", str(exp.router_lr), "--min-lr", "1e-5"]
-        cmds.append(Command("router", "router", r_task, tuple(argv), threads=max(1, jobs)))
+        task = exp.router_data[0][0]  # the command log files it under its first set's task
+        cmds.append(Command("router", "router", task, tuple(argv), threads=max(1, jobs)))
     for task in tasks:
         plan = exp.plan(task)
         rows = [(c, v, None) for c in plan.cells for v in exp.variants]
@@ -730,6 +756,12 @@ def reproduce(args: ReproduceArgs, exp: Experiment = EXPERIMENT, echo=print) -> 
                     echo(f"[export] {path}")
             continue
         todo = [c for c in cmds if c.stage == stage]
+        if stage == "router" and not todo and set(router_tasks(exp)) & set(args.tasks):
+            echo(
+                f"[router] trains on {', '.join(router_set_names(exp))}: run this stage with "
+                f"--task {' '.join(router_tasks(exp))}"
+            )
+            continue
         if args.dry_run:  # what a real run would do: finished commands are skipped
             log = Paths(Path(args.out)).log
             state = {c.key: marker_state(log, c) for c in todo}

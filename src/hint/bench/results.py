@@ -19,7 +19,14 @@ import time
 from collections.abc import Sequence
 from pathlib import Path
 
-from hint.bench.reproduce import Experiment, Paths, read_log, takeover_specs, task_variants
+from hint.bench.reproduce import (
+    Experiment,
+    Paths,
+    read_log,
+    router_set_names,
+    takeover_specs,
+    task_variants,
+)
 from hint.injection.highlight import HighlightStyle
 
 
@@ -375,7 +382,9 @@ def write_results(
         f"same episodes (contour {HighlightStyle().contour_width(exp.image_size, exp.image_size)}"
         f" px at {exp.image_size} px: the paper's 3 px, scaled to the image; docs/injection.md).",
         "- Closed loop: `hint eval` with the learned Pattern Router "
-        f"(`{_short(str(p.router), out)}`), the grammar planner with the placement check "
+        f"(`{_short(str(p.router), out)}`, one for every task, trained on "
+        f"{', '.join(f'`{n}`' for n in router_set_names(exp))}), the grammar planner with "
+        "the placement check "
         "(an item hidden at the check completes on trust and is looked at again; "
         "docs/semantics.md) and **oracle (privileged) perception** "
         "(simulator segmentation instead of Grounding DINO + SAM2: no weights here), so the "
