@@ -206,7 +206,7 @@ def train_router(
         tr, va = split_episodes(part.episodes, cfg.val_fraction, cfg.seed)
         per_set.append(
             {
-                "root": str(ds.root),
+                "root": str(Path(ds.root).resolve()),  # `router eval` compares folders
                 "episode_offset": off,
                 "frames": len(part),
                 "train_episodes": tr,
