@@ -9,7 +9,7 @@ from hint.bench.collect import EPISODES_FILE, CollectConfig, collect
 from hint.data.schema import ENTITIES_FILE, box_key, mask_key, unpack_mask, video_backend
 
 sys.path.insert(0, str(Path(__file__).parents[1] / "data"))
-from test_render import assert_same_frames
+from dataset_asserts import assert_same_frames
 
 
 @pytest.fixture(scope="module")

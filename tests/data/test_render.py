@@ -1,6 +1,8 @@
 """`hint data render` on a small LeRobotDataset with HINT ground truth, written with LeRobot."""
 
 import json
+import sys
+from pathlib import Path
 
 import numpy as np
 import pytest
@@ -24,6 +26,9 @@ from hint.data.schema import (
 from hint.injection.highlight import highlight
 from hint.injection.prior import patch_prior
 from hint.patterns.vocabulary import BIMANUAL
+
+sys.path.insert(0, str(Path(__file__).parent))
+from dataset_asserts import assert_same_frames
 
 H, W = 28, 42
 VIEWS = ("global", "left_wrist", "right_wrist")
@@ -205,17 +210,6 @@ def test_a_killed_render_rolls_back_to_its_last_checkpoint(tmp_path, use_videos)
     got, want = open_dataset(out), open_dataset(clean)
     assert (got.num_episodes, got.num_frames) == (3, 7)
     assert_same_frames(got, want)
-
-
-def assert_same_frames(got, want) -> None:
-    """Every item of dataset ``got`` equals ``want``'s, column by column."""
-    for i in range(len(want)):
-        a, b = got[i], want[i]
-        for key in b:
-            if key == "task":
-                assert a[key] == b[key]
-            else:
-                np.testing.assert_array_equal(np.asarray(a[key]), np.asarray(b[key]), err_msg=key)
 
 
 def test_clear_errors(gt_root):
