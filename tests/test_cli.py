@@ -109,10 +109,14 @@ def test_annotate_train_eval_from_the_command_line(synth_root, tmp_path, capsys)
             8,
             "--epochs",
             1,
+            "--image-size",  # a quarter of the paper's pixels: the same code, 6x less compute
+            48,
+            64,
         )
         == 0
     )
     assert (run / "checkpoint" / "config.json").is_file()
+    assert json.loads((run / "checkpoint" / "config.json").read_text())["image_size"] == [48, 64]
     assert (
         _hint(
             "router",
@@ -157,3 +161,6 @@ def test_errors_are_reported_not_raised(tmp_path, capsys):
         == 2
     )
     assert "not a router checkpoint" in capsys.readouterr().err
+    argv = ["router", "train", "--dataset", str(tmp_path), "--out", str(tmp_path / "o")]
+    assert main([*argv, "--image-size", "8", "64"]) == 2
+    assert "each >= 16" in capsys.readouterr().err

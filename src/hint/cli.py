@@ -270,8 +270,12 @@ def cmd_router_train(args) -> int:
     from hint.patterns.router import RouterConfig
     from hint.patterns.train import TrainConfig, train_router
 
+    rcfg = RouterConfig(  # checked before any data set is opened
+        vocabulary=args.vocabulary,
+        backbone_weights=args.backbone_weights,
+        image_size=tuple(args.image_size),
+    )
     datasets = [open_dataset(d) for d in args.dataset]
-    rcfg = RouterConfig(vocabulary=args.vocabulary, backbone_weights=args.backbone_weights)
     tcfg = TrainConfig(
         epochs=args.epochs,
         warmup_epochs=args.warmup_epochs,
@@ -719,6 +723,15 @@ def build_parser() -> argparse.ArgumentParser:
         help="local ResNet-18 ImageNet weights (.pth/.safetensors); freezes stem+layer1-2",
     )
     tr.add_argument("--vocabulary", default="bimanual", choices=["bimanual", "single_arm"])
+    tr.add_argument(
+        "--image-size",
+        type=int,
+        nargs=2,
+        default=[120, 160],
+        metavar=("H", "W"),
+        help="the router's input per view, each side >= 16 (default: the paper's 120 160); "
+        "frames are resized to it, and a smaller size trains and runs faster on a CPU",
+    )
     tr.add_argument("--workers", type=int, default=0, help="data-loading worker processes")
     tr.add_argument("--seed", type=int, default=0)
     _add_device(tr)

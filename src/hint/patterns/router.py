@@ -60,7 +60,14 @@ class RouterConfig:
         for name in ("state_dim", "effort_dim", "history", "view_dim", "embed_dim", "gru_dim"):
             if getattr(self, name) <= 0:
                 raise ValueError(f"RouterConfig.{name} must be positive, got {getattr(self, name)}")
-        object.__setattr__(self, "image_size", tuple(int(s) for s in self.image_size))
+        size = tuple(int(s) for s in self.image_size)
+        # ResNet-18 halves the image five times before its global pool: below 16 px
+        # a side, the last stages see a single padded pixel
+        if len(size) != 2 or min(size) < 16:
+            raise ValueError(
+                f"RouterConfig.image_size must be (height, width), each >= 16, got {self.image_size}"
+            )
+        object.__setattr__(self, "image_size", size)
 
     @property
     def vocab(self) -> Vocabulary:
