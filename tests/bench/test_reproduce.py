@@ -13,6 +13,7 @@ from hint.bench.reproduce import (
     Command,
     ReproduceArgs,
     commands,
+    parse_router_data,
     read_log,
     reproduce,
     run_stage,
@@ -696,5 +697,29 @@ def test_a_joint_router_trains_on_every_listed_task_or_says_what_it_needs(tmp_pa
     ]
     text = write_results(joint, tmp_path, tmp_path / "r.md", ["spelling"], None).read_text()
     assert "trained on `sorting_id_easy`, `spelling_id`, `peg_id`" in text
-    with pytest.raises(ValueError, match="peg has no plain expert set of setting='easy'"):
+    with pytest.raises(ValueError, match=r"peg has no plain expert set 'peg:easy'; its sets: peg$"):
         commands(dataclasses.replace(EXPERIMENT, router_data=(("peg", "easy"),)), tmp_path, ["peg"])
+
+
+def test_router_data_from_the_command_line(tmp_path, capsys):
+    assert parse_router_data(["sorting:easy", "spelling", "peg"]) == (
+        ("sorting", "easy"),
+        ("spelling", None),
+        ("peg", None),
+    )
+    argv = ["bench", "reproduce", "--out", str(tmp_path), "--stage", "router", "--dry-run"]
+    assert main([*argv, "--router-data", "sorting:easy", "peg"]) == 0
+    line = next(x for x in capsys.readouterr().out.splitlines() if "router train" in x)
+    assert _args_after(line.split(), "--dataset")[:2] == [
+        str(tmp_path / "data" / "sorting_id_easy"),
+        str(tmp_path / "data" / "peg_id"),
+    ]
+    for bad, message in (
+        (["sorting"], "no plain expert set 'sorting'; its sets: sorting:easy sorting:mixed"),
+        (["cooking"], "no task 'cooking'"),
+        (["peg", "peg"], "names a set twice"),
+        ([":easy"], "give TASK or TASK:SETTING"),
+    ):
+        assert main([*argv, "--router-data", *bad]) == 2
+        assert message in capsys.readouterr().err
+        assert not (tmp_path / "log").exists()  # refused before anything ran

@@ -281,7 +281,8 @@ def add_bench_parser(sub) -> None:
         nargs="+",
         action="extend",
         default=None,
-        help="tasks (default: sorting spelling peg); the router belongs to sorting's data",
+        help="tasks (default: sorting spelling peg); the router stage runs when every "
+        "task of --router-data is among them",
     )
     rep.add_argument(
         "--jobs",
@@ -331,6 +332,17 @@ def add_bench_parser(sub) -> None:
         metavar="DEG",
         help=f"likewise `--hue-jitter` (default {EXPERIMENT.hue_jitter:g}: off)",
     )
+    recipe_sets = " ".join(f"{t}:{st}" if st else t for t, st in EXPERIMENT.router_data)
+    rep.add_argument(
+        "--router-data",
+        nargs="+",
+        default=None,
+        metavar="TASK[:SETTING]",
+        help="the tasks' plain expert sets the one Pattern Router trains on, e.g. "
+        f"`sorting:easy spelling peg` (the paper's: all three; default {recipe_sets}). The "
+        "router command then needs every one of these tasks in --task. Changes the router "
+        "command: use a new --out",
+    )
     rep.add_argument(
         "--max-trials",
         type=int,
@@ -345,7 +357,14 @@ def add_bench_parser(sub) -> None:
 def cmd_reproduce(args) -> int:
     import dataclasses
 
-    from hint.bench.reproduce import EXPERIMENT, STAGES, ReproduceArgs, reproduce
+    from hint.bench.reproduce import (
+        EXPERIMENT,
+        STAGES,
+        ReproduceArgs,
+        parse_router_data,
+        reproduce,
+        router_set_names,
+    )
 
     stages = tuple(args.stage or STAGES)
     bad = [s for s in stages if s not in STAGES]
@@ -354,6 +373,12 @@ def cmd_reproduce(args) -> int:
     tasks = tuple(args.task or [p.task for p in EXPERIMENT.tasks])
     for t in tasks:
         EXPERIMENT.plan(t)  # a clear error for an unknown task
+    exp = dataclasses.replace(
+        EXPERIMENT, color_jitter=args.color_jitter, hue_jitter=args.hue_jitter
+    )
+    if args.router_data:
+        exp = dataclasses.replace(exp, router_data=parse_router_data(args.router_data))
+        router_set_names(exp)  # a clear error for a task or setting without such a set
     reproduce(
         ReproduceArgs(
             out=Path(args.out),
@@ -367,6 +392,6 @@ def cmd_reproduce(args) -> int:
             max_trials=args.max_trials,
             dry_run=args.dry_run,
         ),
-        dataclasses.replace(EXPERIMENT, color_jitter=args.color_jitter, hue_jitter=args.hue_jitter),
+        exp,
     )
     return 0

@@ -344,6 +344,19 @@ def router_tasks(exp: Experiment) -> list[str]:
     return list(dict.fromkeys(t for t, _ in exp.router_data))
 
 
+def parse_router_data(items: Sequence[str]) -> tuple[tuple[str, str | None], ...]:
+    """``["sorting:easy", "spelling"]`` -> ``(("sorting", "easy"), ("spelling", None))``."""
+    pairs = []
+    for item in items:
+        task, _, setting = item.partition(":")
+        if not task:
+            raise ValueError(f"--router-data {item!r}: give TASK or TASK:SETTING")
+        pairs.append((task, setting or None))
+    if len(set(pairs)) != len(pairs):
+        raise ValueError(f"--router-data names a set twice: {' '.join(items)}")
+    return tuple(pairs)
+
+
 def router_set_names(exp: Experiment) -> list[str]:
     """The data sets (names under OUT/data) the router trains on: each router_data entry's
     plain expert set (not a takeover or edge set) of that task and setting."""
@@ -358,7 +371,16 @@ def router_set_names(exp: Experiment) -> list[str]:
             None,
         )
         if spec is None:
-            raise ValueError(f"the router's data: {task} has no plain expert set of {setting=}")
+            have = [
+                f"{task}:{d.setting}" if d.setting else task
+                for d in exp.plan(task).data
+                if not d.takeover and not d.first_object_outside
+            ]
+            asked = f"{task}:{setting}" if setting else task
+            raise ValueError(
+                f"the router's data: {task} has no plain expert set {asked!r}; "
+                f"its sets: {' '.join(have)}"
+            )
         names.append(spec.name(task))
     return names
 
