@@ -27,7 +27,7 @@ lint: setup
 	$(VENV)/bin/ruff format --check src tests benchmarks
 
 test: setup lint
-	$(VENV)/bin/pytest -q -m "not slow" --durations=15  # the slowest tests: keep CI well under 20 min
+	$(VENV)/bin/pytest -q -m "not slow" -n auto --durations=15  # a worker per core; the slowest tests: keep CI well under 20 min
 
 # the whole HINT loop with the reference checkpoints (5 mixed-sorting episodes)
 demo: setup

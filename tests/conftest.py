@@ -5,8 +5,15 @@ import pytest
 
 os.environ.setdefault("MUJOCO_GL", "egl")
 os.environ.setdefault("HF_HUB_OFFLINE", "1")
+# Under pytest-xdist (`make test`) each worker process gets an equal share of the cores
+# for torch and for the subprocesses it starts (set before torch is imported): two
+# workers that each spin two threads on two cores run slower than one thread each.
+# (Only in the workers: the controlling process, which starts them, sees no count.)
+_workers = int(os.environ.get("PYTEST_XDIST_WORKER_COUNT", "1"))
+if _workers > 1:
+    os.environ.setdefault("OMP_NUM_THREADS", str(max(1, (os.cpu_count() or 1) // _workers)))
 
-from hint.data.synthetic import SynthConfig, write_synthetic_dataset
+from hint.data.synthetic import SynthConfig, write_synthetic_dataset  # noqa: E402
 
 # native 60x80 frames, router input 48x64 in tests: every path really resizes
 TINY = SynthConfig(episodes=10, image_size=(60, 80), seed=3)
