@@ -491,6 +491,7 @@ def test_eval_marker_done_with_other_workers_counts_as_done(tmp_path, capsys):
     assert "unknown stage" in capsys.readouterr().err
     assert main(["bench", "reproduce", "--out", str(tmp_path), "--task", "cooking"]) == 2
     assert "no task 'cooking'" in capsys.readouterr().err
+    done.unlink()  # a report refuses a finished command of another recipe (tested below)
     path = reproduce(
         ReproduceArgs(
             out=tmp_path,
@@ -723,3 +724,23 @@ def test_router_data_from_the_command_line(tmp_path, capsys):
         assert main([*argv, "--router-data", *bad]) == 2
         assert message in capsys.readouterr().err
         assert not (tmp_path / "log").exists()  # refused before anything ran
+
+
+def test_a_report_refuses_another_recipe_than_the_one_that_ran(tmp_path, capsys):
+    """The report states the recipe it is given (the protocol names the augmentation and
+    the router's sets), so it must be the recipe of the finished commands."""
+    base = ["bench", "reproduce", "--out", str(tmp_path), "--task", "peg"]
+    jitter = ["--color-jitter", "0.3"]
+    assert main([*base, "--stage", "train", "--dry-run", *jitter]) == 0
+    line = next(x.strip() for x in capsys.readouterr().out.splitlines() if "--variant base" in x)
+    done = tmp_path / "log" / "done" / "train-peg_base.json"
+    done.parent.mkdir(parents=True)
+    done.write_text(json.dumps({"command": line}))  # trained with colour jitter
+    report = [*base, "--stage", "report", "--results", str(tmp_path / "r.md")]
+    report += ["--snapshots", "none"]
+    assert main(report) == 2
+    err = capsys.readouterr().err
+    assert "ran: " + line in err and "give --stage report the options" in err
+    assert not (tmp_path / "r.md").exists()
+    assert main([*report, *jitter]) == 0
+    assert "colour jitter 0.3" in (tmp_path / "r.md").read_text()

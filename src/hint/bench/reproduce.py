@@ -529,7 +529,18 @@ def marker_state(log: Path, cmd: Command) -> str:
     return _state(_recorded(log, cmd), cmd)
 
 
-def _states(log: Path, cmds: Sequence[Command]) -> dict[str, str]:
+_RERUN_ADVICE = (
+    "Their outputs are not this recipe's. Use a new --out, or delete each marker and what "
+    "its command made (its --out folder) to run it again."
+)
+_REPORT_ADVICE = (
+    "The report would describe another recipe than the one that ran: give --stage report "
+    "the options the experiment ran with (--color-jitter, --hue-jitter, --router-data, "
+    "--steps, ...)."
+)
+
+
+def _states(log: Path, cmds: Sequence[Command], advice: str = _RERUN_ADVICE) -> dict[str, str]:
     """Every command's marker state; refuses (naming both lines) if any is ``changed``."""
     recorded = {c.key: _recorded(log, c) for c in cmds}
     state = {c.key: _state(recorded[c.key], c) for c in cmds}
@@ -545,8 +556,8 @@ def _states(log: Path, cmds: Sequence[Command]) -> dict[str, str]:
         raise ValueError(
             "these commands finished with another command line than the recipe's now:\n"
             + "\n".join(lines)
-            + "\nTheir outputs are not this recipe's. Use a new --out, or delete each marker "
-            "and what its command made (its --out folder) to run it again."
+            + "\n"
+            + advice
         )
     return state
 
@@ -798,6 +809,9 @@ def reproduce(args: ReproduceArgs, exp: Experiment = EXPERIMENT, echo=print) -> 
     if "report" in args.stages and not args.dry_run:
         from hint.bench.results import write_results
 
+        # the report states the recipe it is given: refuse one whose commands are not
+        # the ones that ran here (another --color-jitter, --router-data, --steps, ...)
+        _states(Paths(Path(args.out)).log, cmds, _REPORT_ADVICE)
         path = write_results(exp, args.out, args.results, args.tasks, args.snapshots)
         echo(f"[report] wrote {path}")
         return path
