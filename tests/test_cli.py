@@ -109,7 +109,7 @@ def test_annotate_train_eval_from_the_command_line(synth_root, tmp_path, capsys)
             8,
             "--epochs",
             1,
-            "--image-size",  # a quarter of the paper's pixels: the same code, 6x less compute
+            "--image-size",  # a sixth of the paper's pixels: the same code, 6x less compute
             48,
             64,
         )
