@@ -265,7 +265,10 @@ def add_bench_parser(sub) -> None:
         "  hint bench reproduce --out runs/repro --task sorting --stage train --jobs 2\n"
         "  hint bench reproduce --out runs/repro --task sorting --stage router eval --jobs 2\n"
         "  hint bench reproduce --out runs/repro --task sorting --stage eval --max-trials 6\n"
-        "  hint bench reproduce --out runs/repro --task sorting --stage export report\n",
+        "  hint bench reproduce --out runs/repro --task sorting --stage export report\n"
+        "  # one router on all three tasks' data (the paper's); later stages take the same option\n"
+        "  hint bench reproduce --out runs/joint --stage router --router-data sorting:easy "
+        "spelling peg\n",
     )
     rep.add_argument("--out", required=True, help="experiment folder (data/, runs/, eval/, log/)")
     rep.add_argument(
