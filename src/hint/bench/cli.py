@@ -311,7 +311,10 @@ def add_bench_parser(sub) -> None:
         help="where --stage export copies the reference router and sorting policies "
         "(default: checkpoints/)",
     )
-    from hint.bench.reproduce import EXPERIMENT  # stdlib-only module: cheap at parse time
+    from hint.bench.reproduce import (  # stdlib-only module: cheap at parse time
+        EXPERIMENT,
+        router_set_label,
+    )
 
     rep.add_argument(
         "--steps",
@@ -335,7 +338,7 @@ def add_bench_parser(sub) -> None:
         metavar="DEG",
         help=f"likewise `--hue-jitter` (default {EXPERIMENT.hue_jitter:g}: off)",
     )
-    recipe_sets = " ".join(f"{t}:{st}" if st else t for t, st in EXPERIMENT.router_data)
+    recipe_sets = " ".join(router_set_label(t, st) for t, st in EXPERIMENT.router_data)
     rep.add_argument(
         "--router-data",
         nargs="+",

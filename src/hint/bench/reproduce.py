@@ -344,6 +344,12 @@ def router_tasks(exp: Experiment) -> list[str]:
     return list(dict.fromkeys(t for t, _ in exp.router_data))
 
 
+def router_set_label(task: str, setting: str | None) -> str:
+    """``("sorting", "easy")`` -> ``"sorting:easy"``, ``("peg", None)`` -> ``"peg"``: the
+    form ``--router-data`` takes (``parse_router_data`` reads it back)."""
+    return f"{task}:{setting}" if setting else task
+
+
 def parse_router_data(items: Sequence[str]) -> tuple[tuple[str, str | None], ...]:
     """``["sorting:easy", "spelling"]`` -> ``(("sorting", "easy"), ("spelling", None))``."""
     pairs = []
@@ -372,13 +378,13 @@ def router_set_names(exp: Experiment) -> list[str]:
         )
         if spec is None:
             have = [
-                f"{task}:{d.setting}" if d.setting else task
+                router_set_label(task, d.setting)
                 for d in exp.plan(task).data
                 if not d.takeover and not d.first_object_outside
             ]
-            asked = f"{task}:{setting}" if setting else task
             raise ValueError(
-                f"the router's data: {task} has no plain expert set {asked!r}; "
+                f"the router's data: {task} has no plain expert set "
+                f"{router_set_label(task, setting)!r}; "
                 f"its sets: {' '.join(have)}"
             )
         names.append(spec.name(task))
