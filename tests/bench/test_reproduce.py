@@ -657,6 +657,9 @@ def test_colour_augmentation_reaches_every_variant_and_the_report(tmp_path, caps
     )
     assert "| sorting | hint | 10 | 4 | 1,000 | 1.000 -> 0.5000 | no | none |" in text
     assert "colour jitter 0.3 and hue jitter 30 deg" in text
+    # the runs trained, yet their sets are not in the folder: gone, not "pending"
+    assert "| sorting | id | easy | not in OUT (25 planned) | 0-24 |" in text
+    assert "pending (25)" not in text
     assert (
         "colour jitter"
         not in write_results(EXPERIMENT, out, tmp_path / "p.md", ["sorting"]).read_text()

@@ -152,11 +152,18 @@ def _dataset_rows(exp: Experiment, out: Path, tasks) -> list[list]:
     p = Paths(out)
     rows = []
     for task in tasks:
+        # a set that is gone after the task's policies trained on it was not "pending":
+        # its data were removed (or the runs were copied in from elsewhere)
+        trained = any(
+            (p.run(f"{task}_{v}") / "metrics.json").is_file()
+            for v in task_variants(exp, exp.plan(task))
+        )
+        missing = "not in OUT ({} planned)" if trained else "pending ({})"
         for d in exp.plan(task).data:
             info = p.data(d.name(task)) / "meta" / "info.json"
             meta = json.loads(info.read_text()) if info.is_file() else {}
             seeds = _written_seeds(p.data(d.name(task)))
-            episodes = meta.get("total_episodes", f"pending ({d.episodes})")
+            episodes = meta.get("total_episodes", missing.format(d.episodes))
             if seeds and meta and meta.get("total_episodes") != len(seeds):
                 # a multi-switch takeover writes one dataset episode per expert segment
                 episodes = f"{episodes} ({len(seeds)} rollouts)"
