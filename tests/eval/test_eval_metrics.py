@@ -454,3 +454,69 @@ def test_planner_phrases_resolve_to_the_episodes_entities():
     assert resolve_entities(r)
     assert [c["entity"] for c in r.commitments[1::2]] == [s.goal for s in v.plan]
     assert all(commitments_ok(r))
+
+
+def test_release_counts_split_where_grasped_objects_went():
+    from hint.eval.metrics import release_counts
+
+    wrong_then_right = record(
+        method="base",
+        cycles=[
+            cycle("apple", 5, 9, "red_basket"),  # the other basket: a wrong choice
+            cycle("apple", 12, 13, None),  # grasped again, slipped out at once
+            cycle("apple", 15, 30, "blue_basket"),  # then its own basket
+            cycle("carrot", 40, None, None),  # still in the hand at the end
+        ],
+    )
+    crashed = record(method="base", error="RuntimeError: boom")  # its cycles are not counted
+    counts = release_counts([wrong_then_right, record(method="base"), crashed])
+    assert counts["cycles"] == 6  # 4 + the 2 of the clean trial
+    assert (counts["own_goal"], counts["other_receptacle"]) == (3, 1)
+    assert (counts["elsewhere"], counts["held"]) == (1, 1)
+    choice = counts["choice"]
+    assert (choice["credited"], choice["opportunities"], choice["rate"]) == (3, 4, 0.75)
+    assert 0 < choice["ci95"][0] < 0.75 < choice["ci95"][1] < 1
+    # no cycle at all (nothing grasped): no table row rather than a 0/0 rate
+    assert release_counts([record(method="base", cycles=[])]) is None
+    dropped_only = release_counts([record(method="base", cycles=[cycle("apple", 1, 5, None)])])
+    assert dropped_only["choice"]["rate"] is None and dropped_only["choice"]["ci95"] == [None, None]
+
+
+def test_nearest_goal_counts_expose_the_nearest_receptacle_shortcut():
+    import numpy as np
+
+    from hint.bench.tasks import TASKS
+    from hint.eval.metrics import nearest_goal_counts, release_counts
+
+    # a real HINT-Bench scene, and a "policy" that drops every item into the basket
+    # nearest to where the item started, whatever its group
+    v = TASKS["sorting"]().sample(3, "id", "easy")
+    xy = {p.entity.name: np.asarray(p.pos[:2]) for p in v.placements}
+    plan = [{"object": s.object, "goal": s.goal} for s in v.plan]
+    baskets = sorted({s.goal for s in v.plan})
+    assert len(baskets) == 2
+
+    def nearest(obj):
+        return min(baskets, key=lambda b: np.linalg.norm(xy[b] - xy[obj]))
+
+    shortcut = [
+        cycle(p["object"], 10 * i, 10 * i + 5, nearest(p["object"])) for i, p in enumerate(plan)
+    ]
+    rec = record(method="base", plan=plan, seed=3, setting="easy", cycles=shortcut)
+    own_nearest = sum(nearest(p["object"]) == p["goal"] for p in plan)
+    assert 0 < own_nearest < len(plan)  # this scene has both kinds of item
+    counts = nearest_goal_counts([rec])
+    assert counts["nearest"] == {"own_goal": own_nearest, "releases": own_nearest}
+    assert counts["farther"] == {"own_goal": 0, "releases": len(plan) - own_nearest}
+    assert release_counts([rec])["by_nearest"] == counts
+    # following the instruction instead: right in both rows
+    follow = [cycle(p["object"], 10 * i, 10 * i + 5, p["goal"]) for i, p in enumerate(plan)]
+    counts = nearest_goal_counts(
+        [record(method="base", plan=plan, seed=3, setting="easy", cycles=follow)]
+    )
+    assert counts["farther"] == {
+        "own_goal": len(plan) - own_nearest,
+        "releases": len(plan) - own_nearest,
+    }
+    # a hand-built plan that is not the seed's scene: no positions, no counts
+    assert nearest_goal_counts([record(method="base", seed=3, setting="easy")]) is None

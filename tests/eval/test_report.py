@@ -56,6 +56,7 @@ def test_report_markdown_and_results_roundtrip(suite, tmp_path):
         "## IS / Sub.SR / Full SR",
         "## Event table",
         "## First-cause outcomes",
+        "## Where grasped objects went",
         "## Routing",
         "## Perception",
         "## Latency",
@@ -66,6 +67,8 @@ def test_report_markdown_and_results_roundtrip(suite, tmp_path):
     assert "| hint | peg/id | 3/5 | 0 | 0 | 0 | 1 | 1 |" in text
     assert "| base | sorting/id/mixed | 1/4 | 0 | 3 | 0 | -- | 0 |" in text
     assert "simulator diverged at step 41" in text
+    # the failed peg trial let its peg go outside the block: 7 of the 8 cycles in a goal
+    assert "| hint | peg/id | 8 | 7 | 0 | 1 | 0 | 100.0 [64.6, 100.0] (7/7) |" in text
     assert "Privileged (oracle)" not in text
     # results.json is strict JSON and re-reports to the same tables
     data = json.loads((tmp_path / "results.json").read_text())

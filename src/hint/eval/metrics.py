@@ -618,3 +618,93 @@ def plan_length(record) -> int | None:
         return len(spec.sample(record.seed, record.split, record.setting or spec.settings[0]).plan)
     except (ImportError, KeyError, ValueError):
         return None
+
+
+RELEASE_KINDS = ("own_goal", "other_receptacle", "elsewhere", "held")
+
+
+def release_counts(records: Sequence) -> dict | None:
+    """Where every grasped object went, over all pick-release cycles of a cell's trials
+    (not only the judged ones): released into its own plan goal, into another receptacle
+    (a basket, plate, slot or block it does not belong in), elsewhere (dropped, slipped,
+    let go beside the goal), or still held at the end. ``choice`` is own_goal over the
+    releases into any receptacle: which goal the policy chose once it got an object into
+    one, apart from whether it could grasp and carry (a policy that cannot tell the
+    receptacles apart scores near 1 / number of them). None when no trial has a cycle."""
+    counts = dict.fromkeys(RELEASE_KINDS, 0)
+    for r in records:
+        if r.error is not None:
+            continue
+        goal_of = {p["object"]: p["goal"] for p in r.plan}
+        for c in r.cycles:
+            if c.get("t_release") is None:
+                counts["held"] += 1
+            elif c.get("place") is None:
+                counts["elsewhere"] += 1
+            elif c["place"] == goal_of.get(c["object"]):
+                counts["own_goal"] += 1
+            else:
+                counts["other_receptacle"] += 1
+    cycles = sum(counts.values())
+    if not cycles:
+        return None
+    into = counts["own_goal"] + counts["other_receptacle"]
+    lo, hi = wilson_interval(counts["own_goal"], into) if into else (None, None)
+    return {
+        "cycles": cycles,
+        **counts,
+        "choice": {
+            "credited": counts["own_goal"],
+            "opportunities": into,
+            "rate": counts["own_goal"] / into if into else None,
+            "ci95": [lo, hi],
+        },
+        "by_nearest": nearest_goal_counts(records),
+    }
+
+
+def _start_xy(record) -> dict | None:
+    """Every placed entity's x-y at the start of the trial, from its re-sampled HINT-Bench
+    variant (None when it cannot be rebuilt or is not the record's scene)."""
+    try:
+        from hint.bench.tasks import TASKS
+
+        spec = TASKS[record.task]()
+        variant = spec.sample(record.seed, record.split, record.setting or spec.settings[0])
+    except (ImportError, KeyError, ValueError):
+        return None
+    if [(s.object, s.goal) for s in variant.plan] != [
+        (e["object"], e["goal"]) for e in record.plan
+    ]:
+        return None
+    return {p.entity.name: np.asarray(p.pos[:2], dtype=float) for p in variant.placements}
+
+
+def nearest_goal_counts(records: Sequence) -> dict | None:
+    """The spatial shortcut, over the releases into a plan goal: split by whether the
+    object's own goal was the goal nearest to where the object started, how many went
+    into their own goal. A policy that follows the instruction is right in both rows; one
+    that drops each object into the nearest receptacle is right when its own is the
+    nearest and wrong otherwise. Only goals that are not themselves plan objects count
+    (peg's block is both), and only trials with at least two of them whose start
+    positions are known (a re-sampled variant); None when no release qualifies."""
+    rows = {"nearest": [0, 0], "farther": [0, 0]}  # [own goal, releases]
+    for r in records:
+        if r.error is not None or not r.cycles:
+            continue
+        goal_of = {p["object"]: p["goal"] for p in r.plan}
+        goals = [g for g in dict.fromkeys(goal_of.values()) if g not in goal_of]
+        xy = _start_xy(r) if len(goals) >= 2 else None
+        if xy is None or not all(g in xy for g in goals):
+            continue
+        for c in r.cycles:
+            obj = c["object"]
+            if c.get("t_release") is None or c.get("place") not in goals or obj not in xy:
+                continue
+            nearest = min(goals, key=lambda g: float(np.linalg.norm(xy[g] - xy[obj])))
+            row = rows["nearest" if goal_of.get(obj) == nearest else "farther"]
+            row[0] += int(c["place"] == goal_of.get(obj))
+            row[1] += 1
+    if not any(n for _, n in rows.values()):
+        return None
+    return {k: {"own_goal": a, "releases": n} for k, (a, n) in rows.items()}

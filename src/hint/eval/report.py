@@ -43,6 +43,7 @@ from hint.eval.metrics import (
     format_ci,
     plan_length,
     records_switch_sr,
+    release_counts,
     resolve_entities,
     trial_pattern_sr,
     wilson_interval,
@@ -240,6 +241,7 @@ def aggregate(records: Sequence[TrialRecord], meta: Mapping | None = None) -> di
                     "perception": perception_counts(trials),
                     "reach": reach_funnel(trials),
                     "place": place_funnel(trials),
+                    "releases": release_counts(trials),
                 }
             )
     latency = {}
@@ -482,6 +484,43 @@ def outcome_tables_markdown(tables: dict) -> list[str]:
             mm = [f[k] for k in ("median_goal_min_xy_mm", "median_goal_end_xy_mm")]
             mm = ["--" if v is None else f"{v:.0f}" for v in mm]
             rows.append([g["method"], g["cell"], *counts, *mm])
+        out += [_table(header, rows, "ll" + "r" * (len(header) - 2)), ""]
+
+    released = [g for g in tables["cells_table"] if g.get("releases")]
+    if released:
+        out += [
+            "## Where grasped objects went",
+            "",
+            "Every pick-release cycle of the cell's trials (not only the judged ones; one "
+            "object grasped twice counts twice): released into its own plan goal, into "
+            "another receptacle, elsewhere (dropped, slipped, let go beside the goal), or "
+            "still held at the end. Choice: own goal over the releases into any receptacle, "
+            "which goal was chosen apart from whether the object got there (a policy that "
+            "cannot tell the receptacles apart scores about one over their number: 50% for "
+            "sorting's two). The last two columns split those releases by whether the "
+            "object's own goal was the one nearest to where the object started: a policy "
+            "that follows the instruction goes to its own goal in both; one that takes the "
+            "spatial shortcut, the nearest receptacle, only in the first (`--`: goal "
+            "positions not known).",
+            "",
+        ]
+        header = ["method", "cell", "cycles", "own goal", "other receptacle", "elsewhere"]
+        header += ["held at the end", "choice (%, 95% Wilson CI)"]
+        header += ["own goal nearest: into it", "own goal farther: into it"]
+        rows = []
+        for g in released:
+            f = g["releases"]
+            counts = [f[k] for k in ("cycles", "own_goal", "other_receptacle", "elsewhere", "held")]
+            choice = f["choice"]
+            text = _pct_ci(choice)
+            if choice["opportunities"]:
+                text += f" ({choice['credited']}/{choice['opportunities']})"
+            near = f.get("by_nearest") or {}
+            split = [
+                f"{near[k]['own_goal']}/{near[k]['releases']}" if near else "--"
+                for k in ("nearest", "farther")
+            ]
+            rows.append([g["method"], g["cell"], *counts, text, *split])
         out += [_table(header, rows, "ll" + "r" * (len(header) - 2)), ""]
     return out
 
