@@ -573,6 +573,24 @@ def records_switch_sr(records: Sequence, k: int = 5) -> dict:
     }
 
 
+def record_variant(record):
+    """The trial's HINT-Bench variant, re-sampled from (task, split, setting, seed); None
+    when the bench is not importable, the task unknown, or the rebuilt plan is not the
+    record's (a different bench version, a hand-built record)."""
+    try:
+        from hint.bench.tasks import TASKS
+
+        spec = TASKS[record.task]()
+        variant = spec.sample(record.seed, record.split, record.setting or spec.settings[0])
+    except (ImportError, KeyError, ValueError):
+        return None
+    if [(s.object, s.goal) for s in variant.plan] != [
+        (e["object"], e["goal"]) for e in record.plan
+    ]:
+        return None
+    return variant
+
+
 def resolve_entities(record) -> bool:
     """Add ``entity`` to each commitment with a target phrase, from the episode's variant.
 
@@ -588,18 +606,11 @@ def resolve_entities(record) -> bool:
     todo = [c for c in record.commitments if c.get("target") is not None and "entity" not in c]
     if not todo:
         return True
-    try:
-        from hint.bench.oracle import PhraseResolver
-        from hint.bench.tasks import TASKS
-
-        spec = TASKS[record.task]()
-        variant = spec.sample(record.seed, record.split, record.setting or spec.settings[0])
-    except (ImportError, KeyError, ValueError):
+    variant = record_variant(record)
+    if variant is None:
         return False
-    if [(s.object, s.goal) for s in variant.plan] != [
-        (e["object"], e["goal"]) for e in record.plan
-    ]:
-        return False  # not the scene this record came from (other code version, hand-built)
+    from hint.bench.oracle import PhraseResolver
+
     resolve = PhraseResolver(variant)
     for c in todo:
         c["entity"] = resolve(c["target"])
@@ -664,18 +675,9 @@ def release_counts(records: Sequence) -> dict | None:
 
 
 def _start_xy(record) -> dict | None:
-    """Every placed entity's x-y at the start of the trial, from its re-sampled HINT-Bench
-    variant (None when it cannot be rebuilt or is not the record's scene)."""
-    try:
-        from hint.bench.tasks import TASKS
-
-        spec = TASKS[record.task]()
-        variant = spec.sample(record.seed, record.split, record.setting or spec.settings[0])
-    except (ImportError, KeyError, ValueError):
-        return None
-    if [(s.object, s.goal) for s in variant.plan] != [
-        (e["object"], e["goal"]) for e in record.plan
-    ]:
+    """Every placed entity's x-y at the start of the trial (None: no variant)."""
+    variant = record_variant(record)
+    if variant is None:
         return None
     return {p.entity.name: np.asarray(p.pos[:2], dtype=float) for p in variant.placements}
 
