@@ -44,6 +44,7 @@ from tiny_vla_grasp_error import OpenLoop, run_parser
 TRANSPORT = next(p.id for p in BIMANUAL.patterns if p.name == "transport_contact")
 STEPS = 10  # the chunk's last action: 1 s ahead at 10 Hz
 EARLY = 10  # a run's first second: the lift, where the choice of basket is made
+OVERHEAD = "observation.images.global"  # the view whose target estimate is scored
 
 
 def episode_variants(root: Path) -> list:
@@ -152,9 +153,10 @@ def main() -> None:
     if probe.policy.model.target_head is not None and "target_xy" in out:
         with torch.inference_mode():
             guess = probe.policy.model.target_head(torch.from_numpy(out["queries"]).mean(1))
-        views = len(probe.policy.model.cameras)
-        guess = guess.numpy().reshape(n, views, 2)[:, 0]  # the overhead view (first camera)
-        centre = out["target_xy"][:, 0]
+        cameras = list(probe.policy.model.cameras)
+        top = cameras.index(OVERHEAD)
+        guess = guess.numpy().reshape(n, len(cameras), 2)[:, top]
+        centre = out["target_xy"][:, top]
         # a basket's image position: the median true centre over the frames where the
         # goal stood at that slot (the colours swap between scenes, the slots do not)
         slot = [tuple(np.round(g, 3)) for g in goal_xy]
