@@ -70,6 +70,8 @@ def cmd_train_tiny_vla(args) -> int:
         "target_loss_weight": args.target_loss,
         "waypoint_loss_weight": args.waypoint_loss,
         "keypoints": args.keypoints,
+        "vision_init": args.vision_init,
+        "vision_lr_scale": args.vision_lr_scale,
         "keypoint_position_bias": True if args.keypoint_position_bias else None,
         "target_conditioning": True if args.target_conditioning else None,
         "use_state": False if args.no_state else None,
@@ -89,6 +91,37 @@ def cmd_train_tiny_vla(args) -> int:
         f"tiny_vla {m['variant']}: {m['steps']} steps (from {m['resumed_from']}), final L1 "
         f"{m['final_loss']:.4f}, {m['steps_per_s']} steps/s; policy: {m['checkpoint']} "
         f"(hint eval --policy ...); loss curve and metrics in {args.out}"
+    )
+    return 0
+
+
+def cmd_pretrain_vision(args) -> int:
+    from hint.policies.tiny_vla.pretrain_vision import PretrainConfig, pretrain_vision
+
+    given = {
+        "task": args.task,
+        "episodes": args.episodes,
+        "every": args.every,
+        "image_size": args.image_size,
+        "steps": args.steps,
+        "batch_size": args.batch,
+        "lr": args.lr,
+        "seed": args.seed,
+    }
+    cfg = PretrainConfig(**{k: v for k, v in given.items() if v is not None})
+    if args.threads:
+        import torch
+
+        torch.set_num_threads(args.threads)
+    r = pretrain_vision(args.out, cfg, workers=args.workers)
+    h = r["held_out"]
+    print(
+        f"vision encoder: {r['frames']['train']} training frames, held out "
+        f"{r['frames']['held_out']}: entity per patch {h['entity_patch_accuracy']:.1%} "
+        f"(majority {h['entity_majority_baseline']:.1%}), fruit/vegetable per item patch "
+        f"{h['item_group_patch_accuracy']:.1%} (majority {h['item_group_majority_baseline']:.1%})"
+        f"; {args.out}/vision.safetensors (hint train-policy --policy tiny_vla "
+        f"--vision-init {args.out})"
     )
     return 0
 
@@ -130,6 +163,8 @@ def cmd_train_policy(args) -> int:
                 "target_loss",
                 "waypoint_loss",
                 "keypoints",
+                "vision_init",
+                "vision_lr_scale",
             )
             if getattr(args, n) is not None
         ]
@@ -632,6 +667,22 @@ def build_parser() -> argparse.ArgumentParser:
         "effector (observation.ee_pose, which `hint bench collect` writes) and re-plan every "
         "step; the offset is what the wrist camera shows, so grasps need no learned kinematics",
     )
+    tp.add_argument(
+        "--vision-init",
+        default=None,
+        metavar="DIR",
+        help="tiny_vla: start the vision encoder from `hint pretrain-vision --out DIR` (its "
+        "patch features already tell the entities and their groups apart, as a pretrained "
+        "VLA's do); give every variant the same DIR. Default: random init",
+    )
+    tp.add_argument(
+        "--vision-lr-scale",
+        type=float,
+        default=None,
+        metavar="S",
+        help="tiny_vla: the vision encoder learns at S x --lr (default 1; below 1 keeps more "
+        "of a --vision-init encoder)",
+    )
     tp.add_argument("--threads", type=int, default=None, help="tiny_vla: torch CPU threads")
     tp.add_argument(
         "--vision-layers",
@@ -654,6 +705,29 @@ def build_parser() -> argparse.ArgumentParser:
         "lerobot_args", nargs=argparse.REMAINDER, help="-- then lerobot-train's arguments"
     )
     tp.set_defaults(func=cmd_train_policy)
+
+    pv = sub.add_parser(
+        "pretrain-vision",
+        help="pre-train tiny_vla's vision encoder on labelled HINT-Bench frames",
+        description="Gives tiny_vla's vision encoder the visual prior a pretrained VLA brings: "
+        "the scripted expert runs on ID scenes from seed 50000 on (no training, takeover or "
+        "eval seed), MuJoCo's segmentation labels every pixel with its entity, and every patch "
+        "token learns which entity it shows and that entity's group (fruit / vegetable / "
+        "other). OOD categories are never shown. Reruns reuse OUT/frames.npz. Then give every "
+        "variant the same encoder: hint train-policy --policy tiny_vla --vision-init OUT ...",
+    )
+    pv.add_argument("--out", required=True, help="folder for frames.npz and vision.safetensors")
+    pv.add_argument("--task", default=None, help="HINT-Bench task (default sorting)")
+    pv.add_argument("--episodes", type=int, default=None, help="expert scenes (default 40)")
+    pv.add_argument("--every", type=int, default=None, help="keep every n-th step (default 3)")
+    pv.add_argument("--image-size", type=int, default=None, help="view size (default 96)")
+    pv.add_argument("--steps", type=int, default=None, help="training steps (default 2000)")
+    pv.add_argument("--batch", type=int, default=None, help="frames per batch (default 32)")
+    pv.add_argument("--lr", type=float, default=None, help="peak learning rate (1e-3)")
+    pv.add_argument("--seed", type=int, default=None, help="seed (0)")
+    pv.add_argument("--workers", type=int, default=1, help="simulation processes (default 1)")
+    pv.add_argument("--threads", type=int, default=None, help="torch CPU threads")
+    pv.set_defaults(func=cmd_pretrain_vision)
 
     router = sub.add_parser("router", help="Pattern Router: annotate, train, evaluate")
     rsub = router.add_subparsers(dest="router_command", required=True, metavar="SUBCOMMAND")

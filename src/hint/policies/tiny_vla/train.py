@@ -69,6 +69,7 @@ from hint.policies.tiny_vla.data import (
     relative_action_stats,
     waypoint_offsets,
 )
+from hint.policies.tiny_vla.pretrain_vision import ENCODER_PREFIXES, load_encoder
 from hint.policies.tiny_vla.processor_tiny_vla import action_names, to_ee_offsets
 
 LAST = "last"
@@ -134,6 +135,11 @@ class TrainConfig:
     # ignores x")
     reach_weight: float = 1.0
     reach_frames: int = 10
+    # start the vision encoder (stem, patch/camera embeddings, vision layers) from
+    # `hint pretrain-vision`'s OUT (or its vision.safetensors) instead of random weights,
+    # and train it at vision_lr_scale x lr (None: random init, as before)
+    vision_init: str | None = None
+    vision_lr_scale: float = 1.0
     # policy (POLICY_FIELDS, defaults from TinyVLAConfig)
     image_size: int = _POLICY_DEFAULT["image_size"]
     patch_size: int = _POLICY_DEFAULT["patch_size"]
@@ -187,6 +193,13 @@ class TrainConfig:
                 "relative_actions re-plans every step: set n_action_steps 1 (the CLI's "
                 f"--relative-actions does), got {self.n_action_steps}"
             )
+        if not self.vision_lr_scale >= 0:
+            raise ValueError(f"vision_lr_scale must be >= 0, got {self.vision_lr_scale}")
+        if self.vision_init is not None and not Path(self.vision_init).exists():
+            raise FileNotFoundError(
+                f"--vision-init '{self.vision_init}' does not exist (make it with "
+                "`hint pretrain-vision --out DIR`)"
+            )
         if self.keypoint_position_bias and not self.keypoints:  # also before the cache
             raise ValueError("--keypoint-position-bias needs --keypoints K (K > 0)")
         if self.target_conditioning and not self.target_loss_weight > 0:
@@ -217,6 +230,17 @@ def noisy_state(state: torch.Tensor, std: float, gen: torch.Generator) -> torch.
         return state
     noise = torch.randn(state.shape, generator=gen, dtype=state.dtype)
     return state + std * noise.to(state.device)
+
+
+def param_groups(model: torch.nn.Module, lr: float, vision_scale: float) -> list[dict]:
+    """AdamW groups: the vision encoder at ``vision_scale * lr``, the rest at ``lr`` (one
+    group when the scale is 1, so such runs resume from older optimizer states)."""
+    named = list(model.named_parameters())
+    if vision_scale == 1.0:
+        return [{"params": [p for _, p in named]}]
+    vision = [p for n, p in named if n.startswith(ENCODER_PREFIXES)]
+    rest = [p for n, p in named if not n.startswith(ENCODER_PREFIXES)]
+    return [{"params": rest, "lr": lr}, {"params": vision, "lr": lr * vision_scale}]
 
 
 def lr_factor(step: int, total: int, warmup: int, min_ratio: float) -> float:
@@ -476,7 +500,9 @@ def _check_resumable(out: Path, tc: TrainConfig, datasets: list[Path]) -> None:
         )
 
 
-def plot_losses(history: list, path: Path, title: str) -> None:
+def plot_losses(
+    history: list, path: Path, title: str, ylabel: str = "L1 (normalised actions)"
+) -> None:
     import matplotlib
 
     matplotlib.use("Agg")
@@ -487,11 +513,11 @@ def plot_losses(history: list, path: Path, title: str) -> None:
     k = max(1, len(loss) // 50)
     smooth = np.convolve(loss, np.ones(k) / k, mode="valid")
     fig, ax = plt.subplots(figsize=(6, 3.5), dpi=120)
-    ax.plot(steps, loss, lw=0.6, alpha=0.4, label="batch L1")
+    ax.plot(steps, loss, lw=0.6, alpha=0.4, label="batch")
     ax.plot(steps[k - 1 :], smooth, lw=1.5, label=f"mean of {k}")
     ax.set_yscale("log")
     ax.set_xlabel("step")
-    ax.set_ylabel("L1 (normalised actions)")
+    ax.set_ylabel(ylabel)
     ax.set_title(title, fontsize=9)
     ax.legend()
     fig.tight_layout()
@@ -568,6 +594,8 @@ def train_tiny_vla(
     torch.manual_seed(tc.seed)
     cfg = policy_config(info, tc, feats)
     policy = TinyVLAPolicy(cfg).train()
+    if tc.vision_init is not None:  # a resumed run overwrites it with its checkpoint
+        load_encoder(policy.model, tc.vision_init)
     if cfg.target_conditioning:
         set_target_centre_stats(policy, caches)
     ema = copy.deepcopy(policy).eval().requires_grad_(False)
@@ -578,7 +606,11 @@ def train_tiny_vla(
         rel = relative_action_stats(frames, cfg.chunk_size, lambda a, e: to_ee_offsets(a, e, names))
         stats["action"] = {k: torch.as_tensor(v) for k, v in rel.items()}
     pre, post = make_pre_post_processors(cfg, dataset_stats=stats)
-    opt = torch.optim.AdamW(policy.parameters(), lr=tc.lr, weight_decay=tc.weight_decay)
+    opt = torch.optim.AdamW(
+        param_groups(policy.model, tc.lr, tc.vision_lr_scale),
+        lr=tc.lr,
+        weight_decay=tc.weight_decay,
+    )
     sched = torch.optim.lr_scheduler.LambdaLR(
         opt, lambda s: lr_factor(s, tc.steps, tc.warmup_steps, tc.min_lr_ratio)
     )
