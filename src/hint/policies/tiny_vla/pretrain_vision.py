@@ -92,9 +92,17 @@ def patch_shares(class_map: np.ndarray, grid: int, n_classes: int) -> np.ndarray
     if s != s2 or s % grid:
         raise ValueError(f"class map {s}x{s2} does not split into a {grid}x{grid} grid")
     p = s // grid
-    onehot = np.eye(n_classes, dtype=np.float32)[class_map]  # (..., S, S, C)
-    tiles = onehot.reshape(*lead, grid, p, grid, p, n_classes)
-    return tiles.mean(axis=(-4, -2)).reshape(*lead, grid * grid, n_classes)
+    # count (map, patch, class) triples: a one-hot (..., S, S, C) array would take ~11 GB
+    # for 3000 frames of 3 views at 96 px
+    patch = (np.arange(s)[:, None] // p) * grid + np.arange(s)[None, :] // p  # (S, S)
+    maps = class_map.reshape(-1, s, s)
+    out = np.empty((len(maps), grid * grid, n_classes), np.float32)
+    for i in range(0, len(maps), 256):  # bounded temporaries
+        block = maps[i : i + 256].astype(np.int64)
+        flat = (np.arange(len(block))[:, None, None] * (grid * grid) + patch) * n_classes + block
+        counts = np.bincount(flat.ravel(), minlength=len(block) * grid * grid * n_classes)
+        out[i : i + 256] = counts.reshape(len(block), grid * grid, n_classes) / (p * p)
+    return out.reshape(*lead, grid * grid, n_classes)
 
 
 def entity_classes(seg: np.ndarray, names: list[str], vocab: list[str]) -> np.ndarray:
@@ -307,27 +315,41 @@ def _to_input(images: np.ndarray, mean: np.ndarray, std: np.ndarray) -> Tensor:
 
 @torch.no_grad()
 def accuracy(
-    model: SemanticEncoder, images, shares, groups, mean, std, min_share: float, batch: int = 64
+    model: SemanticEncoder,
+    images,
+    shares,
+    groups,
+    mean,
+    std,
+    min_share: float,
+    drop_group: int | None = None,
+    batch: int = 64,
 ) -> dict:
     """Held-out "what is in this patch": over the patches at least ``min_share``
     non-background, the head's best non-background class against the patch's largest
-    one, for the entity head and the group head."""
+    one, for the entity head and the group head. ``drop_group``: a group left out of both
+    the truth and the guesses (the receptacles, to score fruit against vegetable alone)."""
     model.eval()
     counts = {"entity": [0, 0], "group": [0, 0]}
     for i in range(0, len(images), batch):
         logits = model(_to_input(images[i : i + batch], mean, std))
         for name, out, table in zip(("entity", "group"), logits, (shares, groups), strict=True):
-            true = torch.from_numpy(table[i : i + batch]).flatten(1, 2)[..., 1:]
+            true = torch.from_numpy(table[i : i + batch]).flatten(1, 2).clone()
+            if name == "group" and drop_group is not None:
+                true[..., drop_group] = 0.0
+                out = out.clone()
+                out[..., drop_group] = -torch.inf
+            true, out = true[..., 1:], out[..., 1:]
             keep = true.sum(-1) >= min_share
-            hit = out[..., 1:].argmax(-1) == true.argmax(-1)
+            hit = out.argmax(-1) == true.argmax(-1)
             counts[name][0] += int(hit[keep].sum())
             counts[name][1] += int(keep.sum())
     model.train()
-    out = {}
+    result = {}
     for name, (hit, n) in counts.items():
-        out[f"{name}_patch_accuracy"] = hit / max(n, 1)
-        out[f"{name}_patches"] = n
-    return out
+        result[f"{name}_patch_accuracy"] = hit / max(n, 1)
+        result[f"{name}_patches"] = n
+    return result
 
 
 def majority_accuracy(table: np.ndarray, min_share: float) -> float:
@@ -402,15 +424,23 @@ def pretrain_vision(
     metrics["entity_majority_baseline"] = majority_accuracy(shares[test], cfg.min_share)
     metrics["group_majority_baseline"] = majority_accuracy(group_shares[test], cfg.min_share)
     # the question easy sorting asks: fruit or vegetable, over the item patches alone
+    drop = meta["groups"].index(GROUP_NONE)
+    item = accuracy(
+        model, images[test], shares[test], group_shares[test], mean, std, cfg.min_share, drop
+    )
     items = group_shares[test].copy()
-    items[..., meta["groups"].index(GROUP_NONE)] = 0.0
-    item = accuracy(model, images[test], shares[test], items, mean, std, cfg.min_share)
+    items[..., drop] = 0.0
     metrics["item_group_patch_accuracy"] = item["group_patch_accuracy"]
     metrics["item_group_patches"] = item["group_patches"]
     metrics["item_group_majority_baseline"] = majority_accuracy(items, cfg.min_share)
 
     out.mkdir(parents=True, exist_ok=True)
     save_file(model.encoder_state(), out / "vision.safetensors")
+    # encoder and heads together: what a later accuracy check needs
+    save_file(
+        {k: v.detach().contiguous() for k, v in model.state_dict().items()},
+        out / "heads.safetensors",
+    )
     plot_losses(
         [(s, total, 0.0, 0.0) for s, total, _, _ in history],
         out / "loss.png",
