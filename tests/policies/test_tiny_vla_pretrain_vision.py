@@ -162,3 +162,14 @@ def test_training_starts_from_the_encoder_and_a_zero_scale_keeps_it(pretrained, 
     assert json.loads((tmp_path / "run/train_config.json").read_text())["vision_init"] == str(out)
     with pytest.raises(FileNotFoundError, match="pretrain-vision"):
         TrainConfig(vision_init=str(tmp_path / "missing"))
+
+
+def test_the_committed_sorting_encoder_fits_the_default_policy():
+    from hint.policies.tiny_vla.modeling_tiny_vla import TinyVLA
+    from hint.policies.tiny_vla.pretrain_vision import encoder_config
+
+    folder = Path(__file__).parents[2] / "checkpoints" / "vision" / "sorting"
+    record = json.loads((folder / "vision_config.json").read_text())
+    model = TinyVLA(encoder_config(PretrainConfig(), record["views"]))
+    assert load_encoder(model, folder)  # the recipe's sizes (TinyVLAConfig defaults)
+    assert record["seeds"][0] == 50000 and record["config"]["task"] == "sorting"
