@@ -301,13 +301,13 @@ def foreground_cross_entropy(logits: Tensor, target: Tensor, min_share: float) -
     return -(want * logits[..., 1:][keep].log_softmax(-1)).sum(-1).mean()
 
 
-def _image_stats(images: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+def image_stats(images: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     """Per view and channel mean / std in [0, 1] units (what LeRobot's MEAN_STD uses)."""
     x = images[:: max(1, len(images) // 500)].astype(np.float32) / 255.0  # (n, V, S, S, 3)
     return x.mean(axis=(0, 2, 3)), x.std(axis=(0, 2, 3)) + 1e-6  # (V, 3)
 
 
-def _to_input(images: np.ndarray, mean: np.ndarray, std: np.ndarray) -> Tensor:
+def to_input(images: np.ndarray, mean: np.ndarray, std: np.ndarray) -> Tensor:
     x = torch.from_numpy(images).float().div_(255.0)  # (B, V, S, S, 3)
     x = (x - torch.from_numpy(mean)[:, None, None]) / torch.from_numpy(std)[:, None, None]
     return x.permute(0, 1, 4, 2, 3).contiguous()
@@ -332,7 +332,7 @@ def accuracy(
     model.eval()
     counts = {"entity": [0, 0], "group": [0, 0]}
     for i in range(0, len(images), batch):
-        logits = model(_to_input(images[i : i + batch], mean, std))
+        logits = model(to_input(images[i : i + batch], mean, std))
         for name, out, table in zip(("entity", "group"), logits, (shares, groups), strict=True):
             true = torch.from_numpy(table[i : i + batch]).flatten(1, 2).clone()
             if name == "group" and drop_group is not None:
@@ -387,7 +387,7 @@ def pretrain_vision(
     held = rng.choice(eps, max(1, round(cfg.holdout * len(eps))), replace=False)
     test = np.isin(episode, held)
     train_idx = np.flatnonzero(~test)
-    mean, std = _image_stats(images[train_idx])
+    mean, std = image_stats(images[train_idx])
 
     torch.manual_seed(cfg.seed)
     model = SemanticEncoder(cfg, meta["views"], n_classes, n_groups).train()
@@ -400,7 +400,7 @@ def pretrain_vision(
     t1 = time.perf_counter()
     for step in tqdm(range(cfg.steps), desc="pretrain vision", disable=not progress):
         idx = np.sort(gen.choice(train_idx, cfg.batch_size, replace=False))
-        x = _to_input(images[idx], mean, std)
+        x = to_input(images[idx], mean, std)
         ent, grp = model(x)
         want_e = torch.from_numpy(shares[idx]).flatten(1, 2)
         want_g = torch.from_numpy(group_shares[idx]).flatten(1, 2)
