@@ -25,13 +25,16 @@ from __future__ import annotations
 
 import json
 import time
-from dataclasses import asdict, dataclass
+from dataclasses import asdict, dataclass, fields
 from pathlib import Path
 
 import numpy as np
 import torch
 from torch import Tensor, nn
 
+from hint.policies.tiny_vla.configuration_tiny_vla import TinyVLAConfig
+
+_POLICY_DEFAULT = {f.name: f.default for f in fields(TinyVLAConfig)}
 PRETRAIN_SEED0 = 50_000  # pre-training scenes: seeds 50000, 50001, ...
 BACKGROUND = "background"  # robot, table, walls: the segmentation's -1
 GROUP_NONE = "object"  # an entity without a "group" attribute (baskets, letters, pegs)
@@ -45,14 +48,14 @@ class PretrainConfig:
     episodes: int = 40
     every: int = 3  # keep every n-th control step of an expert run
     max_steps: int | None = None  # cut each expert run here (None: until it is done)
-    image_size: int = 96
-    # encoder sizes: must equal the policy's (TinyVLAConfig defaults)
-    patch_size: int = 12
-    stem_channels: int = 32
-    dim_model: int = 128
-    n_heads: int = 4
-    dim_feedforward: int = 256
-    n_vision_layers: int = 2
+    image_size: int = _POLICY_DEFAULT["image_size"]
+    # encoder sizes: must equal the policy's (default: TinyVLAConfig's, the recipe's)
+    patch_size: int = _POLICY_DEFAULT["patch_size"]
+    stem_channels: int = _POLICY_DEFAULT["stem_channels"]
+    dim_model: int = _POLICY_DEFAULT["dim_model"]
+    n_heads: int = _POLICY_DEFAULT["n_heads"]
+    dim_feedforward: int = _POLICY_DEFAULT["dim_feedforward"]
+    n_vision_layers: int = _POLICY_DEFAULT["n_vision_layers"]
     steps: int = 2000
     batch_size: int = 32
     lr: float = 1e-3
