@@ -173,3 +173,17 @@ def test_the_committed_sorting_encoder_fits_the_default_policy():
     model = TinyVLA(encoder_config(PretrainConfig(), record["views"]))
     assert load_encoder(model, folder)  # the recipe's sizes (TinyVLAConfig defaults)
     assert record["seeds"][0] == 50000 and record["config"]["task"] == "sorting"
+
+
+def test_the_cli_names_a_missing_encoder_and_refuses_frames_of_other_settings(
+    pretrained, tmp_path, capsys
+):
+    from hint.cli import main
+
+    argv = ["train-policy", "--policy", "tiny_vla", "--variant", "base", "--dataset"]
+    argv += [str(tmp_path), "--out", str(tmp_path / "run"), "--vision-init"]
+    assert main([*argv, str(tmp_path / "none")]) == 2
+    assert "hint pretrain-vision" in capsys.readouterr().err
+    out, _ = pretrained  # its frames were cut at 40 steps, which these settings do not ask
+    assert main(["pretrain-vision", "--out", str(out), "--episodes", "2", "--every", "4"]) == 2
+    assert "other settings" in capsys.readouterr().err
