@@ -187,3 +187,15 @@ def test_the_cli_names_a_missing_encoder_and_refuses_frames_of_other_settings(
     out, _ = pretrained  # its frames were cut at 40 steps, which these settings do not ask
     assert main(["pretrain-vision", "--out", str(out), "--episodes", "2", "--every", "4"]) == 2
     assert "other settings" in capsys.readouterr().err
+
+
+def test_patch_accuracy_can_leave_a_class_out_of_truth_and_guesses():
+    from hint.policies.tiny_vla.pretrain_vision import patch_accuracy
+
+    # one view, two patches; classes: background, fruit, object (a basket)
+    table = np.array([[[[0.5, 0.1, 0.4], [1.0, 0.0, 0.0]]]], np.float32)
+    logits = torch.tensor([[[0.0, 1.0, 3.0], [5.0, 0.0, 0.0]]])  # the basket wins the patch
+    assert patch_accuracy(logits, table, 0.05) == (1.0, 1)  # the basket is its main entity
+    # scoring fruit alone: the basket can neither be the truth nor the guess
+    assert patch_accuracy(logits, table, 0.05, drop=2) == (1.0, 1)
+    assert patch_accuracy(logits, table, 0.2, drop=2) == (0.0, 0)  # 10% fruit: not counted

@@ -32,6 +32,7 @@ import numpy as np
 import torch
 from torch import Tensor, nn
 
+from hint.data.schema import image_key
 from hint.policies.tiny_vla.configuration_tiny_vla import TinyVLAConfig
 
 _POLICY_DEFAULT = {f.name: f.default for f in fields(TinyVLAConfig)}
@@ -241,9 +242,6 @@ def encoder_config(cfg: PretrainConfig, views: list[str]):
     placeholders: the pre-training model uses only the encoder)."""
     from lerobot.configs.types import FeatureType, PolicyFeature
 
-    from hint.data.schema import image_key
-    from hint.policies.tiny_vla import TinyVLAConfig
-
     s = cfg.image_size
     feats = {image_key(v): PolicyFeature(FeatureType.VISUAL, (3, s, s)) for v in views}
     feats["observation.state"] = PolicyFeature(FeatureType.STATE, (1,))
@@ -317,42 +315,30 @@ def to_input(images: np.ndarray, mean: np.ndarray, std: np.ndarray) -> Tensor:
 
 
 @torch.no_grad()
-def accuracy(
-    model: SemanticEncoder,
-    images,
-    shares,
-    groups,
-    mean,
-    std,
-    min_share: float,
-    drop_group: int | None = None,
-    batch: int = 64,
-) -> dict:
-    """Held-out "what is in this patch": over the patches at least ``min_share``
-    non-background, the head's best non-background class against the patch's largest
-    one, for the entity head and the group head. ``drop_group``: a group left out of both
-    the truth and the guesses (the receptacles, to score fruit against vegetable alone)."""
+def predict(model: SemanticEncoder, images, mean, std, batch: int = 64) -> tuple[Tensor, Tensor]:
+    """Entity and group logits (N, V*T, C) / (N, V*T, G) of every frame, in eval mode."""
     model.eval()
-    counts = {"entity": [0, 0], "group": [0, 0]}
-    for i in range(0, len(images), batch):
-        logits = model(to_input(images[i : i + batch], mean, std))
-        for name, out, table in zip(("entity", "group"), logits, (shares, groups), strict=True):
-            true = torch.from_numpy(table[i : i + batch]).flatten(1, 2).clone()
-            if name == "group" and drop_group is not None:
-                true[..., drop_group] = 0.0
-                out = out.clone()
-                out[..., drop_group] = -torch.inf
-            true, out = true[..., 1:], out[..., 1:]
-            keep = true.sum(-1) >= min_share
-            hit = out.argmax(-1) == true.argmax(-1)
-            counts[name][0] += int(hit[keep].sum())
-            counts[name][1] += int(keep.sum())
+    outs = [model(to_input(images[i : i + batch], mean, std)) for i in range(0, len(images), batch)]
     model.train()
-    result = {}
-    for name, (hit, n) in counts.items():
-        result[f"{name}_patch_accuracy"] = hit / max(n, 1)
-        result[f"{name}_patches"] = n
-    return result
+    return torch.cat([e for e, _ in outs]), torch.cat([g for _, g in outs])
+
+
+def patch_accuracy(
+    logits: Tensor, table: np.ndarray, min_share: float, drop: int | None = None
+) -> tuple[float, int]:
+    """Held-out "what is in this patch": over the patches at least ``min_share``
+    non-background, the best non-background guess against the patch's largest class;
+    (accuracy, patches). ``drop``: a class left out of both the truth and the guesses (the
+    receptacles' group, to score fruit against vegetable alone)."""
+    true = torch.from_numpy(table).flatten(1, 2).clone()
+    if drop is not None:
+        true[..., drop] = 0.0
+        logits = logits.clone()
+        logits[..., drop] = -torch.inf
+    true, logits = true[..., 1:], logits[..., 1:]
+    keep = true.sum(-1) >= min_share
+    hit = (logits.argmax(-1) == true.argmax(-1))[keep]
+    return float(hit.float().mean()) if len(hit) else 0.0, int(keep.sum())
 
 
 def majority_accuracy(table: np.ndarray, min_share: float) -> float:
@@ -421,20 +407,19 @@ def pretrain_vision(
         sched.step()
         history.append((step + 1, float(loss), float(loss_e), float(loss_g)))
     train_s = time.perf_counter() - t1
-    metrics = accuracy(
-        model, images[test], shares[test], group_shares[test], mean, std, cfg.min_share
-    )
-    metrics["entity_majority_baseline"] = majority_accuracy(shares[test], cfg.min_share)
-    metrics["group_majority_baseline"] = majority_accuracy(group_shares[test], cfg.min_share)
+    ent, grp = predict(model, images[test], mean, std)
+    scored = {"entity": (ent, shares[test]), "group": (grp, group_shares[test])}
+    metrics = {}
+    for name, (logits, table) in scored.items():
+        acc, n = patch_accuracy(logits, table, cfg.min_share)
+        metrics |= {f"{name}_patch_accuracy": acc, f"{name}_patches": n}
+        metrics[f"{name}_majority_baseline"] = majority_accuracy(table, cfg.min_share)
     # the question easy sorting asks: fruit or vegetable, over the item patches alone
     drop = meta["groups"].index(GROUP_NONE)
-    item = accuracy(
-        model, images[test], shares[test], group_shares[test], mean, std, cfg.min_share, drop
-    )
+    acc, n = patch_accuracy(grp, group_shares[test], cfg.min_share, drop)
+    metrics |= {"item_group_patch_accuracy": acc, "item_group_patches": n}
     items = group_shares[test].copy()
     items[..., drop] = 0.0
-    metrics["item_group_patch_accuracy"] = item["group_patch_accuracy"]
-    metrics["item_group_patches"] = item["group_patches"]
     metrics["item_group_majority_baseline"] = majority_accuracy(items, cfg.min_share)
 
     out.mkdir(parents=True, exist_ok=True)
@@ -487,8 +472,6 @@ def load_encoder(model: nn.Module, path: str | Path) -> list[str]:
     conf = folder / "vision_config.json"
     if conf.exists():
         views = json.loads(conf.read_text())["views"]
-        from hint.data.schema import image_key
-
         want = [image_key(v) for v in views]
         if list(model.cameras) != want:
             raise ValueError(
