@@ -17,7 +17,7 @@ An ``id`` row near the report's and an ``id-layout+ood-items`` row as bad as ``o
 says the items, not the layouts, are what the policy does not carry over.
 
     MUJOCO_GL=egl PYTHONPATH=src .venv/bin/python benchmarks/sorting_ood_factors.py \\
-        checkpoints/tiny_vla_sorting_hint --seeds 10000-10009
+        checkpoints/tiny_vla_sorting_hint --seed 10000 --episodes 10
 """
 
 from __future__ import annotations
@@ -34,7 +34,8 @@ CONDITIONS = ("id", "id-layout+ood-items", "ood")
 @contextlib.contextmanager
 def ood_items_in_id_scenes() -> Iterator[None]:
     """The sorting sampler draws the OOD categories where it would draw the ID ones (the
-    lists are read at sampling time, so swapping the module's names is enough)."""
+    lists are read at sampling time, so swapping the module's names is enough; it holds
+    only in this process, hence ``hint eval --workers 1``)."""
     import hint.bench.tasks.sorting as sorting
 
     saved = sorting.FRUITS_ID, sorting.VEGETABLES_ID
