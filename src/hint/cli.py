@@ -63,6 +63,7 @@ def cmd_train_tiny_vla(args) -> int:
         "state_noise": args.state_noise,
         "color_jitter": args.color_jitter,
         "hue_jitter": args.hue_jitter,
+        "jitter_prob": args.jitter_prob,
         "recovery_weight": args.recovery_weight,
         "recovery_frames": args.recovery_frames,
         "reach_weight": args.reach_weight,
@@ -156,6 +157,7 @@ def cmd_train_policy(args) -> int:
                 "state_noise",
                 "color_jitter",
                 "hue_jitter",
+                "jitter_prob",
                 "recovery_weight",
                 "recovery_frames",
                 "reach_weight",
@@ -582,6 +584,14 @@ def build_parser() -> argparse.ArgumentParser:
         default=None,
         metavar="DEG",
         help="tiny_vla: turn the hue of the training images by U(-DEG, DEG) degrees (default 0)",
+    )
+    tp.add_argument(
+        "--jitter-prob",
+        type=float,
+        default=None,
+        metavar="P",
+        help="tiny_vla: the share of training samples that get --color-jitter / --hue-jitter; "
+        "the rest keep their true colours (default 1: every sample)",
     )
     tp.add_argument(
         "--recovery-weight",

@@ -18,7 +18,7 @@ from hint.bench.reproduce import (
     reproduce,
     run_stage,
 )
-from hint.bench.results import target_rows, write_results
+from hint.bench.results import augmentation, target_rows, write_results
 from hint.cli import main
 
 sys.path.insert(0, str(Path(__file__).parents[1] / "eval"))
@@ -642,6 +642,17 @@ def test_colour_augmentation_reaches_every_variant_and_the_report(tmp_path, caps
     assert not (tmp_path / "log").exists()
     with pytest.raises(ValueError, match="hue jitter must be 0-180"):
         dataclasses.replace(EXPERIMENT, hue_jitter=200.0)
+    # the share of jittered samples reaches the commands only when it is not all of them
+    assert all("--jitter-prob" not in c.argv for c in train)
+    half = dataclasses.replace(jitter, jitter_prob=0.5)
+    for c in (c for c in commands(half, tmp_path, ["spelling"]) if c.stage == "train"):
+        assert _arg(c.argv, "--jitter-prob") == "0.5"
+    assert main([*argv, "--dry-run", "--color-jitter", "0.3", "--jitter-prob", "0.5"]) == 0
+    assert capsys.readouterr().out.count("--color-jitter 0.3 --jitter-prob 0.5") == 2
+    with pytest.raises(ValueError, match="jitter prob must be in"):
+        dataclasses.replace(EXPERIMENT, jitter_prob=2.0)
+    assert "on 50% of samples" in augmentation({"hue_jitter": 30.0, "jitter_prob": 0.5})
+    assert augmentation({"jitter_prob": 0.5}) == "none"
     # the report names each run's augmentation (from its metrics) and the protocol's
     out = _results_folder(tmp_path, base_mixed=[[1, 1, 1, 1]], hint_mixed=[[1, 1, 1, 1]])
     for variant, config in (("base", {"color_jitter": 0.3, "hue_jitter": 30.0}), ("hint", {})):

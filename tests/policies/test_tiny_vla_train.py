@@ -682,6 +682,25 @@ def test_color_jitter_changes_each_sample_once_for_all_its_views():
         TrainConfig(hue_jitter=200)
 
 
+def test_jitter_prob_leaves_the_other_samples_exact():
+    from hint.policies.tiny_vla.augment import jitter_colors
+
+    gen = torch.Generator().manual_seed(1)
+    img = torch.rand(400, 3, 6, 6, generator=gen)
+    before = gen.get_state()
+    assert jitter_colors([img], 0.3, 40.0, gen, prob=0.0)[0] is img  # nothing drawn
+    assert torch.equal(gen.get_state(), before)
+    out = jitter_colors([img], 0.3, 40.0, gen, prob=0.25)[0]
+    exact = (out == img).flatten(1).all(1)
+    assert 0.65 < exact.float().mean() < 0.85  # about three quarters kept as they were
+    changed = (out - img).abs().mean(dim=(1, 2, 3))[~exact]
+    assert changed.min() > 1e-4  # the others are jittered as with prob 1
+    again = jitter_colors([img], 0.3, 40.0, torch.Generator().set_state(before), prob=0.25)[0]
+    assert torch.equal(again, out)  # seeded
+    with pytest.raises(ValueError, match="jitter_prob"):
+        TrainConfig(jitter_prob=1.5)
+
+
 def test_training_with_color_jitter_is_seeded_and_differs_from_without(datasets, tmp_path):
     tc = TrainConfig(variant="hint", steps=3, **SMALL)
     jit = TrainConfig(**(tc.to_json() | {"color_jitter": 0.3, "hue_jitter": 30.0}))

@@ -338,6 +338,14 @@ def add_bench_parser(sub) -> None:
         metavar="DEG",
         help=f"likewise `--hue-jitter` (default {EXPERIMENT.hue_jitter:g}: off)",
     )
+    rep.add_argument(
+        "--jitter-prob",
+        type=float,
+        default=EXPERIMENT.jitter_prob,
+        metavar="P",
+        help="likewise `--jitter-prob`: the share of training samples jittered "
+        f"(default {EXPERIMENT.jitter_prob:g}: all)",
+    )
     recipe_sets = " ".join(router_set_label(t, st) for t, st in EXPERIMENT.router_data)
     rep.add_argument(
         "--router-data",
@@ -380,7 +388,10 @@ def cmd_reproduce(args) -> int:
     for t in tasks:
         EXPERIMENT.plan(t)  # a clear error for an unknown task
     exp = dataclasses.replace(
-        EXPERIMENT, color_jitter=args.color_jitter, hue_jitter=args.hue_jitter
+        EXPERIMENT,
+        color_jitter=args.color_jitter,
+        hue_jitter=args.hue_jitter,
+        jitter_prob=args.jitter_prob,
     )
     if args.router_data:
         exp = dataclasses.replace(exp, router_data=parse_router_data(args.router_data))

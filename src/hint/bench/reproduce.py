@@ -189,6 +189,7 @@ class Experiment:
     # (docs/tiny_vla.md): the candidate remedy is appearance augmentation, not more data
     color_jitter: float = 0.0
     hue_jitter: float = 0.0
+    jitter_prob: float = 1.0  # `--jitter-prob`: the share of samples jittered
     # a short, higher-lr router schedule (the paper's 50 epochs do not fit a CPU session);
     # `hint router train` alone keeps the paper's defaults
     router_epochs: int = 1
@@ -204,6 +205,8 @@ class Experiment:
             raise ValueError(f"color jitter must be in [0, 1), got {self.color_jitter}")
         if not 0 <= self.hue_jitter <= 180:
             raise ValueError(f"hue jitter must be 0-180 degrees, got {self.hue_jitter}")
+        if not 0 <= self.jitter_prob <= 1:
+            raise ValueError(f"jitter prob must be in [0, 1], got {self.jitter_prob}")
 
     def plan(self, task: str) -> TaskPlan:
         for p in self.tasks:
@@ -457,6 +460,8 @@ def commands(
                 argv += ["--recovery-frames", str(exp.recovery_frames)]
             argv += ["--color-jitter", f"{exp.color_jitter:g}"] if exp.color_jitter else []
             argv += ["--hue-jitter", f"{exp.hue_jitter:g}"] if exp.hue_jitter else []
+            jittered = (exp.color_jitter or exp.hue_jitter) and exp.jitter_prob != 1
+            argv += ["--jitter-prob", f"{exp.jitter_prob:g}"] if jittered else []
             cmds.append(Command(f"train-{task}_{variant}", "train", task, tuple(argv), 1))
     if set(router_tasks(exp)) <= set(tasks):
         sets = [str(p.data(name)) for name in router_set_names(exp)]

@@ -219,6 +219,8 @@ def augmentation(config: dict) -> str:
         parts.append(f"colour +-{config['color_jitter']:g}")
     if config.get("hue_jitter"):
         parts.append(f"hue +-{config['hue_jitter']:g} deg")
+    if parts and config.get("jitter_prob", 1) != 1:
+        parts.append(f"on {config['jitter_prob']:.0%} of samples")
     return ", ".join(parts) or "none"
 
 
@@ -381,6 +383,7 @@ def write_results(
         )
         + (
             f", colour jitter {exp.color_jitter:g} and hue jitter {exp.hue_jitter:g} deg"
+            + (f" on {exp.jitter_prob:.0%} of samples" if exp.jitter_prob != 1 else "")
             if exp.color_jitter or exp.hue_jitter
             else ""
         )

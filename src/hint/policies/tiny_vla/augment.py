@@ -37,16 +37,25 @@ def hue_saturation_matrices(hue_rad: torch.Tensor, saturation: torch.Tensor) -> 
 
 
 def jitter_colors(
-    views: list[torch.Tensor], strength: float, hue_deg: float, gen: torch.Generator
+    views: list[torch.Tensor],
+    strength: float,
+    hue_deg: float,
+    gen: torch.Generator,
+    prob: float = 1.0,
 ) -> list[torch.Tensor]:
     """``views`` (each (B, 3, H, W), values in [0, 1]) with one random colour change per
     sample: hue turned by U(-hue_deg, hue_deg) degrees; saturation, contrast and
-    brightness scaled by U(1 - strength, 1 + strength) each. ``strength = hue_deg = 0``
+    brightness scaled by U(1 - strength, 1 + strength) each. Each sample is changed with
+    probability ``prob`` and left exact otherwise (so training also sees the true colours,
+    as the closed loop on ID scenes does). ``strength = hue_deg = 0`` or ``prob = 0``
     returns the views unchanged and draws nothing."""
-    if strength == 0 and hue_deg == 0:
+    if (strength == 0 and hue_deg == 0) or prob == 0:
         return views
     b = views[0].shape[0]
     u = torch.rand(b, 4, generator=gen, dtype=torch.float64) * 2 - 1  # U(-1, 1)
+    keep = None
+    if prob < 1:  # the kept samples pass through bit for bit
+        keep = (torch.rand(b, generator=gen, dtype=torch.float64) >= prob).view(b, 1, 1, 1)
     hue = u[:, 0] * math.radians(hue_deg)
     saturation, contrast, brightness = (1 + strength * u[:, k] for k in (1, 2, 3))
     m = hue_saturation_matrices(hue, saturation)
@@ -57,5 +66,6 @@ def jitter_colors(
         grey = (x * _RGB_TO_YIQ[0].float().view(1, 3, 1, 1)).sum(1, keepdim=True)
         mean = grey.mean(dim=(2, 3), keepdim=True)
         x = (x - mean) * contrast.to(v.device) + mean
-        out.append((x * brightness.to(v.device)).clamp_(0.0, 1.0))
+        x = (x * brightness.to(v.device)).clamp_(0.0, 1.0)
+        out.append(x if keep is None else torch.where(keep.to(v.device), v, x))
     return out

@@ -123,6 +123,9 @@ class TrainConfig:
     # by U(-hue_jitter, hue_jitter) degrees, one draw per sample for all its views; 0: off
     color_jitter: float = 0.0
     hue_jitter: float = 0.0
+    # the share of samples that get the colour jitter (the rest keep their true colours);
+    # 1: every sample, the jittered runs so far
+    jitter_prob: float = 1.0
     # sample the first `recovery_frames` frames of every takeover-set episode (the expert's
     # answer to a state the policy reached) `recovery_weight` times as often as the others;
     # 1: uniform over frames. They are ~5% of the eighth run's frames, and that run's
@@ -178,6 +181,8 @@ class TrainConfig:
             )
         if not 0 <= self.hue_jitter <= 180:
             raise ValueError(f"hue_jitter must be 0-180 degrees, got {self.hue_jitter}")
+        if not 0 <= self.jitter_prob <= 1:
+            raise ValueError(f"jitter_prob must be in [0, 1], got {self.jitter_prob}")
         if not self.recovery_weight > 0 or self.recovery_frames < 1:
             raise ValueError(
                 f"recovery_weight must be > 0 and recovery_frames >= 1, got "
@@ -629,7 +634,7 @@ def train_tiny_vla(
         )
     applied: dict[str, int] = {}
     n = len(frames)
-    jitter, cams = (tc.color_jitter, tc.hue_jitter), list(frames.cameras)
+    jitter, cams = (tc.color_jitter, tc.hue_jitter, tc.jitter_prob), list(frames.cameras)
     fixed = draw_frames(n, tc.batch_size, draw, gen) if tc.overfit else None
     t1 = time.perf_counter()
     bar = tqdm(
@@ -645,7 +650,11 @@ def train_tiny_vla(
             idx = fixed if fixed is not None else draw_frames(n, tc.batch_size, draw, gen)
             raw, priors = frames.batch(idx, cfg.chunk_size, with_prior)
             target_xy = raw.pop(TARGET_XY_KEY, None)  # not a LeRobot feature: kept out of `pre`
-            for c, v in zip(cams, jitter_colors([raw[c] for c in cams], *jitter, gen), strict=True):
+            for c, v in zip(
+                cams,
+                jitter_colors([raw[c] for c in cams], *jitter[:2], gen, jitter[2]),
+                strict=True,
+            ):
                 raw[c] = v
             batch = pre(raw)
             if tc.target_loss_weight > 0:
