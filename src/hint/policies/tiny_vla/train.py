@@ -634,7 +634,8 @@ def train_tiny_vla(
         )
     applied: dict[str, int] = {}
     n = len(frames)
-    jitter, cams = (tc.color_jitter, tc.hue_jitter, tc.jitter_prob), list(frames.cameras)
+    cams = list(frames.cameras)
+    jitter = dict(strength=tc.color_jitter, hue_deg=tc.hue_jitter, prob=tc.jitter_prob)
     fixed = draw_frames(n, tc.batch_size, draw, gen) if tc.overfit else None
     t1 = time.perf_counter()
     bar = tqdm(
@@ -650,11 +651,8 @@ def train_tiny_vla(
             idx = fixed if fixed is not None else draw_frames(n, tc.batch_size, draw, gen)
             raw, priors = frames.batch(idx, cfg.chunk_size, with_prior)
             target_xy = raw.pop(TARGET_XY_KEY, None)  # not a LeRobot feature: kept out of `pre`
-            for c, v in zip(
-                cams,
-                jitter_colors([raw[c] for c in cams], *jitter[:2], gen, jitter[2]),
-                strict=True,
-            ):
+            jittered = jitter_colors([raw[c] for c in cams], gen=gen, **jitter)
+            for c, v in zip(cams, jittered, strict=True):
                 raw[c] = v
             batch = pre(raw)
             if tc.target_loss_weight > 0:
