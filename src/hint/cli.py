@@ -74,6 +74,7 @@ def cmd_train_tiny_vla(args) -> int:
         "vision_init": args.vision_init,
         "vision_lr_scale": args.vision_lr_scale,
         "keypoint_position_bias": True if args.keypoint_position_bias else None,
+        "keep_highlight": True if args.keep_highlight else None,
         "target_conditioning": True if args.target_conditioning else None,
         "use_state": False if args.no_state else None,
         # offsets are referenced to the latest ee pose, so such a policy re-plans every step
@@ -174,6 +175,7 @@ def cmd_train_policy(args) -> int:
         + (["--relative-actions"] if args.relative_actions else [])
         + (["--keypoint-position-bias"] if args.keypoint_position_bias else [])
         + (["--target-conditioning"] if args.target_conditioning else [])
+        + (["--keep-highlight"] if args.keep_highlight else [])
     )
     if tiny_only:
         raise ValueError(f"{' '.join(tiny_only)} need --policy tiny_vla")
@@ -592,6 +594,13 @@ def build_parser() -> argparse.ArgumentParser:
         metavar="P",
         help="tiny_vla: the share of training samples that get --color-jitter / --hue-jitter; "
         "the rest keep their true colours (default 1: every sample)",
+    )
+    tp.add_argument(
+        "--keep-highlight",
+        action="store_true",
+        help="tiny_vla, highlight/hint variants with --color-jitter / --hue-jitter: jitter "
+        "only the scene and draw the highlight again in its true colours, as the closed loop "
+        "shows it (without it the rendered highlight is jittered too)",
     )
     tp.add_argument(
         "--recovery-weight",

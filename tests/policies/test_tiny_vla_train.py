@@ -713,3 +713,114 @@ def test_training_with_color_jitter_is_seeded_and_differs_from_without(datasets,
     assert runs[1]["config"]["color_jitter"] == 0.3 and runs[0]["config"]["hue_jitter"] == 0.0
     saved = json.loads((tmp_path / "jit1" / "train_config.json").read_text())
     assert (saved["color_jitter"], saved["hue_jitter"]) == (0.3, 30.0)
+
+
+def _highlighted(gen, n=6, size=24):
+    """Scenes, masks (one sample without any) and the scenes highlighted as deployment does."""
+    from hint.injection.highlight import HighlightStyle, highlight_torch
+
+    style = HighlightStyle()
+    scene = torch.randint(0, 256, (n, 3, size, size), generator=gen).float() / 255.0
+    yy, xx = torch.meshgrid(torch.arange(size), torch.arange(size), indexing="ij")
+    masks = torch.stack([(yy - 8 - k) ** 2 + (xx - 12) ** 2 <= 25 for k in range(n)])
+    masks[-1] = False
+    width = style.contour_width(size, size)
+    drawn = highlight_torch(scene, masks, style.color, style.alpha, width, style.contour_color)
+    return style, scene, masks, drawn
+
+
+def test_jitter_under_highlight_jitters_the_scene_and_redraws_the_highlight():
+    from hint.injection.highlight import contour, highlight_torch
+    from hint.policies.tiny_vla.augment import (
+        apply_jitter,
+        draw_jitter,
+        jitter_colors,
+        jitter_colors_under_highlight,
+    )
+
+    gen = torch.Generator().manual_seed(3)
+    style, scene, masks, drawn = _highlighted(gen)
+    state = gen.get_state()
+    out = jitter_colors_under_highlight([drawn], [masks], style, 0.4, 45.0, gen)[0]
+    # what it should be: the true scene jittered with the same draws, highlighted in style
+    d = draw_jitter(len(scene), 0.4, 45.0, torch.Generator().set_state(state))
+    width = style.contour_width(*scene.shape[-2:])
+    want = highlight_torch(
+        apply_jitter(scene, d), masks, style.color, style.alpha, width, style.contour_color
+    )
+    assert (out - want).abs().max() < 4 / 255  # the unblend is exact to the uint8 rounding
+    ring = torch.from_numpy(np.stack([contour(m.numpy(), width) for m in masks]))
+    white = torch.ones(3, 1)
+    assert torch.equal(out.permute(1, 0, 2, 3)[:, ring], white.expand(3, int(ring.sum())))
+    # plain jitter turns the contour away from white, which the closed loop never shows
+    plain = jitter_colors([drawn], 0.4, 45.0, torch.Generator().set_state(state))[0]
+    assert (plain.permute(1, 0, 2, 3)[:, ring] - 1).abs().max() > 0.05
+    # without a highlight (the last sample) it is the plain jitter of the scene
+    torch.testing.assert_close(out[-1], plain[-1], atol=1e-6, rtol=0)
+    # kept samples pass through bit for bit; the generator alone decides
+    again = jitter_colors_under_highlight(
+        [drawn], [masks], style, 0.4, 45.0, torch.Generator().set_state(state), prob=0.5
+    )[0]
+    exact = (again == drawn).flatten(1).all(1)
+    assert 0 < int(exact.sum()) < len(drawn)
+    assert jitter_colors_under_highlight([drawn], [masks], style, 0.0, 0.0, gen)[0] is drawn
+
+
+def test_drawn_masks_keep_only_the_routed_views():
+    from hint.patterns.vocabulary import BIMANUAL
+    from hint.policies.tiny_vla.data import drawn_masks
+
+    views = [str(v) for v in BIMANUAL.views]
+    labels = np.array(BIMANUAL.ids)
+    packed = np.full((len(labels), len(views), 5), 255, np.uint8)
+    out = drawn_masks(packed, labels, views)
+    for row, label in enumerate(labels):
+        routed = {str(v) for v in BIMANUAL.routed_views(int(label))}
+        for k, v in enumerate(views):
+            assert (out[row, k] == (255 if v in routed else 0)).all()
+    assert (packed == 255).all()  # the input is not modified
+
+
+def test_keep_highlight_needs_a_highlighted_variant_and_a_jitter():
+    with pytest.raises(ValueError, match="highlighted variants"):
+        TrainConfig(variant="base", keep_highlight=True, color_jitter=0.2)
+    with pytest.raises(ValueError, match="--color-jitter"):
+        TrainConfig(variant="hint", keep_highlight=True)
+    TrainConfig(variant="highlight", keep_highlight=True, hue_jitter=10.0)
+
+
+def test_training_with_keep_highlight_redraws_the_rendered_highlight(tmp_path, monkeypatch):
+    import test_render
+
+    from hint.data.schema import open_dataset, unpack_mask
+    from hint.patterns.vocabulary import BIMANUAL
+    from hint.policies.tiny_vla.data import build_cache, inspect_dataset
+
+    monkeypatch.setattr(test_render, "H", 48)  # the policy's size: the masks are drawn at it
+    monkeypatch.setattr(test_render, "W", 48)
+    raw = write_gt_dataset(tmp_path / "raw")
+    data = render_dataset(raw, tmp_path / "hint", RenderOptions(grid=8), progress=False)
+    jit = TrainConfig(variant="hint", steps=3, color_jitter=0.3, hue_jitter=30.0, **SMALL)
+    keep = TrainConfig(**(jit.to_json() | {"keep_highlight": True}))
+    for name, c in (("jit", jit), ("keep1", keep), ("keep2", keep)):
+        train_tiny_vla(data, tmp_path / name, c, cache=tmp_path / f"cache_{name}", progress=False)
+    losses = {n: [h[1] for h in _history(tmp_path / n)] for n in ("jit", "keep1", "keep2")}
+    assert losses["keep1"] == losses["keep2"] and losses["keep1"] != losses["jit"]
+    assert json.loads((tmp_path / "keep1/train_config.json").read_text())["keep_highlight"]
+    # the cache holds the masks where the render drew, and only there
+    cache = FrameCache(tmp_path / "cache_keep1")
+    assert FrameCache(tmp_path / "cache_jit").highlight_mask is None
+    hf = open_dataset(raw).hf_dataset.with_format("numpy")
+    batch, _ = cache.batch(np.arange(len(cache)), 1, False, with_masks=True)
+    got = batch["hint.highlight_mask"]
+    views = [c.removeprefix("observation.images.") for c in cache.cameras]
+    for i in range(len(cache)):
+        routed = {str(v) for v in BIMANUAL.routed_views(int(hf["hint.pattern"][i]))}
+        for k, v in enumerate(views):
+            want = unpack_mask(hf[f"hint.mask.{v}"][i], 48, 48) if v in routed else 0
+            assert np.array_equal(got[i, k].numpy(), np.zeros((48, 48), bool) | want)
+    # at another size than the dataset's the masks do not fit: a clear error
+    small = TrainConfig(**(keep.to_json() | {"image_size": 24, "patch_size": 3}))
+    with pytest.raises(DatasetSchemaError, match="at one size"):
+        train_tiny_vla(data, tmp_path / "small", small, progress=False)
+    assert build_cache(inspect_dataset(data), tmp_path / "cache_keep1", 48, progress=False)

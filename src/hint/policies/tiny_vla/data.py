@@ -34,6 +34,7 @@ from hint.data.schema import (
     EE_FIELDS,
     EE_POSE_KEY,
     IMAGE_PREFIX,
+    MASK_PREFIX,
     PATTERN_KEY,
     STATE_KEY,
     TARGET_XY_KEY,
@@ -42,13 +43,15 @@ from hint.data.schema import (
     open_dataset,
 )
 from hint.injection.adapters.base import PRIOR_PREFIX
-from hint.patterns.vocabulary import FREE_MOVE_LABEL
+from hint.patterns.vocabulary import BIMANUAL, FREE_MOVE_LABEL
 
 VARIANTS = ("base", "highlight", "attention", "hint")
 HIGHLIGHTED = {"base": False, "highlight": True, "attention": False, "hint": True}
 WITH_PRIOR = {"base": False, "highlight": False, "attention": True, "hint": True}
 RENDER_MARKER = "hint_render.json"  # hint.data.render.MARKER (not imported: no cv2 at import)
 CACHE_VERSION = 1
+HIGHLIGHT_MASKS = "highlight_mask.npy"
+HIGHLIGHT_MASK_KEY = "hint.highlight_mask"  # a batch key, not a dataset column
 
 
 def check_variant(variant: str) -> str:
@@ -208,12 +211,20 @@ class FrameCache:
         self.ee_pose = np.load(ee, mmap_mode="r") if ee.is_file() else None
         pattern = self.folder / "pattern.npy"  # (N,) hint.pattern; absent without labels
         self.pattern = np.load(pattern, mmap_mode="r") if pattern.is_file() else None
+        # (N, V, ceil(S*S/8)) packed bool: where the render drew the highlight (empty on
+        # views it did not route); written on demand by ``add_highlight_masks``
+        masks = self.folder / HIGHLIGHT_MASKS
+        self.highlight_mask = np.load(masks, mmap_mode="r") if masks.is_file() else None
 
     def __len__(self) -> int:
         return int(self.state.shape[0])
 
-    def batch(self, idx: np.ndarray, chunk: int, with_prior: bool) -> tuple[dict, dict]:
-        """(LeRobot-style batch before the preprocessor, priors by camera or {})."""
+    def batch(
+        self, idx: np.ndarray, chunk: int, with_prior: bool, with_masks: bool = False
+    ) -> tuple[dict, dict]:
+        """(LeRobot-style batch before the preprocessor, priors by camera or {});
+        ``with_masks``: also the drawn highlight's (B, V, S, S) bool masks under
+        ``HIGHLIGHT_MASK_KEY``."""
         idx = np.sort(np.asarray(idx, dtype=np.int64))  # sorted: sequential memmap reads
         imgs = torch.from_numpy(np.ascontiguousarray(self.images[idx])).float().div_(255.0)
         batch = {c: imgs[:, i] for i, c in enumerate(self.cameras)}
@@ -229,6 +240,17 @@ class FrameCache:
         batch["task"] = [self.tasks[int(t)] for t in self.task_index[idx]]
         if self.target_xy is not None:
             batch[TARGET_XY_KEY] = torch.from_numpy(np.ascontiguousarray(self.target_xy[idx]))
+        if with_masks:
+            if self.highlight_mask is None:
+                raise DatasetSchemaError(
+                    f"the cache at {self.folder} has no highlight masks (add_highlight_masks)"
+                )
+            size = self.images.shape[-1]
+            packed = np.ascontiguousarray(self.highlight_mask[idx])
+            bits = np.unpackbits(packed, axis=-1, count=size * size)
+            batch[HIGHLIGHT_MASK_KEY] = torch.from_numpy(
+                bits.reshape(len(idx), -1, size, size).astype(bool)
+            )
         priors = {}
         if with_prior:
             if self.prior is None:
@@ -258,11 +280,13 @@ class ConcatFrames:
     def __len__(self) -> int:
         return int(self.offsets[-1])
 
-    def batch(self, idx: np.ndarray, chunk: int, with_prior: bool) -> tuple[dict, dict]:
+    def batch(
+        self, idx: np.ndarray, chunk: int, with_prior: bool, with_masks: bool = False
+    ) -> tuple[dict, dict]:
         idx = np.sort(np.asarray(idx, dtype=np.int64))
         which = np.searchsorted(self.offsets, idx, side="right") - 1
         parts = [
-            self.caches[k].batch(idx[which == k] - self.offsets[k], chunk, with_prior)
+            self.caches[k].batch(idx[which == k] - self.offsets[k], chunk, with_prior, with_masks)
             for k in np.unique(which)
         ]
         if len(parts) == 1:
@@ -371,6 +395,14 @@ def target_centres(boxes: np.ndarray, width: int, height: int) -> np.ndarray:
     return np.stack([cx, cy], axis=-1).astype(np.float32)
 
 
+def _image_hw(feature: dict) -> tuple[int, int]:
+    """(height, width) of an image feature; LeRobot names the axes, (height, width,
+    channels) when it does not."""
+    names = feature.get("names") or ("height", "width", "channels")
+    dims = dict(zip(names, feature["shape"], strict=True))
+    return int(dims["height"]), int(dims["width"])
+
+
 def _save_target_xy(folder: Path, hf, info: DatasetInfo) -> None:
     """The target's box centre per view (``hint.box.<view>``), when the dataset has them
     (``hf``: its frames, opened here when None)."""
@@ -382,9 +414,7 @@ def _save_target_xy(folder: Path, hf, info: DatasetInfo) -> None:
         hf = open_dataset(info.root).hf_dataset.with_format("numpy")
     per_view = []
     for cam, col in zip(info.cameras, cols, strict=True):
-        f = feats[cam]  # LeRobot names the axes; (height, width, channels) when it does not
-        dims = dict(zip(f.get("names") or ("height", "width", "channels"), f["shape"], strict=True))
-        h, w = int(dims["height"]), int(dims["width"])
+        h, w = _image_hw(feats[cam])
         per_view.append(target_centres(np.asarray(hf[col], np.float32), w, h))
     np.save(folder / "target_xy.npy", np.stack(per_view, 1))
 
@@ -440,6 +470,54 @@ def relative_action_stats(frames, chunk: int, to_offsets) -> dict[str, np.ndarra
         "min": rel.min(0).values.float().numpy(),
         "max": rel.max(0).values.float().numpy(),
     }
+
+
+def drawn_masks(
+    packed: np.ndarray, pattern: np.ndarray, views: list[str], vocab=BIMANUAL
+) -> np.ndarray:
+    """(N, V, K) packed masks as the dataset stores them -> the same with the views the
+    frame's pattern does not route zeroed: where ``hint data render`` drew a highlight."""
+    out = np.array(packed, dtype=np.uint8, copy=True)
+    labels = np.asarray(pattern).reshape(-1)
+    for label in np.unique(labels):
+        routed = {str(v) for v in vocab.routed_views(int(label))}
+        rows = labels == label
+        for k, view in enumerate(views):
+            if view not in routed:
+                out[rows, k] = 0
+    return out
+
+
+def add_highlight_masks(cache: FrameCache, info: DatasetInfo) -> FrameCache:
+    """Write ``HIGHLIGHT_MASKS`` into ``cache`` (from ``info``'s ``hint.mask.<view>`` and
+    ``hint.pattern`` columns) unless it is there; returns the cache reopened. The masks are
+    at the dataset's resolution, so the cache must be at it too."""
+    if cache.highlight_mask is not None:
+        return cache
+    if not info.highlighted:
+        raise DatasetSchemaError(f"'{info.root}' is not highlighted: it has no drawn highlight")
+    feats = json.loads((info.root / "meta" / "info.json").read_text())["features"]
+    views = [c.removeprefix(IMAGE_PREFIX) for c in info.cameras]
+    cols = [MASK_PREFIX + v for v in views]
+    missing = [c for c in (*cols, PATTERN_KEY) if c not in feats]
+    if missing:
+        raise DatasetSchemaError(
+            f"'{info.root}' lacks {', '.join(missing)}, which redrawing the highlight needs "
+            "(render it from a `hint bench collect` dataset)"
+        )
+    size = cache.images.shape[-1]
+    shapes = {_image_hw(feats[c]) for c in info.cameras}
+    if shapes != {(size, size)}:
+        raise DatasetSchemaError(
+            f"'{info.root}' has {sorted(shapes)} images but the policy trains at {size} px; "
+            "redrawing the highlight needs both at one size (collect at --image-size "
+            f"{size})"
+        )
+    hf = open_dataset(info.root).hf_dataset.with_format("numpy")
+    packed = np.stack([np.asarray(hf[c], np.uint8).reshape(len(cache), -1) for c in cols], 1)
+    masks = drawn_masks(packed, np.asarray(hf[PATTERN_KEY]), views)
+    np.save(cache.folder / HIGHLIGHT_MASKS, masks)
+    return FrameCache(cache.folder)
 
 
 def _cache_key(info: DatasetInfo, size: int) -> dict:

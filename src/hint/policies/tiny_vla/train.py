@@ -53,12 +53,15 @@ from hint.data.schema import (
     WAYPOINT_KEY,
     DatasetSchemaError,
 )
-from hint.policies.tiny_vla.augment import jitter_colors
+from hint.policies.tiny_vla.augment import jitter_colors, jitter_colors_under_highlight
 from hint.policies.tiny_vla.configuration_tiny_vla import TinyVLAConfig
 from hint.policies.tiny_vla.data import (
+    HIGHLIGHT_MASK_KEY,
+    HIGHLIGHTED,
     WITH_PRIOR,
     ConcatFrames,
     DatasetInfo,
+    add_highlight_masks,
     build_cache,
     check_compatible,
     check_dataset_for,
@@ -126,6 +129,10 @@ class TrainConfig:
     # the share of samples that get the colour jitter (the rest keep their true colours);
     # 1: every sample, the jittered runs so far
     jitter_prob: float = 1.0
+    # highlighted variants: jitter the scene under the highlight and draw the highlight
+    # again in its true colours (augment.jitter_colors_under_highlight), as the closed loop
+    # shows it; False: the rendered image is jittered highlight and all
+    keep_highlight: bool = False
     # sample the first `recovery_frames` frames of every takeover-set episode (the expert's
     # answer to a state the policy reached) `recovery_weight` times as often as the others;
     # 1: uniform over frames. They are ~5% of the eighth run's frames, and that run's
@@ -183,6 +190,16 @@ class TrainConfig:
             raise ValueError(f"hue_jitter must be 0-180 degrees, got {self.hue_jitter}")
         if not 0 <= self.jitter_prob <= 1:
             raise ValueError(f"jitter_prob must be in [0, 1], got {self.jitter_prob}")
+        if self.keep_highlight and not HIGHLIGHTED[self.variant]:
+            raise ValueError(
+                f"--keep-highlight is for highlighted variants (highlight, hint); variant "
+                f"'{self.variant}' shows no highlight"
+            )
+        if self.keep_highlight and not (self.color_jitter or self.hue_jitter):
+            raise ValueError(
+                "--keep-highlight changes the colour jitter: give --color-jitter "
+                "and/or --hue-jitter"
+            )
         if not self.recovery_weight > 0 or self.recovery_frames < 1:
             raise ValueError(
                 f"recovery_weight must be > 0 and recovery_frames >= 1, got "
@@ -581,6 +598,8 @@ def train_tiny_vla(
         )
         for k, i in enumerate(infos)
     ]
+    if tc.keep_highlight:  # where the render drew the highlight, to draw it again
+        caches = [add_highlight_masks(c, i) for c, i in zip(caches, infos, strict=True)]
     frames = caches[0] if len(caches) == 1 else ConcatFrames(caches)
     if tc.target_loss_weight > 0:
         lacking = [str(i.root) for i, c in zip(infos, caches, strict=True) if c.target_xy is None]
@@ -636,6 +655,11 @@ def train_tiny_vla(
     n = len(frames)
     cams = list(frames.cameras)
     jitter = dict(strength=tc.color_jitter, hue_deg=tc.hue_jitter, prob=tc.jitter_prob)
+    style = None
+    if tc.keep_highlight:
+        from hint.injection.highlight import HighlightStyle
+
+        style = HighlightStyle.from_dict(info.highlight_style)
     fixed = draw_frames(n, tc.batch_size, draw, gen) if tc.overfit else None
     t1 = time.perf_counter()
     bar = tqdm(
@@ -649,9 +673,14 @@ def train_tiny_vla(
     with injector if injector is not None else contextlib.nullcontext():
         for step in range(start, tc.steps):
             idx = fixed if fixed is not None else draw_frames(n, tc.batch_size, draw, gen)
-            raw, priors = frames.batch(idx, cfg.chunk_size, with_prior)
+            raw, priors = frames.batch(idx, cfg.chunk_size, with_prior, tc.keep_highlight)
             target_xy = raw.pop(TARGET_XY_KEY, None)  # not a LeRobot feature: kept out of `pre`
-            jittered = jitter_colors([raw[c] for c in cams], gen=gen, **jitter)
+            views = [raw[c] for c in cams]
+            if style is not None:
+                masks = raw.pop(HIGHLIGHT_MASK_KEY).unbind(1)
+                jittered = jitter_colors_under_highlight(views, masks, style, gen=gen, **jitter)
+            else:
+                jittered = jitter_colors(views, gen=gen, **jitter)
             for c, v in zip(cams, jittered, strict=True):
                 raw[c] = v
             batch = pre(raw)
