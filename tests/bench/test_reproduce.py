@@ -652,6 +652,17 @@ def test_colour_augmentation_reaches_every_variant_and_the_report(tmp_path, caps
     with pytest.raises(ValueError, match="jitter prob must be in"):
         dataclasses.replace(EXPERIMENT, jitter_prob=2.0)
     assert "on 50% of samples" in augmentation({"hue_jitter": 30.0, "jitter_prob": 0.5})
+    # --keep-highlight reaches only the variants that show a highlight
+    kept = dataclasses.replace(jitter, keep_highlight=True)
+    for c in (c for c in commands(kept, tmp_path, ["spelling"]) if c.stage == "train"):
+        variant = _arg(c.argv, "--variant")
+        assert ("--keep-highlight" in c.argv) == (variant in ("hint", "highlight")), variant
+    assert all("--keep-highlight" not in c.argv for c in train)
+    assert main([*argv, "--dry-run", "--hue-jitter", "30", "--keep-highlight"]) == 0
+    assert capsys.readouterr().out.count("--keep-highlight") == 1  # peg: hint, not base
+    with pytest.raises(ValueError, match="keep highlight changes the colour jitter"):
+        dataclasses.replace(EXPERIMENT, keep_highlight=True)
+    assert augmentation({"hue_jitter": 30.0, "keep_highlight": True}).endswith("highlight kept")
     assert augmentation({"jitter_prob": 0.5}) == "none"
     # the report names each run's augmentation (from its metrics) and the protocol's
     out = _results_folder(tmp_path, base_mixed=[[1, 1, 1, 1]], hint_mixed=[[1, 1, 1, 1]])

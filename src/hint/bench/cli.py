@@ -346,6 +346,12 @@ def add_bench_parser(sub) -> None:
         help="likewise `--jitter-prob`: the share of training samples jittered "
         f"(default {EXPERIMENT.jitter_prob:g}: all)",
     )
+    rep.add_argument(
+        "--keep-highlight",
+        action="store_true",
+        help="likewise `--keep-highlight` for the highlighted variants (hint, highlight): "
+        "the jitter leaves the highlight in its true colours",
+    )
     recipe_sets = " ".join(router_set_label(t, st) for t, st in EXPERIMENT.router_data)
     rep.add_argument(
         "--router-data",
@@ -392,6 +398,7 @@ def cmd_reproduce(args) -> int:
         color_jitter=args.color_jitter,
         hue_jitter=args.hue_jitter,
         jitter_prob=args.jitter_prob,
+        keep_highlight=args.keep_highlight,
     )
     if args.router_data:
         exp = dataclasses.replace(exp, router_data=parse_router_data(args.router_data))

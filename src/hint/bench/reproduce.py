@@ -190,6 +190,9 @@ class Experiment:
     color_jitter: float = 0.0
     hue_jitter: float = 0.0
     jitter_prob: float = 1.0  # `--jitter-prob`: the share of samples jittered
+    # `--keep-highlight` for the highlighted variants: their jitter leaves the highlight in
+    # its true colours (the base variant shows none, so its command is the same)
+    keep_highlight: bool = False
     # a short, higher-lr router schedule (the paper's 50 epochs do not fit a CPU session);
     # `hint router train` alone keeps the paper's defaults
     router_epochs: int = 1
@@ -207,6 +210,10 @@ class Experiment:
             raise ValueError(f"hue jitter must be 0-180 degrees, got {self.hue_jitter}")
         if not 0 <= self.jitter_prob <= 1:
             raise ValueError(f"jitter prob must be in [0, 1], got {self.jitter_prob}")
+        if self.keep_highlight and not (self.color_jitter or self.hue_jitter):
+            raise ValueError(
+                "keep highlight changes the colour jitter: give a colour or hue jitter"
+            )
 
     def plan(self, task: str) -> TaskPlan:
         for p in self.tasks:
@@ -462,6 +469,8 @@ def commands(
             argv += ["--hue-jitter", f"{exp.hue_jitter:g}"] if exp.hue_jitter else []
             jittered = (exp.color_jitter or exp.hue_jitter) and exp.jitter_prob != 1
             argv += ["--jitter-prob", f"{exp.jitter_prob:g}"] if jittered else []
+            highlighted = _render_of(variant) == "hint"
+            argv += ["--keep-highlight"] if exp.keep_highlight and highlighted else []
             cmds.append(Command(f"train-{task}_{variant}", "train", task, tuple(argv), 1))
     if set(router_tasks(exp)) <= set(tasks):
         sets = [str(p.data(name)) for name in router_set_names(exp)]

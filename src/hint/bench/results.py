@@ -221,6 +221,8 @@ def augmentation(config: dict) -> str:
         parts.append(f"hue +-{config['hue_jitter']:g} deg")
     if parts and config.get("jitter_prob", 1) != 1:
         parts.append(f"on {config['jitter_prob']:.0%} of samples")
+    if parts and config.get("keep_highlight"):
+        parts.append("highlight kept")
     return ", ".join(parts) or "none"
 
 
@@ -384,6 +386,7 @@ def write_results(
         + (
             f", colour jitter {exp.color_jitter:g} and hue jitter {exp.hue_jitter:g} deg"
             + (f" on {exp.jitter_prob:.0%} of samples" if exp.jitter_prob != 1 else "")
+            + (" (highlight kept in its true colours)" if exp.keep_highlight else "")
             if exp.color_jitter or exp.hue_jitter
             else ""
         )
