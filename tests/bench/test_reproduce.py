@@ -769,3 +769,27 @@ def test_a_report_refuses_another_recipe_than_the_one_that_ran(tmp_path, capsys)
     assert not (tmp_path / "r.md").exists()
     assert main([*report, *jitter]) == 0
     assert "colour jitter 0.3" in (tmp_path / "r.md").read_text()
+
+
+def test_data_setting_changes_the_demonstrations_not_the_cells(tmp_path, capsys):
+    argv = ["bench", "reproduce", "--out", str(tmp_path), "--task", "spelling", "--dry-run"]
+    assert main([*argv, "--data-setting", "spelling:both_layouts"]) == 0
+    lines = [x.strip() for x in capsys.readouterr().out.splitlines()]
+    collect = next(x.split() for x in lines if x.startswith("hint bench collect"))
+    assert _arg(collect, "--setting") == "both_layouts"
+    data = tmp_path / "data" / "spelling_id_both_layouts"
+    assert _arg(collect, "--out") == str(data)
+    trains = [x.split() for x in lines if x.startswith("hint train-policy")]
+    assert len(trains) == 4  # base, hint and the two ablation variants, all on that set
+    assert {_arg(t, "--dataset").rsplit(".", 1)[0] for t in trains} == {str(data)}
+    evals = [x.split() for x in lines if x.startswith("hint eval")]
+    assert evals and all("--setting" not in e for e in evals)  # scored on the recipe's cells
+    for bad, message in (
+        (["spelling"], "give TASK:SETTING"),
+        (["spelling:wide"], "spelling settings are standard, both_layouts"),
+        (["cooking:x"], "no task 'cooking'"),
+        (["spelling:both_layouts", "spelling:standard"], "names spelling twice"),
+    ):
+        assert main([*argv, "--data-setting", *bad]) == 2
+        assert message in capsys.readouterr().err
+    assert not (tmp_path / "log").exists()

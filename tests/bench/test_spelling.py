@@ -85,3 +85,25 @@ def test_expert_spells_a_word(split, seed):
 
     r = run_expert("spelling", split, None, seed)
     assert r["success"] and r["credits"] == [1.0, 1.0, 1.0], r
+
+
+def test_both_layouts_keeps_the_split_items_and_draws_either_layout():
+    t = SpellingTask()
+    layouts = set()
+    for seed in range(12):
+        for split, letters in (("id", LETTERS_ID), ("ood", LETTERS_OOD)):
+            own, both = t.sample(seed, split), t.sample(seed, split, "both_layouts")
+            assert own.details["layout"] == split
+            assert both.details["word"] == own.details["word"]  # the same words and letters
+            blocks = [p for p in both.placements if p.entity.kind == "block"]
+            assert {p.entity.attrs["letter"] for p in blocks} <= set(letters)
+            slot_y = {p.pos[1] for p in both.placements if p.entity.kind == "slot"}
+            block_y = [p.pos[1] for p in blocks]
+            if both.details["layout"] == "id":  # slots in front, blocks behind them
+                assert slot_y == {0.38} and min(block_y) >= 0.47
+            else:
+                assert slot_y == {0.69} and max(block_y) <= 0.58
+            if both.details["layout"] == split:  # that seed's own scene, unchanged
+                assert both.placements == own.placements
+            layouts.add((split, both.details["layout"]))
+    assert len(layouts) == 4  # each split's items seen in both layouts

@@ -364,6 +364,15 @@ def add_bench_parser(sub) -> None:
         "command: use a new --out",
     )
     rep.add_argument(
+        "--data-setting",
+        nargs="+",
+        default=None,
+        metavar="TASK:SETTING",
+        help="draw every demonstration set of TASK from SETTING instead of the recipe's, e.g. "
+        "`spelling:both_layouts` (ID words, letters and colours over both the ID and the OOD "
+        "layout); the evaluated cells keep theirs. Changes the data sets: use a new --out",
+    )
+    rep.add_argument(
         "--max-trials",
         type=int,
         default=None,
@@ -384,6 +393,7 @@ def cmd_reproduce(args) -> int:
         parse_router_data,
         reproduce,
         router_set_names,
+        with_data_settings,
     )
 
     stages = tuple(args.stage or STAGES)
@@ -400,6 +410,8 @@ def cmd_reproduce(args) -> int:
         jitter_prob=args.jitter_prob,
         keep_highlight=args.keep_highlight,
     )
+    if args.data_setting:
+        exp = with_data_settings(exp, args.data_setting)
     if args.router_data:
         exp = dataclasses.replace(exp, router_data=parse_router_data(args.router_data))
         router_set_names(exp)  # a clear error for a task or setting without such a set

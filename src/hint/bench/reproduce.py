@@ -19,6 +19,7 @@ prior is applied differ.
 
 from __future__ import annotations
 
+import dataclasses
 import json
 import os
 import shlex
@@ -371,6 +372,37 @@ def parse_router_data(items: Sequence[str]) -> tuple[tuple[str, str | None], ...
     if len(set(pairs)) != len(pairs):
         raise ValueError(f"--router-data names a set twice: {' '.join(items)}")
     return tuple(pairs)
+
+
+def with_data_settings(exp: Experiment, items: Sequence[str]) -> Experiment:
+    """``["spelling:both_layouts"]``: every demonstration set of that task drawn from that
+    setting (its data folders are then named after it). The cells keep their settings: this
+    changes what the policies train on, not what they are scored on."""
+    from hint.bench.tasks import TASKS  # numpy: only when used
+
+    chosen: dict[str, str] = {}
+    for item in items:
+        task, _, setting = item.partition(":")
+        if not task or not setting:
+            raise ValueError(
+                f"--data-setting {item!r}: give TASK:SETTING, e.g. spelling:both_layouts"
+            )
+        exp.plan(task)  # a clear error for an unknown task
+        allowed = TASKS[task].settings
+        if setting not in allowed:
+            raise ValueError(f"--data-setting {item!r}: {task} settings are {', '.join(allowed)}")
+        if task in chosen:
+            raise ValueError(f"--data-setting names {task} twice: {' '.join(items)}")
+        chosen[task] = setting
+    plans = tuple(
+        dataclasses.replace(
+            p, data=tuple(dataclasses.replace(d, setting=chosen[p.task]) for d in p.data)
+        )
+        if p.task in chosen
+        else p
+        for p in exp.tasks
+    )
+    return dataclasses.replace(exp, tasks=plans)
 
 
 def router_set_names(exp: Experiment) -> list[str]:

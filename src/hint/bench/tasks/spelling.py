@@ -4,6 +4,10 @@ Blocks carry their letter on the top face (a Pillow-drawn texture). The word's
 letters are mixed with distractor letters. ID: words from ``WORDS_ID`` over
 ``LETTERS_ID`` in ``COLOURS_ID``, slots in front of the robot. OOD: unseen
 words, letters and block colours, slots at the back.
+Settings: ``standard`` (each split's own layout) and ``both_layouts`` (the split's
+words, letters and colours; the layout drawn per scene from the ID or the OOD one),
+which lets a policy trained from few demonstrations see the whole workspace while
+the unseen words, letters and colours stay out of its training data.
 Credit (paper): 1 for the right letter face-up in the right slot, 0.5 for the
 right letter face-down or in a wrong slot.
 """
@@ -35,7 +39,7 @@ TEMPLATES = (
 
 class SpellingTask:
     name = "spelling"
-    settings = ("standard",)
+    settings = ("standard", "both_layouts")
 
     @staticmethod
     def entity_vocabulary() -> list[str]:
@@ -50,17 +54,21 @@ class SpellingTask:
             if split == "id"
             else (WORDS_OOD, LETTERS_OOD, COLOURS_OOD)
         )
+        # its own stream: a both_layouts scene with the split's layout is that seed's
+        # standard scene
+        own_layout = setting == "standard" or np.random.default_rng([seed, 7, 1]).random() < 0.5
+        back = (split == "id") != own_layout  # slots at the back, blocks nearer the robot
         word = str(rng.choice(words))
         others = [c for c in letters if c not in word]
         distractors = list(rng.choice(others, N_DISTRACTORS, replace=False))
         n = len(word)
         spacing = 0.075
-        slot_y = 0.38 if split == "id" else 0.69
+        slot_y = 0.69 if back else 0.38
         slots = [((i - (n - 1) / 2) * spacing, slot_y) for i in range(n)]
         placements = [
             Placement(slot_entity(f"slot_{i}", i), (x, y, 0.0)) for i, (x, y) in enumerate(slots)
         ]
-        block_y = (0.47, 0.74) if split == "id" else (0.33, 0.58)
+        block_y = (0.33, 0.58) if back else (0.47, 0.74)
         regions = [(-0.27, -0.12, *block_y), (0.12, 0.27, *block_y)]
         chars = list(word) + distractors
         order = rng.permutation(len(chars))
@@ -95,5 +103,5 @@ class SpellingTask:
             placements=tuple(placements),
             instruction=instruction,
             plan=plan,
-            details={"word": word, "distractors": distractors},
+            details={"word": word, "distractors": distractors, "layout": "ood" if back else "id"},
         )
