@@ -34,6 +34,26 @@ def test_variants_id_by_colour_ood_by_relation_with_new_pairs():
     ]
 
 
+def test_both_layouts_keeps_the_split_items_and_draws_either_layout():
+    t = PegInsertionTask()
+    layouts = set()
+    for seed in range(12):
+        for split, colours in (("id", COLOURS_ID), ("ood", COLOURS_OOD)):
+            own, both = t.sample(seed, split), t.sample(seed, split, "both_layouts")
+            assert own.details["layout"] == split
+            blocks = [p for p in both.placements if p.entity.name.endswith("_block")]
+            assert {p.entity.name.removesuffix("_block") for p in blocks} == set(colours)
+            # the split's instruction kind: by colour in ID, by relation in OOD
+            assert (both.details["relation"] is None) == (split == "id")
+            fixture_y = next(p.pos[1] for p in both.placements if p.entity.name == "fixture")
+            assert fixture_y == (0.40 if both.details["layout"] == "id" else 0.64)
+            if both.details["layout"] == split:  # that seed's own scene, unchanged
+                assert both.placements == own.placements
+                assert both.instruction == own.instruction
+            layouts.add((split, both.details["layout"]))
+    assert len(layouts) == 4  # each split's items seen in both layouts
+
+
 @pytest.mark.parametrize("shape", ["circular", "rectangular", "l_shaped"])
 def test_holes_are_cut_and_pegs_fit_with_the_clearance(shape):
     hole = _hole_cells(shape, 9)

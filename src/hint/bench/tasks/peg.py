@@ -11,6 +11,10 @@ ID: red/blue/green blocks with fixed colour -> shape pairs, blocks in a row.
 OOD: unseen colours with new colour -> shape pairs, blocks in a column,
 relational instructions. Credit 0.5 for the right block seated with the wrong
 orientation.
+Settings: ``standard`` (each split's own layout) and ``both_layouts`` (the split's
+colours, shapes and instructions; the layout drawn per scene from the ID or the OOD
+one), which lets a policy trained from few demonstrations see the whole workspace while
+the unseen colours and relational instructions stay out of its training data.
 """
 
 from __future__ import annotations
@@ -38,7 +42,7 @@ INSERT_DEPTH = 0.018  # peg base below the block top when let go (hole is 20 mm 
 
 class PegInsertionTask:
     name = "peg"
-    settings = ("standard",)
+    settings = ("standard", "both_layouts")
 
     @staticmethod
     def entity_vocabulary() -> list[str]:
@@ -57,8 +61,13 @@ class PegInsertionTask:
             shape_of = dict(zip(colours, shapes, strict=True))
         order = list(rng.permutation(colours))
         jitter = lambda: rng.uniform(-0.01, 0.01)  # noqa: E731
-        if split == "id":  # fixture in front, blocks in a row behind it, pegs on the sides
+        # its own stream: a both_layouts scene with the split's layout is that seed's
+        # standard scene
+        own_layout = setting == "standard" or np.random.default_rng([seed, 11, 1]).random() < 0.5
+        fixture_behind = (split == "id") != own_layout
+        if not fixture_behind:  # fixture in front, blocks in a row behind it, pegs on the sides
             fixture_xy = (0.0, 0.40)
+            column = False
             block_xy = [(-0.12 + 0.12 * i + jitter(), 0.64 + jitter()) for i in range(3)]
             peg_side = 1.0 if rng.random() < 0.5 else -1.0
             peg_xy = [(-0.17, 0.38), (0.17, 0.38), (0.18 * peg_side, 0.52)]
@@ -127,5 +136,11 @@ class PegInsertionTask:
             placements=tuple(placements),
             instruction=instruction,
             plan=plan,
-            details={"target": target, "shape": shape, "relation": relation, "shapes": shape_of},
+            details={
+                "target": target,
+                "shape": shape,
+                "relation": relation,
+                "shapes": shape_of,
+                "layout": "ood" if fixture_behind else "id",
+            },
         )
