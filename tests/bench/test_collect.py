@@ -231,15 +231,18 @@ def test_the_command_line_takes_a_seed_list(tmp_path, monkeypatch, capsys):
         main(["bench", "collect", "--task", "sorting", "--seeds", "1", "1", "--out", out])
 
 
-def test_parallel_workers_write_the_serial_episodes(collected, tmp_path):
+def test_parallel_workers_write_the_serial_episodes(collected, tmp_path, capfd):
     """Two simulation workers: the same seeds, records and frames as a serial collect
     (each run depends on its seed alone); the seed simulated ahead is not logged."""
     from hint.data.schema import open_dataset
 
     serial_root, cfg, _ = collected
     root = tmp_path / "par"
+    capfd.readouterr()
     summary = collect(root, CollectConfig(**(cfg.__dict__ | {"episodes": 2})), False, workers=2)
     assert summary["episodes"] == 2
+    # the workers close their renderers before EGL goes: no tracebacks at their exit
+    assert "EGLError" not in capfd.readouterr().err
     log = [json.loads(x) for x in (root / "meta" / EPISODES_FILE).read_text().splitlines()]
     serial = [
         json.loads(x) for x in (serial_root / "meta" / EPISODES_FILE).read_text().splitlines()

@@ -35,6 +35,7 @@ rollouts.
 
 from __future__ import annotations
 
+import atexit
 import itertools
 import json
 import shutil
@@ -265,8 +266,21 @@ def _init_worker(cfg: CollectConfig, threads: int) -> None:
     _WORKER["driver"] = PolicyDriver(cfg.takeover) if cfg.takeover.enabled else None
 
 
+def _close_worker() -> None:
+    _WORKER.pop("env").close()
+    if (driver := _WORKER.pop("driver", None)) is not None:
+        driver.close()
+
+
 def _simulate_in_worker(seed: int) -> tuple:
-    return _simulate(_WORKER["env"], _WORKER["cfg"], _WORKER["driver"], seed)
+    result = _simulate(_WORKER["env"], _WORKER["cfg"], _WORKER["driver"], seed)
+    if not _WORKER.get("closes_at_exit"):
+        # the env closed before EGL terminates its display: EGL registers that at exit
+        # on its first render, and exit handlers run last-registered first. A renderer
+        # left to the garbage collector prints EGLError tracebacks though all went well
+        atexit.register(_close_worker)
+        _WORKER["closes_at_exit"] = True
+    return result
 
 
 def _simulated(cfg: CollectConfig, seeds, workers: int, env, driver):
