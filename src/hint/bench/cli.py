@@ -370,7 +370,8 @@ def add_bench_parser(sub) -> None:
         metavar="TASK:SETTING",
         help="draw every demonstration set of TASK from SETTING instead of the recipe's, e.g. "
         "`spelling:both_layouts` (ID words, letters and colours over both the ID and the OOD "
-        "layout); the evaluated cells keep theirs. Changes the data sets: use a new --out",
+        "layout) or `peg:both_layouts` (the same for peg); the evaluated cells keep theirs. "
+        "Changes the data sets: use a new --out",
     )
     rep.add_argument(
         "--max-trials",
