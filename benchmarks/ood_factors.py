@@ -7,6 +7,8 @@ An OOD split changes several things at once (hint.bench.tasks):
   ``easy`` keeps the blue and red baskets; this script uses ``easy``.
 - spelling: the words, letters and block colours (``*_OOD`` in hint.bench.tasks.spelling)
   and the layout (blocks nearer the robot, slots at the back instead of the front).
+- peg: the block colours and their shapes, the instructions (by relation instead of by
+  colour) and the layout (fixture at the back, blocks in a front row or a side column).
 
 This runs the first item's pick closed loop (``hint eval``, router, oracle perception) in
 each condition on the same seeds and counts, as the report's "Reaching the first item"
@@ -14,9 +16,10 @@ table, how often the arm got above the item, down to grasp height, and grasped i
 
 - ``id``: the ID split (the training distribution);
 - ``id-layout+ood-items``: the ID scene with the OOD items (sorting: categories;
-  spelling: words, letters and colours) drawn where the ID ones would be;
-- ``ood-layout+id-items`` (spelling only): the OOD layout with the ID words, letters
-  and colours;
+  spelling: words, letters and colours; peg: colours, named by colour, with the ID
+  colours' shapes) drawn where the ID ones would be;
+- ``ood-layout+id-items`` (spelling, peg): the OOD layout with the ID words, letters
+  and colours (peg: the ID colours, with the OOD relational instructions and shapes);
 - ``ood``: the OOD split.
 
 The swaps replace the sampler's module-level lists in this process only (they are read at
@@ -36,7 +39,8 @@ import tempfile
 from collections.abc import Iterator
 from pathlib import Path
 
-# per task: condition -> (bench split, {module list: list it takes the values of})
+# per task: condition -> (bench split, {module list: the module list it takes the values
+# of, or the values themselves})
 SWAPS = {
     "sorting": {
         "id": ("id", {}),
@@ -58,8 +62,25 @@ SWAPS = {
         ),
         "ood": ("ood", {}),
     },
+    "peg": {
+        "id": ("id", {}),
+        "id-layout+ood-items": (
+            "id",
+            {
+                "COLOURS_ID": "COLOURS_OOD",
+                # the OOD colours with the ID shapes in order, so that only the look changes
+                "SHAPE_OF_ID": {
+                    "yellow": "circular",
+                    "purple": "rectangular",
+                    "orange": "l_shaped",
+                },
+            },
+        ),
+        "ood-layout+id-items": ("ood", {"COLOURS_OOD": "COLOURS_ID"}),
+        "ood": ("ood", {}),
+    },
 }
-SETTING = {"sorting": "easy", "spelling": None}
+SETTING = {"sorting": "easy", "spelling": None, "peg": None}
 
 
 @contextlib.contextmanager
@@ -69,7 +90,7 @@ def swapped_lists(task: str, names: dict[str, str]) -> Iterator[None]:
 
     module = importlib.import_module(f"hint.bench.tasks.{task}")
     saved = {k: getattr(module, k) for k in names}
-    values = {k: getattr(module, v) for k, v in names.items()}
+    values = {k: getattr(module, v) if isinstance(v, str) else v for k, v in names.items()}
     try:
         for k, v in values.items():
             setattr(module, k, v)
@@ -114,7 +135,7 @@ def main() -> None:
         "--conditions",
         nargs="+",
         help="which conditions to run (default: all of the task's; sorting: "
-        f"{' '.join(SWAPS['sorting'])}; spelling: {' '.join(SWAPS['spelling'])})",
+        f"{' '.join(SWAPS['sorting'])}; spelling and peg: {' '.join(SWAPS['spelling'])})",
     )
     args = ap.parse_args()
     if args.episodes < 1 or args.steps < 1:
