@@ -62,6 +62,17 @@ def check_split_setting(task: Task, split: str, setting: str | None) -> str:
     return setting
 
 
+def uses_ood_layout(split: str, setting: str, seed: int, stream: int) -> bool:
+    """Whether the scene is laid out as the OOD split's. ``standard``: each split its own
+    layout. ``both_layouts``: a fair coin per seed, from a stream of its own (``stream``:
+    the task's), so that a scene drawn with its split's own layout is that seed's
+    ``standard`` scene."""
+    if setting != "both_layouts":
+        return split == "ood"
+    own = np.random.default_rng([seed, stream, 1]).random() < 0.5
+    return (split == "ood") == own
+
+
 def sample_positions(
     rng: np.random.Generator,
     n: int,

@@ -23,7 +23,7 @@ import numpy as np
 
 from hint.bench.entities import PEG_SHAPES, fixture_entity, holed_block_entity, peg_entity
 from hint.bench.scene import Placement
-from hint.bench.tasks.base import Subtask, Variant, check_split_setting
+from hint.bench.tasks.base import Subtask, Variant, check_split_setting, uses_ood_layout
 
 COLOURS_ID = ("red", "blue", "green")
 SHAPE_OF_ID = {"red": "circular", "blue": "rectangular", "green": "l_shaped"}
@@ -61,10 +61,7 @@ class PegInsertionTask:
             shape_of = dict(zip(colours, shapes, strict=True))
         order = list(rng.permutation(colours))
         jitter = lambda: rng.uniform(-0.01, 0.01)  # noqa: E731
-        # its own stream: a both_layouts scene with the split's layout is that seed's
-        # standard scene
-        own_layout = setting == "standard" or np.random.default_rng([seed, 11, 1]).random() < 0.5
-        fixture_behind = (split == "id") != own_layout
+        fixture_behind = uses_ood_layout(split, setting, seed, 11)
         if not fixture_behind:  # fixture in front, blocks in a row behind it, pegs on the sides
             fixture_xy = (0.0, 0.40)
             column = False

@@ -18,7 +18,13 @@ import numpy as np
 
 from hint.bench.entities import letter_block_entity, slot_entity
 from hint.bench.scene import Placement
-from hint.bench.tasks.base import Subtask, Variant, check_split_setting, sample_positions
+from hint.bench.tasks.base import (
+    Subtask,
+    Variant,
+    check_split_setting,
+    sample_positions,
+    uses_ood_layout,
+)
 
 LETTERS_ID = tuple("ACDGMNOPSTU")
 LETTERS_OOD = tuple("BEFHKLRWY")
@@ -54,10 +60,7 @@ class SpellingTask:
             if split == "id"
             else (WORDS_OOD, LETTERS_OOD, COLOURS_OOD)
         )
-        # its own stream: a both_layouts scene with the split's layout is that seed's
-        # standard scene
-        own_layout = setting == "standard" or np.random.default_rng([seed, 7, 1]).random() < 0.5
-        back = (split == "id") != own_layout  # slots at the back, blocks nearer the robot
+        back = uses_ood_layout(split, setting, seed, 7)  # slots at the back, blocks nearer
         word = str(rng.choice(words))
         others = [c for c in letters if c not in word]
         distractors = list(rng.choice(others, N_DISTRACTORS, replace=False))
