@@ -1,5 +1,7 @@
 """hint.eval.reach: how near each plan item's arm came, from a real closed-loop episode."""
 
+from types import SimpleNamespace
+
 import numpy as np
 import pytest
 
@@ -14,9 +16,34 @@ def test_tracker_keeps_the_closest_approach_and_the_lowest_height_near_the_item(
     for left in ([0.2, 0.4, 0.05], [0.11, 0.40, 0.08], [0.10, 0.415, 0.031]):
         t.update(np.array([*left, 0, 1, 0.9, 0.9, 0.2, 0, 1]), items)
     apple, pear = t.summary()
-    assert apple == {"object": "apple", "arm": "left", "min_xy_mm": 10.0, "min_z_mm": 31.0}
+    assert apple == {
+        "object": "apple",
+        "arm": "left",
+        "min_xy_mm": 10.0,
+        "min_z_mm": 31.0,
+        "grasp_mm": 29.0,  # no grasp height given: the expert's default
+    }
     # the right gripper stayed over a metre away: never near, no height
     assert pear["min_z_mm"] is None and pear["min_xy_mm"] == pytest.approx(1170.5, abs=0.1)
+
+
+def test_descent_is_judged_against_each_items_own_grasp_height():
+    # a peg block is grasped 40 mm up: a hand 50 mm up over it is at grasp height, the
+    # same hand over a sorting item (29 mm) is not; rows written before grasp_mm use 29
+    block = ReachTracker([("red_block", "left", "fixture", 0.03, 0.040)], ["left"], 5)
+    item = ReachTracker([("apple", "left")], ["left"], 5)
+    for t, name in ((block, "red_block"), (item, "apple")):
+        t.update(np.array([0.0, 0.5, 0.050, 0, 1]), {name: np.array([0.005, 0.5, 0.0])})
+    (b,), (a,) = block.summary(), item.summary()
+    assert b["grasp_mm"] == 40.0 and b["min_z_mm"] == a["min_z_mm"] == 50.0
+
+    def rec(row):  # what reach_funnel reads of a trial record
+        return SimpleNamespace(reach=[row], cycles=[])
+
+    assert reach_funnel([rec(b)])["descended"] == 1
+    assert reach_funnel([rec(a)])["descended"] == 0
+    old = {k: v for k, v in b.items() if k != "grasp_mm"}
+    assert reach_funnel([rec(old)])["descended"] == 0
 
 
 def test_tracker_follows_each_item_to_its_goal():
@@ -45,6 +72,7 @@ def test_the_expert_reaches_descends_to_grasp_height_and_grasps(tmp_path):
     assert first["object"] == rec.plan[0]["object"] and len(rec.reach) == len(rec.plan)
     assert first["min_xy_mm"] < 5  # the expert centres over the item ...
     assert 20 < first["min_z_mm"] < 35  # ... and closes at its 29 mm grasp height
+    assert first["grasp_mm"] == 29.0
     funnel = reach_funnel([rec, TrialRecord.from_dict(rec.as_dict())])
     assert funnel["trials"] == 2 and funnel["above"] == funnel["descended"] == 2
     assert funnel["grasped"] == 2

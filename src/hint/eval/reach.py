@@ -8,8 +8,10 @@ effector of the arm the reference plan assigns to each item (HINT-Bench's measur
 
 - ``min_xy_mm``: the closest the gripper came to the item in x-y, over the episode;
 - ``min_z_mm``: the lowest the gripper got (above the table) while within
-  ``NEAR_MM`` of it in x-y (None: never that close). The scripted expert grasps at
-  ``ExpertConfig.grasp_height`` (29 mm) and approaches at 10 cm above the item's top.
+  ``NEAR_MM`` of it in x-y (None: never that close). The scripted expert approaches at
+  10 cm above the item's top and grasps at ``grasp_mm``: the entity's ``grasp_z``
+  (40 mm for a peg's holed block, 52 mm for a peg) or ``ExpertConfig.grasp_height``
+  (29 mm: sorting's items, spelling's letter blocks);
 
 and, for a ``place`` failure, where the item went relative to its plan goal (the
 basket, plate or slot it belongs in):
@@ -31,7 +33,8 @@ from dataclasses import dataclass
 import numpy as np
 
 NEAR_MM = 40.0  # "above the item": within 4 cm in x-y (long items are grasped off-centre)
-DESCENDED_MM = 45.0  # "at grasp height": within 16 mm of the expert's 29 mm
+DESCENT_MARGIN_MM = 16.0  # "at grasp height": within this of the expert's grasp height
+DEFAULT_GRASP_MM = 29.0  # ExpertConfig.grasp_height; records written before grasp_mm
 
 
 def xy_distance_mm(ee_xy: np.ndarray, item_xy: np.ndarray) -> float:
@@ -53,6 +56,7 @@ class _ItemReach:
     arm: str
     goal: str | None = None
     half: float = 0.0  # the goal's footprint half-size, m (0: its centre)
+    grasp_mm: float = DEFAULT_GRASP_MM  # the expert's grasp height for it
     min_xy: float = np.inf
     min_z: float | None = None
     goal_min: float | None = None
@@ -73,9 +77,11 @@ class _ItemReach:
 
 
 class ReachTracker:
-    """Per plan item (object, arm[, goal[, goal half-size m]]): the closest x-y approach
-    and the lowest height near it, and the item's closest and last x-y distance to its
-    goal's square footprint (to its centre when the half-size is None)."""
+    """Per plan item (object, arm[, goal[, goal half-size m[, grasp height m]]]): the
+    closest x-y approach and the lowest height near it, and the item's closest and last
+    x-y distance to its goal's square footprint (to its centre when the half-size is
+    None). The grasp height (default 29 mm) is what ``reach_funnel`` measures the
+    descent against."""
 
     def __init__(self, items: Sequence[tuple], sides: Sequence[str], ee_dim: int):
         self.items = [
@@ -84,6 +90,7 @@ class ReachTracker:
                 str(it[1]),
                 goal=str(it[2]) if len(it) > 2 and it[2] else None,
                 half=float(it[3]) if len(it) > 3 and it[3] else 0.0,
+                grasp_mm=float(it[4]) * 1000.0 if len(it) > 4 and it[4] else DEFAULT_GRASP_MM,
             )
             for it in items
         ]
@@ -117,6 +124,7 @@ class ReachTracker:
                 "arm": it.arm,
                 "min_xy_mm": mm(it.min_xy),
                 "min_z_mm": mm(it.min_z),
+                "grasp_mm": mm(it.grasp_mm),
             }
             if it.goal is not None:
                 row |= {
@@ -128,15 +136,21 @@ class ReachTracker:
         return out
 
 
+def descended_below_mm(reach_row: dict) -> float:
+    """The height (mm) under which a reach row's gripper counts as at grasp height."""
+    return float(reach_row.get("grasp_mm") or DEFAULT_GRASP_MM) + DESCENT_MARGIN_MM
+
+
 def reach_funnel(records: Sequence, item: int = 0) -> dict | None:
     """For plan item ``item`` over a cell's trials: how many had the arm above it, at grasp
-    height there, and grasping it (a cycle on it); None when no record carries reach data
-    (older records, or a crash)."""
+    height there (within ``DESCENT_MARGIN_MM`` of the item's ``grasp_mm``; 29 mm for
+    records written before it), and grasping it (a cycle on it); None when no record
+    carries reach data (older records, or a crash)."""
     rows = [(r, r.reach[item]) for r in records if len(getattr(r, "reach", []) or []) > item]
     if not rows:
         return None
     near = [x for x in rows if x[1]["min_z_mm"] is not None]
-    low = [x for x in near if x[1]["min_z_mm"] <= DESCENDED_MM]
+    low = [x for x in near if x[1]["min_z_mm"] <= descended_below_mm(x[1])]
     grasped = [r for r, x in rows if any(c.get("object") == x["object"] for c in r.cycles)]
     xy = [x["min_xy_mm"] for _, x in rows if x["min_xy_mm"] is not None]
     return {

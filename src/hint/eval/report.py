@@ -48,7 +48,14 @@ from hint.eval.metrics import (
     trial_pattern_sr,
     wilson_interval,
 )
-from hint.eval.reach import BROUGHT_MM, DESCENDED_MM, NEAR_MM, place_funnel, reach_funnel
+from hint.eval.reach import (
+    BROUGHT_MM,
+    DEFAULT_GRASP_MM,
+    DESCENT_MARGIN_MM,
+    NEAR_MM,
+    place_funnel,
+    reach_funnel,
+)
 from hint.eval.records import TrialRecord
 from hint.patterns.vocabulary import Vocabulary, get_vocabulary
 
@@ -448,8 +455,11 @@ def outcome_tables_markdown(tables: dict) -> list[str]:
             "",
             "Where the first subtask's pick goes wrong (hint.eval.reach, privileged "
             f"simulator positions): its arm's gripper came within {NEAR_MM:g} mm of the item "
-            f"in x-y (above), got down to {DESCENDED_MM:g} mm above the table there "
-            "(descended; the expert grasps at 29 mm), and grasped it.",
+            f"in x-y (above), got down there to within {DESCENT_MARGIN_MM:g} mm of the "
+            "height the scripted expert grasps it at (descended: the grasp point at most "
+            f"{DEFAULT_GRASP_MM + DESCENT_MARGIN_MM:g} mm above the table for sorting's items "
+            "and spelling's letters; peg's blocks and pegs are held higher, hint.eval.reach), "
+            "and grasped it.",
             "",
         ]
         header = ["method", "cell", "above", "descended", "grasped", "closest x-y (median mm)"]
