@@ -369,3 +369,15 @@ def test_a_killed_collect_rolls_back_and_resumes(
     got, want = open_dataset(root), open_dataset(clean)
     assert (got.num_episodes, got.num_frames) == (want.num_episodes, want.num_frames) == (3, 12)
     assert_same_frames(got, want)
+
+
+def test_expert_align_is_logged_and_never_mixed(tmp_path):
+    root = tmp_path / "peg"
+    cfg = CollectConfig(task="peg", episodes=1, image_size=32, expert_align_s=0.5)
+    collect(root, cfg, progress=False)
+    (rec,) = [json.loads(x) for x in (root / "meta" / EPISODES_FILE).read_text().splitlines()]
+    assert rec["expert"] == {"align_s": 0.5} and rec["written"]
+    with pytest.raises(ValueError, match=r"expert \{'align_s': 0.5\}.*would mix them"):
+        collect(root, CollectConfig(task="peg", episodes=2, image_size=32), progress=False)
+    with pytest.raises(ValueError, match="between 0 and 3 seconds"):
+        CollectConfig(task="peg", expert_align_s=-1.0)

@@ -104,3 +104,52 @@ def test_judge_sees_grasp_and_release():
     assert kinds[:2] == [("grasp", v.plan[0].object), ("release", v.plan[0].object)]
     assert judge.cycles[0].place == v.plan[0].goal
     assert np.isfinite(judge.score().intention_score)
+
+
+def _first_pick(variant, config, steps=35):
+    """The first arm's commanded yaw (degrees) and label per step, and the scene's end."""
+    from hint.bench.expert import ScriptedExpert
+
+    sc = Scene(ALOHA_VIPERX, variant.placements)
+    sc.step_physics(50)
+    ex = ScriptedExpert(sc, variant, config=config)
+    k = 0 if variant.plan[0].arm == "left" else 5
+    rows = []
+    for _ in range(steps):
+        st = ex.step()
+        rows.append((st.label, float(np.degrees(st.ee_action[k + 3])), float(st.ee_action[k + 4])))
+        sc.apply_joint_action(st.action)
+        sc.step_physics(50)
+    sc.close()
+    return rows
+
+
+def test_align_turns_the_wrist_above_the_object_not_during_the_reach():
+    from hint.bench.expert import ExpertConfig
+    from hint.bench.tasks.peg import PegInsertionTask
+
+    v = PegInsertionTask().sample(10009, "id")  # grasp yaw 90 degrees from the approach's
+    plain, aligned = _first_pick(v, ExpertConfig()), _first_pick(v, ExpertConfig(align_s=0.5))
+    pre = 2 if v.plan[0].arm == "left" else 3
+
+    def reach_end_and_close(rows):
+        last_free = max(i for i, r in enumerate(rows) if r[0] == 1)
+        close = next(i for i, r in enumerate(rows) if r[2] < 0.5)
+        return rows[last_free][1], rows[close][1], close
+
+    free_p, close_p, t_p = reach_end_and_close(plain)
+    free_a, close_a, t_a = reach_end_and_close(aligned)
+    assert close_a == pytest.approx(close_p, abs=0.5)  # the same grasp yaw ...
+    assert free_p == pytest.approx(close_p, abs=2)  # ... reached on the way without align
+    assert abs(free_a - close_a) > 60  # ... and above the block with it: a pre_contact turn
+    turning = [r for r in aligned if r[0] == pre and abs(r[1] - close_a) > 5]
+    assert len(turning) >= 2
+    assert t_a - t_p == 5  # 0.5 s more at 10 control steps/s
+
+
+def test_align_keeps_the_expert_succeeding():
+    from hint.bench.expert import ExpertConfig
+
+    for seed in (0, 1):
+        r = run_expert("peg", "id", None, seed, config=ExpertConfig(align_s=0.5))
+        assert r["success"], r

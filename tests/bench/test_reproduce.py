@@ -793,3 +793,17 @@ def test_data_setting_changes_the_demonstrations_not_the_cells(tmp_path, capsys)
         assert main([*argv, "--data-setting", *bad]) == 2
         assert message in capsys.readouterr().err
     assert not (tmp_path / "log").exists()
+
+
+def test_expert_align_reaches_every_collect_and_nothing_else(tmp_path, capsys):
+    argv = ["bench", "reproduce", "--out", str(tmp_path), "--task", "peg", "--dry-run"]
+    assert main(argv) == 0
+    plain = [x.strip() for x in capsys.readouterr().out.splitlines() if x.strip()]
+    assert main([*argv, "--expert-align-s", "0.5"]) == 0
+    aligned = [x.strip() for x in capsys.readouterr().out.splitlines() if x.strip()]
+    collects = [x.split() for x in aligned if x.startswith("hint bench collect")]
+    assert collects and all(_arg(c, "--expert-align-s") == "0.5" for c in collects)
+    others = [x for x in aligned if not x.startswith("hint bench collect")]
+    assert others == [x for x in plain if not x.startswith("hint bench collect")]
+    assert main([*argv, "--expert-align-s", "5"]) == 2
+    assert "expert align must be 0-3 seconds" in capsys.readouterr().err

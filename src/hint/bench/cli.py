@@ -57,6 +57,7 @@ def cmd_collect(args) -> int:
                 free_move_xy=args.action_noise_free_move_xy,
             ),
             takeover=takeover,
+            expert_align_s=args.expert_align_s,
         )
     except ValueError as e:
         raise SystemExit(f"hint bench collect: {e}") from None
@@ -83,10 +84,20 @@ def cmd_render(args) -> int:
 
 
 def cmd_check_expert(args) -> int:
+    from hint.bench.expert import ExpertConfig
     from hint.bench.experts_check import check_expert
 
+    if not 0.0 <= args.expert_align_s <= 3.0:
+        raise SystemExit(
+            f"hint bench check-expert: --expert-align-s must be between 0 and 3, got "
+            f"{args.expert_align_s}"
+        )
     report = check_expert(
-        args.task, args.split, args.setting, range(args.seed, args.seed + args.seeds)
+        args.task,
+        args.split,
+        args.setting,
+        range(args.seed, args.seed + args.seeds),
+        config=ExpertConfig(align_s=args.expert_align_s),
     )
     line = (
         f"{args.task}/{args.split}/{report['setting']}: expert succeeded on "
@@ -97,6 +108,19 @@ def cmd_check_expert(args) -> int:
         Path(args.out).parent.mkdir(parents=True, exist_ok=True)
         Path(args.out).write_text(json.dumps(report, indent=1))
     return 0
+
+
+def _expert_align(p) -> None:
+    p.add_argument(
+        "--expert-align-s",
+        type=float,
+        default=0.0,
+        metavar="S",
+        help="the expert reaches each object with the wrist pointing along the arm and, "
+        "above it, spends S seconds turning it to the grasp yaw (a pre_contact move, seen "
+        "by the wrist camera) before it descends; 0 turns it during the reach, where the "
+        "object's orientation is a few pixels of the overhead view (default: 0)",
+    )
 
 
 def add_bench_parser(sub) -> None:
@@ -183,6 +207,7 @@ def add_bench_parser(sub) -> None:
         "(free_move), e.g. 0.03: reaches then end centimetres off and their labels steer "
         "back; the carry and the release keep --action-noise XY (default 0: XY everywhere)",
     )
+    _expert_align(col)
     col.add_argument(
         "--takeover-policy",
         default=None,
@@ -247,6 +272,7 @@ def add_bench_parser(sub) -> None:
     chk.add_argument("--seeds", type=int, default=50, help="number of seeds (default: 50)")
     chk.add_argument("--seed", type=int, default=0, help="first seed (default: 0)")
     chk.add_argument("--out", help="write the per-seed report as JSON here")
+    _expert_align(chk)
     chk.set_defaults(func=cmd_check_expert)
 
     rep = bsub.add_parser(
@@ -374,6 +400,16 @@ def add_bench_parser(sub) -> None:
         "Changes the data sets: use a new --out",
     )
     rep.add_argument(
+        "--expert-align-s",
+        type=float,
+        default=0.0,
+        metavar="S",
+        help="`hint bench collect --expert-align-s S` for every demonstration set: the expert "
+        "turns the wrist to the grasp yaw above each object, seen by the wrist camera, "
+        "instead of during the reach (default 0: during the reach). Changes the data sets: "
+        "use a new --out",
+    )
+    rep.add_argument(
         "--max-trials",
         type=int,
         default=None,
@@ -410,6 +446,7 @@ def cmd_reproduce(args) -> int:
         hue_jitter=args.hue_jitter,
         jitter_prob=args.jitter_prob,
         keep_highlight=args.keep_highlight,
+        expert_align_s=args.expert_align_s,
     )
     if args.data_setting:
         exp = with_data_settings(exp, args.data_setting)

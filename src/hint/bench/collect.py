@@ -48,7 +48,7 @@ from tqdm import tqdm
 
 from hint.bench.action_noise import ActionNoise, NoisyExecution
 from hint.bench.env import HintBenchEnv
-from hint.bench.expert import ScriptedExpert, resume_plan
+from hint.bench.expert import ExpertConfig, ScriptedExpert, resume_plan
 from hint.bench.scene import VIEWS, mask_box
 from hint.bench.takeover import PolicyDriver, Takeover
 from hint.data import checkpoint
@@ -106,8 +106,14 @@ class CollectConfig:
     action_space: str = "joint"  # what `action` stores: joint targets or the ee command
     noise: ActionNoise = field(default_factory=ActionNoise)  # on the executed command; off
     takeover: Takeover = field(default_factory=Takeover)  # a policy drives first; off
+    # ExpertConfig.align_s: the wrist turns to the grasp yaw above the object (0: on the way)
+    expert_align_s: float = 0.0
 
     def __post_init__(self) -> None:
+        if not 0.0 <= self.expert_align_s <= 3.0:
+            raise ValueError(
+                f"expert_align_s must be between 0 and 3 seconds, got {self.expert_align_s}"
+            )
         if self.action_space not in ("joint", "ee"):
             raise ValueError(f"action_space must be 'joint' or 'ee', got {self.action_space!r}")
         if self.noise.enabled and self.action_space != "ee":
@@ -145,6 +151,7 @@ def record_episode(
     action_space: str = "joint",
     noise: ActionNoise | None = None,
     driver: PolicyDriver | None = None,
+    expert_config: ExpertConfig | None = None,
 ):
     """Run the expert once (after the takeover policy's drives, if any).
 
@@ -152,6 +159,7 @@ def record_episode(
     expert segment, each to be written as its own dataset episode (one segment
     without a multi-switch takeover).
     """
+    expert_config = expert_config or ExpertConfig()
     env.reset(seed=seed)
     obs = env.observe()
     schedule = driver.spec.schedule(seed) if driver is not None else [(0, None)]
@@ -161,7 +169,7 @@ def record_episode(
     used = 0  # control steps so far (the policy's and the expert's)
     for k, (drive, record) in enumerate(schedule):
         if driver is None:
-            expert = ScriptedExpert(env.scene, env.variant, dt=env.dt)
+            expert = ScriptedExpert(env.scene, env.variant, dt=env.dt, config=expert_config)
         else:
             obs, ran = driver.drive(env, min(drive, env.max_steps - used), obs)
             used += ran
@@ -177,7 +185,9 @@ def record_episode(
             )
             if not plan or used >= env.max_steps:  # nothing left for the expert to show
                 break
-            expert = ScriptedExpert(env.scene, env.variant, dt=env.dt, plan=plan, held=held)
+            expert = ScriptedExpert(
+                env.scene, env.variant, dt=env.dt, config=expert_config, plan=plan, held=held
+            )
         limit = env.max_steps - used if record is None else min(record, env.max_steps - used)
         # each expert segment has its own seeded noise (segment 0: the plain episode's)
         noisy = (
@@ -250,7 +260,10 @@ def _make_env(cfg: CollectConfig) -> HintBenchEnv:
 
 def _simulate(env: HintBenchEnv, cfg: CollectConfig, driver, seed: int) -> tuple:
     """One seed's expert run and what its log record needs of the env afterwards."""
-    segments, success, info = record_episode(env, seed, cfg.action_space, cfg.noise, driver)
+    expert = ExpertConfig(align_s=cfg.expert_align_s)
+    segments, success, info = record_episode(
+        env, seed, cfg.action_space, cfg.noise, driver, expert_config=expert
+    )
     return seed, segments, success, info, env.variant.instruction, env.variant_info()
 
 
@@ -353,6 +366,12 @@ def collect(out: str | Path, cfg: CollectConfig, progress: bool = True, workers:
                 f"{root} was collected with action noise {had}; collecting with "
                 f"{cfg.noise.as_dict()} into it would mix them; choose a new --out"
             )
+        had = log[0].get("expert", {"align_s": 0.0})
+        if had != {"align_s": cfg.expert_align_s}:
+            raise ValueError(
+                f"{root} was collected with expert {had}; collecting with "
+                f"{ {'align_s': cfg.expert_align_s} } into it would mix them; choose a new --out"
+            )
         had = log[0].get("takeover", {"policy": None})
         if not Takeover.same_data(had, takeover):
             raise ValueError(
@@ -444,6 +463,7 @@ def collect(out: str | Path, cfg: CollectConfig, progress: bool = True, workers:
                 "seed": seed,
                 "action_space": cfg.action_space,
                 "action_noise": cfg.noise.as_dict(),
+                "expert": {"align_s": cfg.expert_align_s},
                 "takeover": takeover,
                 "written": success,
                 "frames": sum(len(f) for f in segments),

@@ -45,6 +45,11 @@ class ExpertConfig:
     free_speed: float = 0.35  # m/s
     carry_speed: float = 0.28
     max_retries: int = 3
+    # seconds spent above the object turning the wrist from the approach yaw (the one that
+    # points along the arm, set by where the object lies) to the grasp yaw (set by how the
+    # object is turned). 0: the free move turns it on the way, where the object is a few
+    # pixels of the overhead view; > 0 turns it where the wrist camera shows the object
+    align_s: float = 0.0
     park: dict = field(
         default_factory=lambda: {"left": (-0.3, 0.5, 0.24), "right": (0.3, 0.5, 0.24)}, hash=False
     )
@@ -127,12 +132,17 @@ class ScriptedExpert:
     def _pos(self, name: str) -> np.ndarray:
         return self.scene.entity_pose(name)[0]
 
+    def _natural_yaw(self, side: str, name: str) -> float:
+        """The yaw pointing from the arm's base to the entity (where it is, not how it turns)."""
+        pos = self.scene.entity_pose(name)[0]
+        base = self.scene.data.xpos[self.scene.model.body(self.scene.robot.arm(side).base_body).id]
+        return _wrap(np.arctan2(pos[1] - base[1], pos[0] - base[0]) - self.ik.heading[side])
+
     def _grasp_yaw(self, side: str, name: str) -> float:
         """Fingers close across the entity's x axis; pick the natural-looking of the two yaws."""
-        pos, R = self.scene.entity_pose(name)
+        R = self.scene.entity_pose(name)[1]
         psi = np.arctan2(R[1, 0], R[0, 0])
-        base = self.scene.data.xpos[self.scene.model.body(self.scene.robot.arm(side).base_body).id]
-        natural = _wrap(np.arctan2(pos[1] - base[1], pos[0] - base[0]) - self.ik.heading[side])
+        natural = self._natural_yaw(side, name)
         cands = [_wrap(psi - self.ik.heading[side] + k * np.pi / 2) for k in (-1, 1)]
         return min(cands, key=lambda y: abs(_wrap(y - natural)))
 
@@ -161,9 +171,11 @@ class ScriptedExpert:
         def above_obj() -> Pose:
             yaw_box["g"] = self._grasp_yaw(s, obj)
             p = self._pos(obj)
-            return np.array([p[0], p[1], p[2] + self._height(obj) + cfg.approach_height]), yaw_box[
-                "g"
-            ]
+            xyz = np.array([p[0], p[1], p[2] + self._height(obj) + cfg.approach_height])
+            return xyz, (self._natural_yaw(s, obj) if cfg.align_s > 0 else yaw_box["g"])
+
+        def above_obj_aligned() -> Pose:
+            return self.cmd[s][0], yaw_box["g"]
 
         def at_obj() -> Pose:
             p = self._pos(obj)
@@ -232,6 +244,20 @@ class ScriptedExpert:
                     {s: above_obj},
                     {s: (1.0, 1.0)},
                     lambda d: max(0.8, d / cfg.free_speed),
+                ),
+                *(
+                    [
+                        Move(
+                            pre,
+                            sub.index,
+                            obj,
+                            {s: above_obj_aligned},
+                            {s: (1.0, 1.0)},
+                            cfg.align_s,
+                        )
+                    ]
+                    if cfg.align_s > 0
+                    else []
                 ),
                 Move(pre, sub.index, obj, {s: at_obj}, {s: (1.0, 1.0)}, 0.9),
                 Move(

@@ -6,20 +6,27 @@ from collections.abc import Iterable
 
 from tqdm import tqdm
 
-from hint.bench.expert import ScriptedExpert
+from hint.bench.expert import ExpertConfig, ScriptedExpert
 from hint.bench.robot import ALOHA_VIPERX
 from hint.bench.scene import Scene
 from hint.bench.scoring import EpisodeJudge
 from hint.bench.tasks import TASKS
 
 
-def run_expert(task: str, split: str, setting: str | None, seed: int, max_steps: int = 900) -> dict:
+def run_expert(
+    task: str,
+    split: str,
+    setting: str | None,
+    seed: int,
+    max_steps: int = 900,
+    config: ExpertConfig | None = None,
+) -> dict:
     t = TASKS[task]()
     variant = t.sample(seed, split, setting)
     scene = Scene(ALOHA_VIPERX, variant.placements)
     scene.step_physics(50)
     judge = EpisodeJudge(scene, variant)
-    expert = ScriptedExpert(scene, variant)
+    expert = ScriptedExpert(scene, variant, config=config or ExpertConfig())
     steps = 0
     while steps < max_steps:
         st = expert.step()
@@ -40,10 +47,16 @@ def run_expert(task: str, split: str, setting: str | None, seed: int, max_steps:
     }
 
 
-def check_expert(task: str, split: str, setting: str | None, seeds: Iterable[int]) -> dict:
+def check_expert(
+    task: str,
+    split: str,
+    setting: str | None,
+    seeds: Iterable[int],
+    config: ExpertConfig | None = None,
+) -> dict:
     setting = setting or TASKS[task].settings[0]
     rows = [
-        run_expert(task, split, setting, s)
+        run_expert(task, split, setting, s, config=config)
         for s in tqdm(list(seeds), desc=f"{task}/{split}/{setting}")
     ]
     ok = sum(r["success"] for r in rows)

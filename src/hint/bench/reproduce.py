@@ -194,6 +194,10 @@ class Experiment:
     # `--keep-highlight` for the highlighted variants: their jitter leaves the highlight in
     # its true colours (the base variant shows none, so its command is the same)
     keep_highlight: bool = False
+    # `hint bench collect --expert-align-s` for every task's demonstrations (0: the runs so
+    # far). Peg's policies close on the block turned 10-30 degrees against it: the expert
+    # sets the grasp yaw during the reach, where the block is a few overhead pixels
+    expert_align_s: float = 0.0
     # a short, higher-lr router schedule (the paper's 50 epochs do not fit a CPU session);
     # `hint router train` alone keeps the paper's defaults
     router_epochs: int = 1
@@ -211,6 +215,8 @@ class Experiment:
             raise ValueError(f"hue jitter must be 0-180 degrees, got {self.hue_jitter}")
         if not 0 <= self.jitter_prob <= 1:
             raise ValueError(f"jitter prob must be in [0, 1], got {self.jitter_prob}")
+        if not 0 <= self.expert_align_s <= 3:
+            raise ValueError(f"expert align must be 0-3 seconds, got {self.expert_align_s}")
         if self.keep_highlight and not (self.color_jitter or self.hue_jitter):
             raise ValueError(
                 "keep highlight changes the colour jitter: give a colour or hue jitter"
@@ -476,6 +482,7 @@ def commands(
                 argv += ["--action-noise", *(str(x) for x in d.noise(exp))]
                 if exp.action_noise_contact_tau > 0:
                     argv += ["--action-noise-contact-tau", str(exp.action_noise_contact_tau)]
+            argv += ["--expert-align-s", f"{exp.expert_align_s:g}"] if exp.expert_align_s else []
             argv += d.takeover.flags() if d.takeover else []
             argv += ["--workers", str(collect_workers)] if collect_workers > 1 else []
             cmds.append(Command(f"collect-{name}", "collect", task, tuple(argv), threads=1))
