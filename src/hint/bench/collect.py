@@ -261,9 +261,7 @@ def _make_env(cfg: CollectConfig) -> HintBenchEnv:
 def _simulate(env: HintBenchEnv, cfg: CollectConfig, driver, seed: int) -> tuple:
     """One seed's expert run and what its log record needs of the env afterwards."""
     expert = ExpertConfig(align_s=cfg.expert_align_s)
-    segments, success, info = record_episode(
-        env, seed, cfg.action_space, cfg.noise, driver, expert_config=expert
-    )
+    segments, success, info = record_episode(env, seed, cfg.action_space, cfg.noise, driver, expert)
     return seed, segments, success, info, env.variant.instruction, env.variant_info()
 
 
