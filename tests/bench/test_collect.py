@@ -1,3 +1,4 @@
+import dataclasses
 import json
 import sys
 from pathlib import Path
@@ -376,8 +377,11 @@ def test_expert_align_is_logged_and_never_mixed(tmp_path):
     cfg = CollectConfig(task="peg", episodes=1, image_size=32, expert_align_s=0.5)
     collect(root, cfg, progress=False)
     (rec,) = [json.loads(x) for x in (root / "meta" / EPISODES_FILE).read_text().splitlines()]
-    assert rec["expert"] == {"align_s": 0.5} and rec["written"]
-    with pytest.raises(ValueError, match=r"expert \{'align_s': 0.5\}.*would mix them"):
+    assert rec["expert"] == {"align_s": 0.5, "square_grip": False} and rec["written"]
+    with pytest.raises(ValueError, match=r"expert \{'align_s': 0.5.*would mix them"):
         collect(root, CollectConfig(task="peg", episodes=2, image_size=32), progress=False)
+    square = CollectConfig(task="peg", episodes=2, image_size=32, expert_square_grip=True)
+    with pytest.raises(ValueError, match=r"'square_grip': True.*would mix them"):
+        collect(root, dataclasses.replace(square, expert_align_s=0.5), progress=False)
     with pytest.raises(ValueError, match="between 0 and 3 seconds"):
         CollectConfig(task="peg", expert_align_s=-1.0)

@@ -153,3 +153,38 @@ def test_align_keeps_the_expert_succeeding():
     for seed in (0, 1):
         r = run_expert("peg", "id", None, seed, config=ExpertConfig(align_s=0.5))
         assert r["success"], r
+
+
+def test_square_grip_takes_the_faces_nearest_the_approach_and_still_seats():
+    from hint.bench.expert import ExpertConfig, ScriptedExpert, _wrap
+    from hint.bench.tasks.peg import PegInsertionTask
+
+    task, turns = PegInsertionTask(), {False: [], True: []}
+    for seed in range(10):
+        v = task.sample(seed, "id")
+        side, block = v.plan[0].arm, v.plan[0].object
+        sc = Scene(ALOHA_VIPERX, v.placements)
+        for square in (False, True):
+            ex = ScriptedExpert(sc, v, config=ExpertConfig(square_grip=square))
+            turn = _wrap(ex._grasp_yaw(side, block) - ex._natural_yaw(side, block))
+            turns[square].append(abs(np.degrees(turn)))
+        sc.close()
+    # across the x axis the wrist turns up to 90 degrees from the approach, square at most 45
+    assert max(turns[True]) <= 45 + 1e-6 < max(turns[False])
+    assert np.median(turns[True]) < np.median(turns[False]) - 30
+    # the seating allows for the grasp: the expert still completes both stages
+    for seed in (0, 3):
+        r = run_expert("peg", "id", None, seed, config=ExpertConfig(square_grip=True))
+        assert r["success"], r
+    # only square blocks: a sorting item is still taken across its x axis
+    from hint.bench.tasks.sorting import SortingTask
+
+    v = SortingTask().sample(0, "id", "easy")
+    sc = Scene(ALOHA_VIPERX, v.placements)
+    side, item = v.plan[0].arm, v.plan[0].object
+    yaws = {
+        sq: ScriptedExpert(sc, v, config=ExpertConfig(square_grip=sq))._grasp_yaw(side, item)
+        for sq in (False, True)
+    }
+    sc.close()
+    assert yaws[True] == yaws[False]

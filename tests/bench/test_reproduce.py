@@ -805,5 +805,8 @@ def test_expert_align_reaches_every_collect_and_nothing_else(tmp_path, capsys):
     assert collects and all(_arg(c, "--expert-align-s") == "0.5" for c in collects)
     others = [x for x in aligned if not x.startswith("hint bench collect")]
     assert others == [x for x in plain if not x.startswith("hint bench collect")]
+    assert main([*argv, "--expert-square-grip"]) == 0
+    square = [x.split() for x in capsys.readouterr().out.splitlines() if "bench collect" in x]
+    assert square and all("--expert-square-grip" in c for c in square)
     assert main([*argv, "--expert-align-s", "5"]) == 2
     assert "expert align must be 0-3 seconds" in capsys.readouterr().err

@@ -58,6 +58,7 @@ def cmd_collect(args) -> int:
             ),
             takeover=takeover,
             expert_align_s=args.expert_align_s,
+            expert_square_grip=args.expert_square_grip,
         )
     except ValueError as e:
         raise SystemExit(f"hint bench collect: {e}") from None
@@ -97,7 +98,7 @@ def cmd_check_expert(args) -> int:
         args.split,
         args.setting,
         range(args.seed, args.seed + args.seeds),
-        config=ExpertConfig(align_s=args.expert_align_s),
+        config=ExpertConfig(align_s=args.expert_align_s, square_grip=args.expert_square_grip),
     )
     line = (
         f"{args.task}/{args.split}/{report['setting']}: expert succeeded on "
@@ -120,6 +121,14 @@ def _expert_align(p) -> None:
         "above it, spends S seconds turning it to the grasp yaw (a pre_contact move, seen "
         "by the wrist camera) before it descends; 0 turns it during the reach, where the "
         "object's orientation is a few pixels of the overhead view (default: 0)",
+    )
+    p.add_argument(
+        "--expert-square-grip",
+        action="store_true",
+        help="the expert takes a square block (peg's holed blocks) across whichever pair of "
+        "faces lies nearest the arm's direction, a wrist turn of at most 45 degrees, instead "
+        "of always across the block's x axis (up to 90 degrees, in either direction near the "
+        "middle of the blocks' turn range)",
     )
 
 
@@ -410,6 +419,13 @@ def add_bench_parser(sub) -> None:
         "use a new --out",
     )
     rep.add_argument(
+        "--expert-square-grip",
+        action="store_true",
+        help="`hint bench collect --expert-square-grip` for every demonstration set (peg's "
+        "blocks taken across the faces nearest the arm's direction). Changes the data sets: "
+        "use a new --out",
+    )
+    rep.add_argument(
         "--max-trials",
         type=int,
         default=None,
@@ -447,6 +463,7 @@ def cmd_reproduce(args) -> int:
         jitter_prob=args.jitter_prob,
         keep_highlight=args.keep_highlight,
         expert_align_s=args.expert_align_s,
+        expert_square_grip=args.expert_square_grip,
     )
     if args.data_setting:
         exp = with_data_settings(exp, args.data_setting)

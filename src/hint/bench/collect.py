@@ -108,6 +108,12 @@ class CollectConfig:
     takeover: Takeover = field(default_factory=Takeover)  # a policy drives first; off
     # ExpertConfig.align_s: the wrist turns to the grasp yaw above the object (0: on the way)
     expert_align_s: float = 0.0
+    # ExpertConfig.square_grip: square blocks are taken across the faces nearest the approach
+    expert_square_grip: bool = False
+
+    def expert(self) -> dict:
+        """The expert options, as the episode log records them."""
+        return {"align_s": self.expert_align_s, "square_grip": self.expert_square_grip}
 
     def __post_init__(self) -> None:
         if not 0.0 <= self.expert_align_s <= 3.0:
@@ -260,7 +266,7 @@ def _make_env(cfg: CollectConfig) -> HintBenchEnv:
 
 def _simulate(env: HintBenchEnv, cfg: CollectConfig, driver, seed: int) -> tuple:
     """One seed's expert run and what its log record needs of the env afterwards."""
-    expert = ExpertConfig(align_s=cfg.expert_align_s)
+    expert = ExpertConfig(align_s=cfg.expert_align_s, square_grip=cfg.expert_square_grip)
     segments, success, info = record_episode(env, seed, cfg.action_space, cfg.noise, driver, expert)
     return seed, segments, success, info, env.variant.instruction, env.variant_info()
 
@@ -364,11 +370,11 @@ def collect(out: str | Path, cfg: CollectConfig, progress: bool = True, workers:
                 f"{root} was collected with action noise {had}; collecting with "
                 f"{cfg.noise.as_dict()} into it would mix them; choose a new --out"
             )
-        had = log[0].get("expert", {"align_s": 0.0})
-        if had != {"align_s": cfg.expert_align_s}:
+        had = {**CollectConfig().expert(), **log[0].get("expert", {})}
+        if had != cfg.expert():
             raise ValueError(
-                f"{root} was collected with expert {had}; collecting with "
-                f"{ {'align_s': cfg.expert_align_s} } into it would mix them; choose a new --out"
+                f"{root} was collected with expert {had}; collecting with {cfg.expert()} "
+                "into it would mix them; choose a new --out"
             )
         had = log[0].get("takeover", {"policy": None})
         if not Takeover.same_data(had, takeover):
@@ -461,7 +467,7 @@ def collect(out: str | Path, cfg: CollectConfig, progress: bool = True, workers:
                 "seed": seed,
                 "action_space": cfg.action_space,
                 "action_noise": cfg.noise.as_dict(),
-                "expert": {"align_s": cfg.expert_align_s},
+                "expert": cfg.expert(),
                 "takeover": takeover,
                 "written": success,
                 "frames": sum(len(f) for f in segments),

@@ -534,7 +534,8 @@ def holed_block_entity(name: str, colour: str, shape: str, half: float = 0.0225)
         name=name,
         kind="base",
         parts=tuple(parts),
-        attrs={"colour": colour, "shape": shape, "half": 0.004, "grasp_z": 0.040},
+        # grip_faces 4: the fingers hold its square footprint across either pair of faces
+        attrs={"colour": colour, "shape": shape, "half": 0.004, "grasp_z": 0.040, "grip_faces": 4},
         mass=0.05,
         grasp_width=2 * half,
         height=top,

@@ -50,6 +50,11 @@ class ExpertConfig:
     # object is turned). 0: the free move turns it on the way, where the object is a few
     # pixels of the overhead view; > 0 turns it where the wrist camera shows the object
     align_s: float = 0.0
+    # objects with attrs["grip_faces"] == 4 (a square footprint: peg's holed blocks) are
+    # taken across whichever pair of faces lies nearest the approach yaw, a turn of at most
+    # 45 degrees; False: always across the object's x axis, up to 90 degrees from the
+    # approach yaw (and near 90 either way round, two scenes apart)
+    square_grip: bool = False
     park: dict = field(
         default_factory=lambda: {"left": (-0.3, 0.5, 0.24), "right": (0.3, 0.5, 0.24)}, hash=False
     )
@@ -143,7 +148,9 @@ class ScriptedExpert:
         R = self.scene.entity_pose(name)[1]
         psi = np.arctan2(R[1, 0], R[0, 0])
         natural = self._natural_yaw(side, name)
-        cands = [_wrap(psi - self.ik.heading[side] + k * np.pi / 2) for k in (-1, 1)]
+        square = self.cfg.square_grip and self.scene.entities[name].attrs.get("grip_faces") == 4
+        ks = (-1, 0, 1, 2) if square else (-1, 1)
+        cands = [_wrap(psi - self.ik.heading[side] + k * np.pi / 2) for k in ks]
         return min(cands, key=lambda y: abs(_wrap(y - natural)))
 
     def _height(self, name: str) -> float:

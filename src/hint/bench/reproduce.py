@@ -198,6 +198,7 @@ class Experiment:
     # far). Peg's policies close on the block turned 10-30 degrees against it: the expert
     # sets the grasp yaw during the reach, where the block is a few overhead pixels
     expert_align_s: float = 0.0
+    expert_square_grip: bool = False  # `--expert-square-grip` likewise
     # a short, higher-lr router schedule (the paper's 50 epochs do not fit a CPU session);
     # `hint router train` alone keeps the paper's defaults
     router_epochs: int = 1
@@ -483,6 +484,7 @@ def commands(
                 if exp.action_noise_contact_tau > 0:
                     argv += ["--action-noise-contact-tau", str(exp.action_noise_contact_tau)]
             argv += ["--expert-align-s", f"{exp.expert_align_s:g}"] if exp.expert_align_s else []
+            argv += ["--expert-square-grip"] if exp.expert_square_grip else []
             argv += d.takeover.flags() if d.takeover else []
             argv += ["--workers", str(collect_workers)] if collect_workers > 1 else []
             cmds.append(Command(f"collect-{name}", "collect", task, tuple(argv), threads=1))
