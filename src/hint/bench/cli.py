@@ -88,17 +88,16 @@ def cmd_check_expert(args) -> int:
     from hint.bench.expert import ExpertConfig
     from hint.bench.experts_check import check_expert
 
-    if not 0.0 <= args.expert_align_s <= 3.0:
-        raise SystemExit(
-            f"hint bench check-expert: --expert-align-s must be between 0 and 3, got "
-            f"{args.expert_align_s}"
-        )
+    try:
+        config = ExpertConfig(align_s=args.expert_align_s, square_grip=args.expert_square_grip)
+    except ValueError as e:
+        raise SystemExit(f"hint bench check-expert: {e}") from None
     report = check_expert(
         args.task,
         args.split,
         args.setting,
         range(args.seed, args.seed + args.seeds),
-        config=ExpertConfig(align_s=args.expert_align_s, square_grip=args.expert_square_grip),
+        config=config,
     )
     line = (
         f"{args.task}/{args.split}/{report['setting']}: expert succeeded on "

@@ -115,11 +115,11 @@ class CollectConfig:
         """The expert options, as the episode log records them."""
         return {"align_s": self.expert_align_s, "square_grip": self.expert_square_grip}
 
+    def expert_config(self) -> ExpertConfig:
+        return ExpertConfig(align_s=self.expert_align_s, square_grip=self.expert_square_grip)
+
     def __post_init__(self) -> None:
-        if not 0.0 <= self.expert_align_s <= 3.0:
-            raise ValueError(
-                f"expert_align_s must be between 0 and 3 seconds, got {self.expert_align_s}"
-            )
+        self.expert_config()  # a bad expert option fails here, not in the first worker
         if self.action_space not in ("joint", "ee"):
             raise ValueError(f"action_space must be 'joint' or 'ee', got {self.action_space!r}")
         if self.noise.enabled and self.action_space != "ee":
@@ -266,8 +266,9 @@ def _make_env(cfg: CollectConfig) -> HintBenchEnv:
 
 def _simulate(env: HintBenchEnv, cfg: CollectConfig, driver, seed: int) -> tuple:
     """One seed's expert run and what its log record needs of the env afterwards."""
-    expert = ExpertConfig(align_s=cfg.expert_align_s, square_grip=cfg.expert_square_grip)
-    segments, success, info = record_episode(env, seed, cfg.action_space, cfg.noise, driver, expert)
+    segments, success, info = record_episode(
+        env, seed, cfg.action_space, cfg.noise, driver, cfg.expert_config()
+    )
     return seed, segments, success, info, env.variant.instruction, env.variant_info()
 
 

@@ -59,6 +59,16 @@ class ExpertConfig:
         default_factory=lambda: {"left": (-0.3, 0.5, 0.24), "right": (0.3, 0.5, 0.24)}, hash=False
     )
 
+    def __post_init__(self) -> None:
+        if not 0.0 <= self.align_s <= 3.0:
+            raise ValueError(f"expert align_s must be between 0 and 3 seconds, got {self.align_s}")
+
+
+def grasp_z_of(entity, config: ExpertConfig) -> float:
+    """Where the expert holds an entity: its grasp point this far above the entity's base
+    (tall pegs and seated blocks are held higher than the default grasp height)."""
+    return float(entity.attrs.get("grasp_z", config.grasp_height))
+
 
 @dataclass
 class Move:
@@ -158,7 +168,7 @@ class ScriptedExpert:
 
     def _grasp_z(self, name: str) -> float:
         """Grasp point above the object's base (tall pegs and seated blocks are held higher)."""
-        return float(self.scene.entities[name].attrs.get("grasp_z", self.cfg.grasp_height))
+        return grasp_z_of(self.scene.entities[name], self.cfg)
 
     def _yaw_of(self, name: str) -> float:
         R = self.scene.entity_pose(name)[1]

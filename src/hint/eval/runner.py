@@ -375,10 +375,10 @@ def _reach_tracker(env):
     def half(goal):  # a receptacle's or slot's footprint; None for a peg's block (its hole)
         return ents[goal].attrs.get("half") if goal in ents else None
 
-    def grasp_z(obj):  # the scripted expert's grasp height for it (hint.bench.expert)
-        from hint.bench.expert import ExpertConfig
+    from hint.bench.expert import ExpertConfig, grasp_z_of
 
-        return ents[obj].attrs.get("grasp_z", ExpertConfig.grasp_height) if obj in ents else None
+    def grasp_z(obj):  # the scripted expert's grasp height for it
+        return grasp_z_of(ents[obj], ExpertConfig()) if obj in ents else None
 
     items = [(s.object, s.arm, s.goal, half(s.goal), grasp_z(s.object)) for s in v.plan]
     return ReachTracker(items, sides, EE_DIM_PER_ARM)
