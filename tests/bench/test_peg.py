@@ -54,6 +54,19 @@ def test_both_layouts_keeps_the_split_items_and_draws_either_layout():
     assert len(layouts) == 4  # each split's items seen in both layouts
 
 
+def test_the_block_arm_is_set_by_what_the_cameras_see():
+    # a row's middle block sits within a 1 cm jitter of the centre line: always the left
+    # arm's, never a coin flip on the jitter's sign; the side blocks go to their own side
+    t, arms = PegInsertionTask(), {}
+    for seed in range(60):
+        for split in ("id", "ood"):
+            v = t.sample(seed, split, "both_layouts")
+            x = next(p.pos[0] for p in v.placements if p.entity.name == v.plan[0].object)
+            kind = "middle" if abs(x) < 0.02 else "left side" if x < 0 else "right side"
+            arms.setdefault(kind, set()).add(v.plan[0].arm)
+    assert arms == {"middle": {"left"}, "left side": {"left"}, "right side": {"right"}}
+
+
 @pytest.mark.parametrize("shape", ["circular", "rectangular", "l_shaped"])
 def test_holes_are_cut_and_pegs_fit_with_the_clearance(shape):
     hole = _hole_cells(shape, 9)

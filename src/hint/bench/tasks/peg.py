@@ -26,6 +26,11 @@ from hint.bench.scene import Placement
 from hint.bench.tasks.base import Subtask, Variant, check_split_setting, uses_ood_layout
 
 COLOURS_ID = ("red", "blue", "green")
+# A row's middle block (x within +-1 cm of the centre line) goes to the left arm. By the
+# sign of x, its arm was decided by a jitter of a pixel or two in the overhead view: in a
+# third of the scenes the demonstrations took it with either arm at random, and policies
+# trained on them froze over it, between the two (docs/bench.md)
+MIDDLE_BLOCK_X = 0.06
 SHAPE_OF_ID = {"red": "circular", "blue": "rectangular", "green": "l_shaped"}
 COLOURS_OOD = ("yellow", "purple", "orange")
 SHAPE_WORDS = {"circular": "circular", "rectangular": "rectangular", "l_shaped": "L-shaped"}
@@ -107,7 +112,7 @@ class PegInsertionTask:
                 index=0,
                 object=block_name,
                 goal="fixture",
-                arm="left" if pos[block_name][0] <= 0 else "right",
+                arm="left" if pos[block_name][0] <= MIDDLE_BLOCK_X else "right",
                 instruction=f"put {desc} in the fixture",
                 goal_yaw=0.0,
                 release_dz=SEAT_RELEASE_DZ,
