@@ -11,14 +11,16 @@ with the hand within 40 mm of the object in x-y, it reports:
   arrives at its grasp height: 29 mm for sorting's items, 40 mm for peg's blocks);
 - ``offset_mm``: the hand's x-y offset from the object's centre in the object's frame
   (x: across the fingers, which close along the object's x axis; y: along them);
-- ``yaw_err_deg``: the hand's yaw against the object's, modulo 90 degrees (the expert
-  grasps across either pair of faces);
+- ``yaw_err_deg``: the hand's yaw against the nearest one that grips the object: modulo
+  90 degrees for a square footprint (peg's blocks: either pair of faces), 180 for an
+  elongated one (across its narrow axis), none for a round one (any yaw grips it);
 - ``object_yaw_deg``: the object's own yaw then (what the hand's should follow);
 - ``lifted``: whether the object rose 2 cm after that close.
 
     MUJOCO_GL=egl PYTHONPATH=src .venv/bin/python benchmarks/tiny_vla_first_close.py \\
         checkpoints/candidates/tiny_vla_peg_hint_both_layouts --task peg --seeds 10000-10009
     ... benchmarks/tiny_vla_first_close.py expert --task peg --seeds 10000-10009
+    ... benchmarks/tiny_vla_first_close.py expert --task sorting --expert-round-grip
 """
 
 from __future__ import annotations
@@ -46,13 +48,18 @@ def first_close(log: list[dict]) -> dict:
     c, s = np.cos(log[i]["obj_yaw"]), np.sin(log[i]["obj_yaw"])
     off = hand[i, :2] - obj[i, :2]
     local = (c * off[0] + s * off[1], -s * off[0] + c * off[1])
-    err = (log[i]["hand_yaw"] - log[i]["obj_yaw"]) % (np.pi / 2)
+    # the hand's yaw against the nearest yaw that grips the object (None: round, any yaw)
+    period = {0: None, 4: np.pi / 2}.get(log[i]["grip_faces"], np.pi)
+    yaw_err = None
+    if period is not None:
+        err = (log[i]["hand_yaw"] - log[i]["obj_yaw"]) % period
+        yaw_err = round(float(np.degrees(min(err, period - err))), 1)
     return {
         "closed": True,
         "step": i,
         "z_mm": round(float(hand[i, 2]) * 1000, 1),
         "offset_mm": [round(float(v) * 1000, 1) for v in local],
-        "yaw_err_deg": round(float(np.degrees(min(err, np.pi / 2 - err))), 1),
+        "yaw_err_deg": yaw_err,
         "object_yaw_deg": round(float(np.degrees(log[i]["obj_yaw"])), 1),
         "lifted": bool(obj[i:, 2].max() > obj[i, 2] + 0.02),
     }
@@ -71,10 +78,13 @@ def step_row(scene, variant, ee_action: np.ndarray) -> dict:
         "cmd_grip": float(ee_action[k + 4]),
         "obj": pos.copy(),
         "obj_yaw": float(np.arctan2(R[1, 0], R[0, 0])),
+        "grip_faces": scene.entities[first.object].attrs.get("grip_faces", 2),
     }
 
 
-def run_expert(task: str, split: str, setting: str | None, seed: int, steps: int) -> list[dict]:
+def run_expert(
+    task: str, split: str, setting: str | None, seed: int, steps: int, config=None
+) -> list[dict]:
     from hint.bench.expert import ScriptedExpert
     from hint.bench.robot import ALOHA_VIPERX
     from hint.bench.scene import Scene
@@ -83,7 +93,7 @@ def run_expert(task: str, split: str, setting: str | None, seed: int, steps: int
     variant = TASKS[task]().sample(seed, split, setting)
     scene = Scene(ALOHA_VIPERX, variant.placements)
     scene.step_physics(50)  # as HintBenchEnv.reset
-    expert, log = ScriptedExpert(scene, variant), []
+    expert, log = ScriptedExpert(scene, variant, config=config), []
     try:
         for _ in range(steps):
             st = expert.step()
@@ -107,6 +117,8 @@ def main() -> None:
     ap.add_argument("--steps", type=int, default=150, help="control steps per episode (150)")
     ap.add_argument("--no-hint", action="store_true", help="the base row (no highlight/prior)")
     ap.add_argument("--router", default="checkpoints/router")
+    ap.add_argument("--expert-square-grip", action="store_true", help="expert: as collect's")
+    ap.add_argument("--expert-round-grip", action="store_true", help="expert: as collect's")
     args = ap.parse_args()
     lo, hi = (int(s) for s in args.seeds.split("-"))
 
@@ -126,7 +138,12 @@ def main() -> None:
         for seed in range(lo, hi + 1):
             log.clear()
             if args.policy == "expert":
-                log += run_expert(args.task, args.split, args.setting, seed, args.steps)
+                from hint.bench.expert import ExpertConfig
+
+                cfg = ExpertConfig(
+                    square_grip=args.expert_square_grip, round_grip=args.expert_round_grip
+                )
+                log += run_expert(args.task, args.split, args.setting, seed, args.steps, cfg)
             else:
                 argv = ["eval", "--task", args.task, "--split", args.split, "--episodes", "1"]
                 argv += ["--setting", args.setting] if args.setting else []
@@ -143,11 +160,14 @@ def main() -> None:
         f"{sum(r['lifted'] for r in closed)}/{len(rows)}"
     )
     if closed:
+        yaws = [r["yaw_err_deg"] for r in closed if r["yaw_err_deg"] is not None]
         off = np.abs(np.array([r["offset_mm"] for r in closed]))
         print(
             f"median at the close: height {np.median([r['z_mm'] for r in closed]):.1f} mm, "
             f"|offset| across {np.median(off[:, 0]):.1f} / along {np.median(off[:, 1]):.1f} mm, "
-            f"yaw error {np.median([r['yaw_err_deg'] for r in closed]):.1f} deg"
+            f"yaw error {np.median(yaws):.1f} deg (over the {len(yaws)} not round)"
+            if yaws
+            else "no yaw error (round objects)"
         )
 
 

@@ -176,15 +176,58 @@ def test_square_grip_takes_the_faces_nearest_the_approach_and_still_seats():
     for seed in (0, 3):
         r = run_expert("peg", "id", None, seed, config=ExpertConfig(square_grip=True))
         assert r["success"], r
-    # only square blocks: a sorting item is still taken across its x axis
+    # only square footprints: an elongated sorting item is still taken across its x axis
     from hint.bench.tasks.sorting import SortingTask
 
     v = SortingTask().sample(0, "id", "easy")
     sc = Scene(ALOHA_VIPERX, v.placements)
-    side, item = v.plan[0].arm, v.plan[0].object
+    side, item = next(
+        (s.arm, s.object) for s in v.plan if sc.entities[s.object].attrs["grip_faces"] == 2
+    )
     yaws = {
         sq: ScriptedExpert(sc, v, config=ExpertConfig(square_grip=sq))._grasp_yaw(side, item)
         for sq in (False, True)
     }
     sc.close()
     assert yaws[True] == yaws[False]
+
+
+def test_round_grip_takes_round_items_at_the_approach_yaw_and_still_sorts():
+    from hint.bench.entities import ITEM_SHAPES
+    from hint.bench.expert import ExpertConfig, ScriptedExpert, _wrap
+    from hint.bench.tasks.sorting import SortingTask
+
+    task, turns = SortingTask(), {0: [], 2: []}
+    for seed in range(6):
+        v = task.sample(seed, "id", "easy")
+        sc = Scene(ALOHA_VIPERX, v.placements)
+        for sub in v.plan:
+            faces = sc.entities[sub.object].attrs["grip_faces"]
+            if faces == 4:
+                continue
+            yaw = {}
+            for rnd in (False, True):
+                ex = ScriptedExpert(sc, v, config=ExpertConfig(round_grip=rnd))
+                yaw[rnd] = _wrap(
+                    ex._grasp_yaw(sub.arm, sub.object) - ex._natural_yaw(sub.arm, sub.object)
+                )
+            if faces == 2:  # elongated: unchanged
+                assert yaw[True] == yaw[False]
+            else:  # round: no turn at all with the option, the item's own yaw without it
+                assert abs(yaw[True]) < 1e-9
+            turns[faces].append(abs(np.degrees(yaw[False])))
+        sc.close()
+    assert turns[0] and turns[2] and max(turns[0]) > 20  # the turn the option removes
+    # a round item's colliding footprint is a circle about its axis (what makes any yaw grip)
+    from hint.bench.entities import CYLINDER, ITEM_GRIP_FACES, SPHERE, item_entity
+
+    for cat, faces in ITEM_GRIP_FACES.items():
+        assert cat in ITEM_SHAPES
+        if faces == 0:
+            ent = item_entity(cat, cat, True)
+            parts = [ent.collider] if ent.collider else [p for p in ent.parts if p.collide]
+            assert all(p.type in (SPHERE, CYLINDER) and not any(p.euler) for p in parts), cat
+            assert all(abs(p.pos[0]) + abs(p.pos[1]) < 1e-9 for p in parts), cat
+    for seed in (0, 1):
+        r = run_expert("sorting", "id", "easy", seed, config=ExpertConfig(round_grip=True))
+        assert r["success"], r

@@ -808,5 +808,8 @@ def test_expert_align_reaches_every_collect_and_nothing_else(tmp_path, capsys):
     assert main([*argv, "--expert-square-grip"]) == 0
     square = [x.split() for x in capsys.readouterr().out.splitlines() if "bench collect" in x]
     assert square and all("--expert-square-grip" in c for c in square)
+    assert main([*argv, "--expert-round-grip"]) == 0
+    round_ = [x.split() for x in capsys.readouterr().out.splitlines() if "bench collect" in x]
+    assert round_ and all("--expert-round-grip" in c for c in round_)
     assert main([*argv, "--expert-align-s", "5"]) == 2
     assert "expert align must be 0-3 seconds" in capsys.readouterr().err

@@ -59,6 +59,7 @@ def cmd_collect(args) -> int:
             takeover=takeover,
             expert_align_s=args.expert_align_s,
             expert_square_grip=args.expert_square_grip,
+            expert_round_grip=args.expert_round_grip,
         )
     except ValueError as e:
         raise SystemExit(f"hint bench collect: {e}") from None
@@ -89,7 +90,11 @@ def cmd_check_expert(args) -> int:
     from hint.bench.experts_check import check_expert
 
     try:
-        config = ExpertConfig(align_s=args.expert_align_s, square_grip=args.expert_square_grip)
+        config = ExpertConfig(
+            align_s=args.expert_align_s,
+            square_grip=args.expert_square_grip,
+            round_grip=args.expert_round_grip,
+        )
     except ValueError as e:
         raise SystemExit(f"hint bench check-expert: {e}") from None
     report = check_expert(
@@ -124,10 +129,18 @@ def _expert_align(p) -> None:
     p.add_argument(
         "--expert-square-grip",
         action="store_true",
-        help="the expert takes a square block (peg's holed blocks) across whichever pair of "
-        "faces lies nearest the arm's direction, a wrist turn of at most 45 degrees, instead "
-        "of always across the block's x axis (up to 90 degrees, in either direction near the "
-        "middle of the blocks' turn range)",
+        help="the expert takes a square block (peg's holed blocks, sorting's grapes and bell "
+        "pepper) across whichever pair of faces lies nearest the arm's direction, a wrist "
+        "turn of at most 45 degrees, instead of always across the block's x axis (up to 90 "
+        "degrees, in either direction near the middle of the blocks' turn range)",
+    )
+    p.add_argument(
+        "--expert-round-grip",
+        action="store_true",
+        help="the expert takes a round item (sorting's apple, orange, pear, broccoli, ...) "
+        "with the wrist as it approaches, pointing along the arm, instead of turning it to "
+        "grip across the item's x axis, a yaw set by how the item happens to lie, which its "
+        "picture does not show",
     )
 
 
@@ -425,6 +438,12 @@ def add_bench_parser(sub) -> None:
         "use a new --out",
     )
     rep.add_argument(
+        "--expert-round-grip",
+        action="store_true",
+        help="`hint bench collect --expert-round-grip` for every demonstration set (round "
+        "items taken at the approach yaw). Changes the data sets: use a new --out",
+    )
+    rep.add_argument(
         "--max-trials",
         type=int,
         default=None,
@@ -463,6 +482,7 @@ def cmd_reproduce(args) -> int:
         keep_highlight=args.keep_highlight,
         expert_align_s=args.expert_align_s,
         expert_square_grip=args.expert_square_grip,
+        expert_round_grip=args.expert_round_grip,
     )
     if args.data_setting:
         exp = with_data_settings(exp, args.data_setting)

@@ -110,13 +110,23 @@ class CollectConfig:
     expert_align_s: float = 0.0
     # ExpertConfig.square_grip: square blocks are taken across the faces nearest the approach
     expert_square_grip: bool = False
+    # ExpertConfig.round_grip: round items are taken at the approach yaw
+    expert_round_grip: bool = False
 
     def expert(self) -> dict:
         """The expert options, as the episode log records them."""
-        return {"align_s": self.expert_align_s, "square_grip": self.expert_square_grip}
+        return {
+            "align_s": self.expert_align_s,
+            "square_grip": self.expert_square_grip,
+            "round_grip": self.expert_round_grip,
+        }
 
     def expert_config(self) -> ExpertConfig:
-        return ExpertConfig(align_s=self.expert_align_s, square_grip=self.expert_square_grip)
+        return ExpertConfig(
+            align_s=self.expert_align_s,
+            square_grip=self.expert_square_grip,
+            round_grip=self.expert_round_grip,
+        )
 
     def __post_init__(self) -> None:
         self.expert_config()  # a bad expert option fails here, not in the first worker

@@ -342,6 +342,29 @@ _COLLIDERS = {
 }
 
 
+# How many ways the fingers can hold an item's footprint over a half turn of the hand:
+# 0 for a round one (any yaw holds it), 4 for a near-square one (either pair of faces);
+# the rest (2) are held across their narrow axis, x, only.
+ITEM_GRIP_FACES = {
+    **dict.fromkeys(
+        (
+            "apple",
+            "orange",
+            "pear",
+            "peach",
+            "plum",
+            "broccoli",
+            "cabbage",
+            "onion",
+            "radish",
+            "garlic",
+        ),
+        0,
+    ),
+    **dict.fromkeys(("grapes", "bell_pepper"), 4),
+}
+
+
 def item_entity(name: str, category: str, is_fruit: bool) -> Entity:
     parts, width, height = ITEM_SHAPES[category]
     return Entity(
@@ -349,7 +372,11 @@ def item_entity(name: str, category: str, is_fruit: bool) -> Entity:
         name=name,
         kind="item",
         parts=parts,
-        attrs={"category": category, "group": "fruit" if is_fruit else "vegetable"},
+        attrs={
+            "category": category,
+            "group": "fruit" if is_fruit else "vegetable",
+            "grip_faces": ITEM_GRIP_FACES.get(category, 2),
+        },
         mass=0.04,
         grasp_width=width,
         height=height,

@@ -50,11 +50,15 @@ class ExpertConfig:
     # object is turned). 0: the free move turns it on the way, where the object is a few
     # pixels of the overhead view; > 0 turns it where the wrist camera shows the object
     align_s: float = 0.0
-    # objects with attrs["grip_faces"] == 4 (a square footprint: peg's holed blocks) are
+    # objects with attrs["grip_faces"] == 4 (a square footprint: peg's holed blocks, grapes) are
     # taken across whichever pair of faces lies nearest the approach yaw, a turn of at most
     # 45 degrees; False: always across the object's x axis, up to 90 degrees from the
     # approach yaw (and near 90 either way round, two scenes apart)
     square_grip: bool = False
+    # objects with attrs["grip_faces"] == 0 (a round footprint: apple, orange, ...) are
+    # taken at the approach yaw; False: across their x axis like the rest, a yaw set by how
+    # the object happens to be turned, which its picture does not show
+    round_grip: bool = False
     park: dict = field(
         default_factory=lambda: {"left": (-0.3, 0.5, 0.24), "right": (0.3, 0.5, 0.24)}, hash=False
     )
@@ -154,11 +158,15 @@ class ScriptedExpert:
         return _wrap(np.arctan2(pos[1] - base[1], pos[0] - base[0]) - self.ik.heading[side])
 
     def _grasp_yaw(self, side: str, name: str) -> float:
-        """Fingers close across the entity's x axis; pick the natural-looking of the two yaws."""
+        """Fingers close across the entity's x axis; pick the natural-looking of the two yaws
+        (or of the four a square footprint allows; a round one is taken as it is approached)."""
         R = self.scene.entity_pose(name)[1]
         psi = np.arctan2(R[1, 0], R[0, 0])
         natural = self._natural_yaw(side, name)
-        square = self.cfg.square_grip and self.scene.entities[name].attrs.get("grip_faces") == 4
+        faces = self.scene.entities[name].attrs.get("grip_faces")
+        if self.cfg.round_grip and faces == 0:
+            return natural
+        square = self.cfg.square_grip and faces == 4
         ks = (-1, 0, 1, 2) if square else (-1, 1)
         cands = [_wrap(psi - self.ik.heading[side] + k * np.pi / 2) for k in ks]
         return min(cands, key=lambda y: abs(_wrap(y - natural)))

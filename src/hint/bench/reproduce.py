@@ -199,6 +199,7 @@ class Experiment:
     # sets the grasp yaw during the reach, where the block is a few overhead pixels
     expert_align_s: float = 0.0
     expert_square_grip: bool = False  # `--expert-square-grip` likewise
+    expert_round_grip: bool = False  # `--expert-round-grip` likewise
     # a short, higher-lr router schedule (the paper's 50 epochs do not fit a CPU session);
     # `hint router train` alone keeps the paper's defaults
     router_epochs: int = 1
@@ -485,6 +486,7 @@ def commands(
                     argv += ["--action-noise-contact-tau", str(exp.action_noise_contact_tau)]
             argv += ["--expert-align-s", f"{exp.expert_align_s:g}"] if exp.expert_align_s else []
             argv += ["--expert-square-grip"] if exp.expert_square_grip else []
+            argv += ["--expert-round-grip"] if exp.expert_round_grip else []
             argv += d.takeover.flags() if d.takeover else []
             argv += ["--workers", str(collect_workers)] if collect_workers > 1 else []
             cmds.append(Command(f"collect-{name}", "collect", task, tuple(argv), threads=1))
