@@ -190,6 +190,25 @@ def test_square_grip_takes_the_faces_nearest_the_approach_and_still_seats():
     }
     sc.close()
     assert yaws[True] == yaws[False]
+    # spelling's letter cubes too: the same near-90-degree turns, and the word still spelt
+    from hint.bench.tasks.spelling import SpellingTask
+
+    turns = {False: [], True: []}
+    for seed in range(6):
+        v = SpellingTask().sample(seed, "id", "both_layouts")
+        sc = Scene(ALOHA_VIPERX, v.placements)
+        for sub in v.plan:
+            assert sc.entities[sub.object].attrs["grip_faces"] == 4
+            for square in (False, True):
+                ex = ScriptedExpert(sc, v, config=ExpertConfig(square_grip=square))
+                turn = _wrap(
+                    ex._grasp_yaw(sub.arm, sub.object) - ex._natural_yaw(sub.arm, sub.object)
+                )
+                turns[square].append(abs(np.degrees(turn)))
+        sc.close()
+    assert max(turns[True]) <= 45 + 1e-6 < max(turns[False])
+    r = run_expert("spelling", "id", "both_layouts", 0, config=ExpertConfig(square_grip=True))
+    assert r["success"], r
 
 
 def test_round_grip_takes_round_items_at_the_approach_yaw_and_still_sorts():

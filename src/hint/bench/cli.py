@@ -129,10 +129,11 @@ def _expert_align(p) -> None:
     p.add_argument(
         "--expert-square-grip",
         action="store_true",
-        help="the expert takes a square block (peg's holed blocks, sorting's grapes and bell "
-        "pepper) across whichever pair of faces lies nearest the arm's direction, a wrist "
-        "turn of at most 45 degrees, instead of always across the block's x axis (up to 90 "
-        "degrees, in either direction near the middle of the blocks' turn range)",
+        help="the expert takes a square block (peg's holed blocks, spelling's letter cubes, "
+        "sorting's grapes and bell pepper) across whichever pair of faces lies nearest the "
+        "arm's direction, a wrist turn of at most 45 degrees, instead of always across the "
+        "block's x axis (up to 90 degrees, in either direction near the middle of the "
+        "blocks' turn range)",
     )
     p.add_argument(
         "--expert-round-grip",
@@ -433,9 +434,9 @@ def add_bench_parser(sub) -> None:
     rep.add_argument(
         "--expert-square-grip",
         action="store_true",
-        help="`hint bench collect --expert-square-grip` for every demonstration set (peg's "
-        "blocks taken across the faces nearest the arm's direction). Changes the data sets: "
-        "use a new --out",
+        help="`hint bench collect --expert-square-grip` for every demonstration set (square "
+        "blocks, letter cubes and near-square items taken across the faces nearest the arm's "
+        "direction). Changes the data sets: use a new --out",
     )
     rep.add_argument(
         "--expert-round-grip",

@@ -477,7 +477,9 @@ def letter_block_entity(name: str, letter: str, colour: str, half: float = 0.017
                 collide=False,
             ),
         ),
-        attrs={"letter": letter, "colour": colour},
+        # a cube: held across either pair of faces (`--expert-square-grip`); no slot asks
+        # for a yaw, so the letter ends as turned as it lay whichever pair is taken
+        attrs={"letter": letter, "colour": colour, "grip_faces": 4},
         mass=0.03,
         grasp_width=2 * half,
         height=2 * half,

@@ -50,7 +50,7 @@ class ExpertConfig:
     # object is turned). 0: the free move turns it on the way, where the object is a few
     # pixels of the overhead view; > 0 turns it where the wrist camera shows the object
     align_s: float = 0.0
-    # objects with attrs["grip_faces"] == 4 (a square footprint: peg's holed blocks, grapes) are
+    # objects with attrs["grip_faces"] == 4 (square: peg's blocks, letter cubes, grapes) are
     # taken across whichever pair of faces lies nearest the approach yaw, a turn of at most
     # 45 degrees; False: always across the object's x axis, up to 90 degrees from the
     # approach yaw (and near 90 either way round, two scenes apart)
