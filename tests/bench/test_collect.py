@@ -7,6 +7,7 @@ import numpy as np
 import pytest
 
 from hint.bench.collect import EPISODES_FILE, CollectConfig, collect
+from hint.bench.expert import ExpertConfig
 from hint.data.schema import ENTITIES_FILE, box_key, mask_key, unpack_mask, video_backend
 
 sys.path.insert(0, str(Path(__file__).parents[1] / "data"))
@@ -374,18 +375,20 @@ def test_a_killed_collect_rolls_back_and_resumes(
 
 def test_expert_align_is_logged_and_never_mixed(tmp_path):
     root = tmp_path / "peg"
-    cfg = CollectConfig(task="peg", episodes=1, image_size=32, expert_align_s=0.5)
+    cfg = CollectConfig(task="peg", episodes=1, image_size=32, expert=ExpertConfig(align_s=0.5))
     collect(root, cfg, progress=False)
     (rec,) = [json.loads(x) for x in (root / "meta" / EPISODES_FILE).read_text().splitlines()]
     assert rec["expert"] == {"align_s": 0.5, "square_grip": False, "round_grip": False}
     assert rec["written"]
     with pytest.raises(ValueError, match=r"expert \{'align_s': 0.5.*would mix them"):
         collect(root, CollectConfig(task="peg", episodes=2, image_size=32), progress=False)
-    square = CollectConfig(task="peg", episodes=2, image_size=32, expert_square_grip=True)
+    square = CollectConfig(
+        task="peg", episodes=2, image_size=32, expert=ExpertConfig(align_s=0.5, square_grip=True)
+    )
     with pytest.raises(ValueError, match=r"'square_grip': True.*would mix them"):
-        collect(root, dataclasses.replace(square, expert_align_s=0.5), progress=False)
-    round_ = CollectConfig(task="peg", episodes=2, image_size=32, expert_round_grip=True)
+        collect(root, square, progress=False)
+    round_ = dataclasses.replace(square, expert=ExpertConfig(align_s=0.5, round_grip=True))
     with pytest.raises(ValueError, match=r"'round_grip': True.*would mix them"):
-        collect(root, dataclasses.replace(round_, expert_align_s=0.5), progress=False)
+        collect(root, round_, progress=False)
     with pytest.raises(ValueError, match="between 0 and 3 seconds"):
-        CollectConfig(task="peg", expert_align_s=-1.0)
+        CollectConfig(task="peg", expert=ExpertConfig(align_s=-1.0))

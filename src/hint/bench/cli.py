@@ -57,9 +57,7 @@ def cmd_collect(args) -> int:
                 free_move_xy=args.action_noise_free_move_xy,
             ),
             takeover=takeover,
-            expert_align_s=args.expert_align_s,
-            expert_square_grip=args.expert_square_grip,
-            expert_round_grip=args.expert_round_grip,
+            expert=_expert_config(args),
         )
     except ValueError as e:
         raise SystemExit(f"hint bench collect: {e}") from None
@@ -86,15 +84,10 @@ def cmd_render(args) -> int:
 
 
 def cmd_check_expert(args) -> int:
-    from hint.bench.expert import ExpertConfig
     from hint.bench.experts_check import check_expert
 
     try:
-        config = ExpertConfig(
-            align_s=args.expert_align_s,
-            square_grip=args.expert_square_grip,
-            round_grip=args.expert_round_grip,
-        )
+        config = _expert_config(args)
     except ValueError as e:
         raise SystemExit(f"hint bench check-expert: {e}") from None
     report = check_expert(
@@ -115,7 +108,18 @@ def cmd_check_expert(args) -> int:
     return 0
 
 
-def _expert_align(p) -> None:
+def _expert_config(args):
+    """The ExpertConfig of `_expert_options`' flags (collect, check-expert)."""
+    from hint.bench.expert import ExpertConfig
+
+    return ExpertConfig(
+        align_s=args.expert_align_s,
+        square_grip=args.expert_square_grip,
+        round_grip=args.expert_round_grip,
+    )
+
+
+def _expert_options(p) -> None:
     p.add_argument(
         "--expert-align-s",
         type=float,
@@ -229,7 +233,7 @@ def add_bench_parser(sub) -> None:
         "(free_move), e.g. 0.03: reaches then end centimetres off and their labels steer "
         "back; the carry and the release keep --action-noise XY (default 0: XY everywhere)",
     )
-    _expert_align(col)
+    _expert_options(col)
     col.add_argument(
         "--takeover-policy",
         default=None,
@@ -294,7 +298,7 @@ def add_bench_parser(sub) -> None:
     chk.add_argument("--seeds", type=int, default=50, help="number of seeds (default: 50)")
     chk.add_argument("--seed", type=int, default=0, help="first seed (default: 0)")
     chk.add_argument("--out", help="write the per-seed report as JSON here")
-    _expert_align(chk)
+    _expert_options(chk)
     chk.set_defaults(func=cmd_check_expert)
 
     rep = bsub.add_parser(

@@ -106,30 +106,10 @@ class CollectConfig:
     action_space: str = "joint"  # what `action` stores: joint targets or the ee command
     noise: ActionNoise = field(default_factory=ActionNoise)  # on the executed command; off
     takeover: Takeover = field(default_factory=Takeover)  # a policy drives first; off
-    # ExpertConfig.align_s: the wrist turns to the grasp yaw above the object (0: on the way)
-    expert_align_s: float = 0.0
-    # ExpertConfig.square_grip: square blocks are taken across the faces nearest the approach
-    expert_square_grip: bool = False
-    # ExpertConfig.round_grip: round items are taken at the approach yaw
-    expert_round_grip: bool = False
-
-    def expert(self) -> dict:
-        """The expert options, as the episode log records them."""
-        return {
-            "align_s": self.expert_align_s,
-            "square_grip": self.expert_square_grip,
-            "round_grip": self.expert_round_grip,
-        }
-
-    def expert_config(self) -> ExpertConfig:
-        return ExpertConfig(
-            align_s=self.expert_align_s,
-            square_grip=self.expert_square_grip,
-            round_grip=self.expert_round_grip,
-        )
+    # how the expert demonstrates (its align time and grips; ExpertConfig.options())
+    expert: ExpertConfig = field(default_factory=ExpertConfig)
 
     def __post_init__(self) -> None:
-        self.expert_config()  # a bad expert option fails here, not in the first worker
         if self.action_space not in ("joint", "ee"):
             raise ValueError(f"action_space must be 'joint' or 'ee', got {self.action_space!r}")
         if self.noise.enabled and self.action_space != "ee":
@@ -277,7 +257,7 @@ def _make_env(cfg: CollectConfig) -> HintBenchEnv:
 def _simulate(env: HintBenchEnv, cfg: CollectConfig, driver, seed: int) -> tuple:
     """One seed's expert run and what its log record needs of the env afterwards."""
     segments, success, info = record_episode(
-        env, seed, cfg.action_space, cfg.noise, driver, cfg.expert_config()
+        env, seed, cfg.action_space, cfg.noise, driver, cfg.expert
     )
     return seed, segments, success, info, env.variant.instruction, env.variant_info()
 
@@ -381,10 +361,10 @@ def collect(out: str | Path, cfg: CollectConfig, progress: bool = True, workers:
                 f"{root} was collected with action noise {had}; collecting with "
                 f"{cfg.noise.as_dict()} into it would mix them; choose a new --out"
             )
-        had = {**CollectConfig().expert(), **log[0].get("expert", {})}
-        if had != cfg.expert():
+        had = {**ExpertConfig().options(), **log[0].get("expert", {})}
+        if had != cfg.expert.options():
             raise ValueError(
-                f"{root} was collected with expert {had}; collecting with {cfg.expert()} "
+                f"{root} was collected with expert {had}; collecting with {cfg.expert.options()} "
                 "into it would mix them; choose a new --out"
             )
         had = log[0].get("takeover", {"policy": None})
@@ -478,7 +458,7 @@ def collect(out: str | Path, cfg: CollectConfig, progress: bool = True, workers:
                 "seed": seed,
                 "action_space": cfg.action_space,
                 "action_noise": cfg.noise.as_dict(),
-                "expert": cfg.expert(),
+                "expert": cfg.expert.options(),
                 "takeover": takeover,
                 "written": success,
                 "frames": sum(len(f) for f in segments),

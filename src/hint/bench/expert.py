@@ -67,6 +67,15 @@ class ExpertConfig:
         if not 0.0 <= self.align_s <= 3.0:
             raise ValueError(f"expert align_s must be between 0 and 3 seconds, got {self.align_s}")
 
+    def options(self) -> dict:
+        """The options that change what the expert demonstrates (a collect log records them;
+        the rest are the expert's fixed geometry)."""
+        return {
+            "align_s": self.align_s,
+            "square_grip": self.square_grip,
+            "round_grip": self.round_grip,
+        }
+
 
 def grasp_z_of(entity, config: ExpertConfig) -> float:
     """Where the expert holds an entity: its grasp point this far above the entity's base
