@@ -244,6 +244,12 @@ def test_results_file_reports_the_cells_and_checks_the_targets(tmp_path):
     assert "own recovery noise" not in text
     text = write_results(EXPERIMENT, out, tmp_path / "peg.md", ["sorting", "peg"]).read_text()
     assert "`peg_id` is collected with its own recovery noise (`--action-noise 0.005" in text
+    # the expert's options are named where they change the demonstrations, and only then
+    assert "The scripted expert" not in text
+    gripped = dataclasses.replace(EXPERIMENT, expert_square_grip=True, expert_align_s=0.5)
+    text = write_results(gripped, out, tmp_path / "grip.md", ["sorting"]).read_text()
+    assert "(`--expert-square-grip`)" in text and "(`--expert-align-s 0.5`)" in text
+    assert "--expert-round-grip" not in text
 
 
 def test_a_task_evaluated_elsewhere_is_reported_from_its_snapshot(tmp_path):

@@ -226,6 +226,30 @@ def augmentation(config: dict) -> str:
     return ", ".join(parts) or "none"
 
 
+def expert_options_line(exp: Experiment) -> str | None:
+    """The scripted expert's non-default options, as the training distribution names them
+    (None when it ran with its defaults): they change what the demonstrations show."""
+    parts = []
+    if exp.expert_align_s:
+        parts.append(
+            f"turns the wrist to the grasp yaw above the object, in a {exp.expert_align_s:g} s "
+            f"move before the descent (`--expert-align-s {exp.expert_align_s:g}`)"
+        )
+    if exp.expert_square_grip:
+        parts.append(
+            "takes square items (peg's blocks, spelling's letter cubes, sorting's grapes and "
+            "bell pepper) across the pair of faces nearest the arm's direction "
+            "(`--expert-square-grip`)"
+        )
+    if exp.expert_round_grip:
+        parts.append(
+            "takes round items at the approach yaw, without a turn (`--expert-round-grip`)"
+        )
+    if not parts:
+        return None
+    return "The scripted expert " + "; ".join(parts) + " (docs/bench.md)."
+
+
 def _short(command: str, out: Path) -> str:
     return command.replace(str(out), "OUT")
 
@@ -428,6 +452,8 @@ def write_results(
             "`action` records the clean command (docs/bench.md).",
             "",
         ]
+    expert = expert_options_line(exp)
+    lines += [expert, ""] if expert else []
     own = [
         (d.name(t), d.action_noise)
         for t in shown
