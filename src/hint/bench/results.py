@@ -237,9 +237,8 @@ def expert_options_line(exp: Experiment) -> str | None:
         )
     if exp.expert_square_grip:
         parts.append(
-            "takes square items (peg's blocks, spelling's letter cubes, sorting's grapes and "
-            "bell pepper) across the pair of faces nearest the arm's direction "
-            "(`--expert-square-grip`)"
+            "takes objects with a square footprint (`grip_faces` 4) across the pair of faces "
+            "nearest the arm's direction (`--expert-square-grip`)"
         )
     if exp.expert_round_grip:
         parts.append(
