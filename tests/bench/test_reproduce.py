@@ -118,7 +118,9 @@ def test_eval_cells_seeds_and_ablations_follow_the_issue(tmp_path):
     # evaluation scenes are not training scenes
     first = min(int(_arg(c.argv, "--seed")) for c in evals)
     specs = {d.name(p.task): d for p in EXPERIMENT.tasks for d in p.data}
-    assert specs["peg_id"].noise(EXPERIMENT) != EXPERIMENT.action_noise  # peg's own, smaller
+    assert (
+        specs["peg_id_both_layouts"].noise(EXPERIMENT) != EXPERIMENT.action_noise
+    )  # peg's own, smaller
     for c in cmds:
         if c.stage == "collect":
             if "--seeds" in c.argv:  # a set picked by layout: the seeds tried, in order
@@ -243,8 +245,14 @@ def test_results_file_reports_the_cells_and_checks_the_targets(tmp_path):
     # a set with its own noise is named with it; sorting alone has none
     assert "own recovery noise" not in text
     text = write_results(EXPERIMENT, out, tmp_path / "peg.md", ["sorting", "peg"]).read_text()
-    assert "`peg_id` is collected with its own recovery noise (`--action-noise 0.005" in text
+    assert (
+        "`peg_id_both_layouts` is collected with its own recovery noise (`--action-noise 0.005"
+        in text
+    )
     # the expert's options are named where they change the demonstrations, and only then
+    assert "(`--expert-square-grip`)" in text  # the recipe's
+    plain = dataclasses.replace(EXPERIMENT, expert_square_grip=False)
+    text = write_results(plain, out, tmp_path / "plain.md", ["sorting"]).read_text()
     assert "The scripted expert" not in text
     gripped = dataclasses.replace(EXPERIMENT, expert_square_grip=True, expert_align_s=0.5)
     text = write_results(gripped, out, tmp_path / "grip.md", ["sorting"]).read_text()
@@ -461,7 +469,7 @@ def test_reproduce_dry_run_and_bad_input(tmp_path, capsys):
     text = capsys.readouterr().out
     assert "[collect]" in text and "[render]" in text and "[train]" not in text
     # a finished command is marked as one a real run would skip
-    done = tmp_path / "log" / "done" / "collect-peg_id.json"
+    done = tmp_path / "log" / "done" / "collect-peg_id_both_layouts.json"
     done.parent.mkdir(parents=True)
     done.write_text("{}")
     assert main([*argv, "--stage", "collect"]) == 0
@@ -631,9 +639,15 @@ def test_the_progress_line_counts_the_ablation_rows(tmp_path):
 def test_colour_augmentation_reaches_every_variant_and_the_report(tmp_path, capsys):
     from hint.bench.results import read_snapshot, write_snapshot
 
-    plain = [c for c in commands(EXPERIMENT, tmp_path, ["spelling"]) if c.stage == "train"]
+    # the recipe jitters every variant and keeps the highlight of those that show one
+    recipe = [c for c in commands(EXPERIMENT, tmp_path, ["spelling"]) if c.stage == "train"]
+    for c in recipe:
+        assert _arg(c.argv, "--color-jitter") == "0.4" and _arg(c.argv, "--hue-jitter") == "45"
+    off = dataclasses.replace(EXPERIMENT, color_jitter=0.0, hue_jitter=0.0, keep_highlight=False)
+    plain = [c for c in commands(off, tmp_path, ["spelling"]) if c.stage == "train"]
     assert all("--color-jitter" not in c.argv and "--hue-jitter" not in c.argv for c in plain)
-    jitter = dataclasses.replace(EXPERIMENT, color_jitter=0.3, hue_jitter=30.0)
+    assert all("--keep-highlight" not in c.argv for c in plain)
+    jitter = dataclasses.replace(off, color_jitter=0.3, hue_jitter=30.0)
     train = [c for c in commands(jitter, tmp_path, ["spelling"]) if c.stage == "train"]
     assert len(train) == 4  # base, hint and both ablation variants, alike
     for c in train:
@@ -654,7 +668,9 @@ def test_colour_augmentation_reaches_every_variant_and_the_report(tmp_path, caps
     for c in (c for c in commands(half, tmp_path, ["spelling"]) if c.stage == "train"):
         assert _arg(c.argv, "--jitter-prob") == "0.5"
     assert main([*argv, "--dry-run", "--color-jitter", "0.3", "--jitter-prob", "0.5"]) == 0
-    assert capsys.readouterr().out.count("--color-jitter 0.3 --jitter-prob 0.5") == 2
+    assert (
+        capsys.readouterr().out.count("--color-jitter 0.3 --hue-jitter 45 --jitter-prob 0.5") == 2
+    )
     with pytest.raises(ValueError, match="jitter prob must be in"):
         dataclasses.replace(EXPERIMENT, jitter_prob=2.0)
     assert "on 50% of samples" in augmentation({"hue_jitter": 30.0, "jitter_prob": 0.5})
@@ -666,8 +682,20 @@ def test_colour_augmentation_reaches_every_variant_and_the_report(tmp_path, caps
     assert all("--keep-highlight" not in c.argv for c in train)
     assert main([*argv, "--dry-run", "--hue-jitter", "30", "--keep-highlight"]) == 0
     assert capsys.readouterr().out.count("--keep-highlight") == 1  # peg: hint, not base
+    assert main([*argv, "--dry-run", "--no-keep-highlight"]) == 0
+    assert "--keep-highlight" not in capsys.readouterr().out
+    # no jitter, yet the highlight kept: refused, saying how to turn it off
+    assert main([*argv, "--dry-run", "--color-jitter", "0", "--hue-jitter", "0"]) == 2
+    assert "(--no-keep-highlight)" in capsys.readouterr().err
+    assert (
+        main(
+            [*argv, "--dry-run", "--color-jitter", "0", "--hue-jitter", "0", "--no-keep-highlight"]
+        )
+        == 0
+    )
+    assert "jitter" not in capsys.readouterr().out
     with pytest.raises(ValueError, match="keep highlight changes the colour jitter"):
-        dataclasses.replace(EXPERIMENT, keep_highlight=True)
+        dataclasses.replace(EXPERIMENT, color_jitter=0.0, hue_jitter=0.0)
     assert augmentation({"hue_jitter": 30.0, "keep_highlight": True}).endswith("highlight kept")
     assert augmentation({"jitter_prob": 0.5}) == "none"
     # the report names each run's augmentation (from its metrics) and the protocol's
@@ -689,9 +717,10 @@ def test_colour_augmentation_reaches_every_variant_and_the_report(tmp_path, caps
     assert "| sorting | id | easy | not in OUT (25 planned) | 0-24 |" in text
     assert "pending (25)" not in text
     assert (
-        "colour jitter"
-        not in write_results(EXPERIMENT, out, tmp_path / "p.md", ["sorting"]).read_text()
+        "colour jitter" not in write_results(off, out, tmp_path / "p.md", ["sorting"]).read_text()
     )
+    text = write_results(EXPERIMENT, out, tmp_path / "k.md", ["sorting"]).read_text()
+    assert "colour jitter 0.4 and hue jitter 45 deg (highlight kept in its true colours)" in text
     # a snapshot written before the column existed reads as runs without augmentation
     snaps = tmp_path / "snaps"
     write_results(EXPERIMENT, out, tmp_path / "s.md", ["sorting"], snaps)
@@ -709,7 +738,7 @@ def test_a_joint_router_trains_on_every_listed_task_or_says_what_it_needs(tmp_pa
     )
     cmds = commands(joint, tmp_path, ["sorting", "spelling", "peg"])
     router = next(c for c in cmds if c.stage == "router")
-    names = ["sorting_id_easy", "spelling_id", "peg_id"]
+    names = ["sorting_id_easy", "spelling_id_both_layouts", "peg_id_both_layouts"]
     assert _args_after(router.argv, "--dataset") == [str(tmp_path / "data" / n) for n in names]
     assert router.task == "sorting" and router.key == "router"
     # each set the router reads is one the collect stage writes
@@ -724,12 +753,15 @@ def test_a_joint_router_trains_on_every_listed_task_or_says_what_it_needs(tmp_pa
         echo=said.append,
     )
     assert said == [
-        "[router] trains on sorting_id_easy, spelling_id, peg_id: run this stage with "
+        "[router] trains on sorting_id_easy, spelling_id_both_layouts, peg_id_both_layouts: run "
+        "this stage with "
         "--task sorting spelling peg"
     ]
     text = write_results(joint, tmp_path, tmp_path / "r.md", ["spelling"], None).read_text()
-    assert "trained on `sorting_id_easy`, `spelling_id`, `peg_id`" in text
-    with pytest.raises(ValueError, match=r"peg has no plain expert set 'peg:easy'; its sets: peg$"):
+    assert "trained on `sorting_id_easy`, `spelling_id_both_layouts`, `peg_id_both_layouts`" in text
+    with pytest.raises(
+        ValueError, match=r"peg has no plain expert set 'peg:easy'; its sets: peg:both_layouts$"
+    ):
         commands(dataclasses.replace(EXPERIMENT, router_data=(("peg", "easy"),)), tmp_path, ["peg"])
 
 
@@ -744,7 +776,7 @@ def test_router_data_from_the_command_line(tmp_path, capsys):
     line = next(x for x in capsys.readouterr().out.splitlines() if "router train" in x)
     assert _args_after(line.split(), "--dataset")[:2] == [
         str(tmp_path / "data" / "sorting_id_easy"),
-        str(tmp_path / "data" / "peg_id"),
+        str(tmp_path / "data" / "peg_id_both_layouts"),
     ]
     for bad, message in (
         (["sorting"], "no plain expert set 'sorting'; its sets: sorting:easy sorting:mixed"),

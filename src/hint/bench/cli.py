@@ -380,7 +380,7 @@ def add_bench_parser(sub) -> None:
         default=EXPERIMENT.color_jitter,
         metavar="J",
         help="train every variant with this colour augmentation (`hint train-policy "
-        f"--color-jitter`; default {EXPERIMENT.color_jitter:g}: off). Changes the train "
+        f"--color-jitter`; default {EXPERIMENT.color_jitter:g}, 0: off). Changes the train "
         "commands: use a new --out, or the finished runs count as done with another command",
     )
     rep.add_argument(
@@ -388,7 +388,7 @@ def add_bench_parser(sub) -> None:
         type=float,
         default=EXPERIMENT.hue_jitter,
         metavar="DEG",
-        help=f"likewise `--hue-jitter` (default {EXPERIMENT.hue_jitter:g}: off)",
+        help=f"likewise `--hue-jitter` (default {EXPERIMENT.hue_jitter:g}, 0: off)",
     )
     rep.add_argument(
         "--jitter-prob",
@@ -400,9 +400,11 @@ def add_bench_parser(sub) -> None:
     )
     rep.add_argument(
         "--keep-highlight",
-        action="store_true",
+        action=argparse.BooleanOptionalAction,
+        default=EXPERIMENT.keep_highlight,
         help="likewise `--keep-highlight` for the highlighted variants (hint, highlight): "
-        "the jitter leaves the highlight in its true colours",
+        "the jitter leaves the highlight in its true colours (default: "
+        f"{'on' if EXPERIMENT.keep_highlight else 'off'}; needs a colour or hue jitter)",
     )
     recipe_sets = " ".join(router_set_label(t, st) for t, st in EXPERIMENT.router_data)
     rep.add_argument(
@@ -420,10 +422,10 @@ def add_bench_parser(sub) -> None:
         nargs="+",
         default=None,
         metavar="TASK:SETTING",
-        help="draw every demonstration set of TASK from SETTING instead of the recipe's, e.g. "
-        "`spelling:both_layouts` (ID words, letters and colours over both the ID and the OOD "
-        "layout) or `peg:both_layouts` (the same for peg); the evaluated cells keep theirs. "
-        "Changes the data sets: use a new --out",
+        help="draw every demonstration set of TASK from SETTING instead of the recipe's "
+        "(spelling and peg: both_layouts, ID words, letters and colours over both the ID "
+        "and the OOD layout), e.g. `spelling:standard` for the ID layout alone; the "
+        "evaluated cells keep theirs. Changes the data sets: use a new --out",
     )
     rep.add_argument(
         "--expert-align-s",
@@ -437,10 +439,12 @@ def add_bench_parser(sub) -> None:
     )
     rep.add_argument(
         "--expert-square-grip",
-        action="store_true",
+        action=argparse.BooleanOptionalAction,
+        default=EXPERIMENT.expert_square_grip,
         help="`hint bench collect --expert-square-grip` for every demonstration set (square "
         "blocks, letter cubes and near-square items taken across the faces nearest the arm's "
-        "direction). Changes the data sets: use a new --out",
+        f"direction; default: {'on' if EXPERIMENT.expert_square_grip else 'off'}). Changes "
+        "the data sets: use a new --out",
     )
     rep.add_argument(
         "--expert-round-grip",

@@ -221,7 +221,8 @@ class Experiment:
             raise ValueError(f"expert align must be 0-3 seconds, got {self.expert_align_s}")
         if self.keep_highlight and not (self.color_jitter or self.hue_jitter):
             raise ValueError(
-                "keep highlight changes the colour jitter: give a colour or hue jitter"
+                "keep highlight changes the colour jitter: give a colour or hue jitter, or "
+                "turn it off (--no-keep-highlight)"
             )
 
     def plan(self, task: str) -> TaskPlan:
@@ -271,7 +272,9 @@ EXPERIMENT = Experiment(
         ),
         TaskPlan(
             "spelling",
-            data=(DataSpec("id", None, 80, 0),),
+            # both layouts (ID words, letters and colours): trained on the ID layout alone
+            # no spelling policy, base or HINT, reached an OOD letter (docs/tiny_vla.md)
+            data=(DataSpec("id", "both_layouts", 80, 0),),
             cells=(Cell("id", None, 20), Cell("ood", None, 10)),
             max_steps=400,
             ablations=(
@@ -285,11 +288,21 @@ EXPERIMENT = Experiment(
             # or inserted the peg in only 5 of 15 scenes (the carry keeps the full noise up
             # to the release, and a seat or a 1.2 mm clearance has no room for 1 cm); at
             # half, 150 of 213 (seeds 0-212, 2026-12-18)
-            data=(DataSpec("id", None, 150, 0, action_noise=(0.005, 0.002, 0.05)),),
+            # both layouts, as spelling's: OOD peg is the other layout (docs/tiny_vla.md)
+            data=(DataSpec("id", "both_layouts", 150, 0, action_noise=(0.005, 0.002, 0.05)),),
             cells=(Cell("id", None, 20), Cell("ood", None, 10)),
             max_steps=320,
         ),
-    )
+    ),
+    # the adopted recipe (2026-12-24, docs/tiny_vla.md): appearance jitter for every variant
+    # (sorting's OOD HINT policy hovered over the unseen items without it), the highlight
+    # kept in its colours for the variants that show one (the jitter otherwise washes out
+    # what they follow), and square items taken across the faces nearest the arm (the x-axis
+    # grasp demonstrated opposite wrist turns for nearly the same scene)
+    color_jitter=0.4,
+    hue_jitter=45.0,
+    keep_highlight=True,
+    expert_square_grip=True,
 )
 
 
@@ -415,23 +428,17 @@ def with_data_settings(exp: Experiment, items: Sequence[str]) -> Experiment:
 
 def router_set_names(exp: Experiment) -> list[str]:
     """The data sets (names under OUT/data) the router trains on: each router_data entry's
-    plain expert set (not a takeover or edge set) of that task and setting."""
+    plain expert set (not a takeover or edge set) of that task and setting. A bare task
+    (no setting) names the task's plain set when it has only one, whatever its setting
+    (`--data-setting` can move it)."""
     names = []
     for task, setting in exp.router_data:
-        spec = next(
-            (
-                d
-                for d in exp.plan(task).data
-                if d.setting == setting and not d.takeover and not d.first_object_outside
-            ),
-            None,
-        )
+        plain = [d for d in exp.plan(task).data if not d.takeover and not d.first_object_outside]
+        spec = next((d for d in plain if d.setting == setting), None)
+        if spec is None and setting is None and len(plain) == 1:
+            spec = plain[0]
         if spec is None:
-            have = [
-                router_set_label(task, d.setting)
-                for d in exp.plan(task).data
-                if not d.takeover and not d.first_object_outside
-            ]
+            have = [router_set_label(task, d.setting) for d in plain]
             raise ValueError(
                 f"the router's data: {task} has no plain expert set "
                 f"{router_set_label(task, setting)!r}; "
