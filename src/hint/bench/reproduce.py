@@ -272,8 +272,9 @@ EXPERIMENT = Experiment(
         ),
         TaskPlan(
             "spelling",
-            # both layouts (ID words, letters and colours): trained on the ID layout alone
-            # no spelling policy, base or HINT, reached an OOD letter (docs/tiny_vla.md)
+            # both layouts (ID words, letters and colours): trained on the ID layout alone,
+            # the policies descended to 1 of 40 first letters in OOD (the OOD layout; docs/
+            # tiny_vla.md "OOD spelling")
             data=(DataSpec("id", "both_layouts", 80, 0),),
             cells=(Cell("id", None, 20), Cell("ood", None, 10)),
             max_steps=400,
