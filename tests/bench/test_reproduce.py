@@ -567,6 +567,15 @@ def test_export_copies_the_reference_checkpoints_with_their_metrics(tmp_path):
     assert (dest / POLICY[False] / "loss.png").stat().st_size > 1000
     readme = (dest / "README.md").read_text()
     assert "tiny_vla `hint` for sorting" in readme and "float16" in readme
+    # what the README holds below the hand-written marker survives a new export
+    from hint.bench.reproduce import HAND_WRITTEN_MARKER
+
+    notes = f"{HAND_WRITTEN_MARKER}\n\n| `candidates/x/` | a probe |\n"
+    (dest / "README.md").write_text(readme + "\n" + notes)
+    export_checkpoints(EXPERIMENT, out, dest)
+    again = (dest / "README.md").read_text()
+    assert again.startswith("# Reference checkpoints") and again.endswith(notes)
+    assert again.count(HAND_WRITTEN_MARKER) == 1 and again.count("tiny_vla `hint`") == 1
     # a recipe without takeover sets names no takeover policy
     readme = (export_checkpoints(_plain(EXPERIMENT), out, dest)[0].parent / "README.md").read_text()
     assert "takeover" not in readme

@@ -776,8 +776,21 @@ def export_checkpoints(exp: Experiment, out: Path, dest: Path) -> list[Path]:
             shutil.copy2(p.run("router") / "loss.png", tmp / "loss.png")
 
         replace(to, router)
-    (dest / "README.md").write_text(_checkpoints_readme(exp, p, written))
+    readme = dest / "README.md"
+    kept = hand_written_part(readme.read_text()) if readme.is_file() else ""
+    readme.write_text(_checkpoints_readme(exp, p, written) + kept)
     return written
+
+
+# What checkpoints/README.md says about folders the export does not write (candidates,
+# encoders) lives below this line, and the export keeps it instead of regenerating it.
+HAND_WRITTEN_MARKER = "<!-- written by hand below this line: the export keeps it -->"
+
+
+def hand_written_part(readme: str) -> str:
+    """The marker line and everything after it in ``readme``, or "" without the marker."""
+    at = readme.find(HAND_WRITTEN_MARKER)
+    return "" if at < 0 else "\n" + readme[at:]
 
 
 def _checkpoints_readme(exp: Experiment, p: Paths, folders: list[Path]) -> str:
