@@ -567,11 +567,12 @@ def test_export_copies_the_reference_checkpoints_with_their_metrics(tmp_path):
     assert (dest / POLICY[False] / "loss.png").stat().st_size > 1000
     readme = (dest / "README.md").read_text()
     assert "tiny_vla `hint` for sorting" in readme and "float16" in readme
-    # what the README holds below the hand-written marker survives a new export
+    # a first export ends with the marker; what is written below it survives a new export
     from hint.bench.reproduce import HAND_WRITTEN_MARKER
 
+    assert readme.rstrip().endswith(HAND_WRITTEN_MARKER)
     notes = f"{HAND_WRITTEN_MARKER}\n\n| `candidates/x/` | a probe |\n"
-    (dest / "README.md").write_text(readme + "\n" + notes)
+    (dest / "README.md").write_text(readme.replace(f"{HAND_WRITTEN_MARKER}\n", notes))
     export_checkpoints(EXPERIMENT, out, dest)
     again = (dest / "README.md").read_text()
     assert again.startswith("# Reference checkpoints") and again.endswith(notes)

@@ -778,7 +778,8 @@ def export_checkpoints(exp: Experiment, out: Path, dest: Path) -> list[Path]:
         replace(to, router)
     readme = dest / "README.md"
     kept = hand_written_part(readme.read_text()) if readme.is_file() else ""
-    readme.write_text(_checkpoints_readme(exp, p, written) + kept)
+    # a first export ends with the bare marker, so notes added later land where they are kept
+    readme.write_text(_checkpoints_readme(exp, p, written) + (kept or f"\n{HAND_WRITTEN_MARKER}\n"))
     return written
 
 
