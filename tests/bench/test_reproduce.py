@@ -788,6 +788,12 @@ def test_router_data_from_the_command_line(tmp_path, capsys):
         str(tmp_path / "data" / "sorting_id_easy"),
         str(tmp_path / "data" / "peg_id_both_layouts"),
     ]
+    assert "--max-steps" not in line.split()  # the router's full epoch by default
+    assert main([*argv, "--router-data", "sorting:easy", "peg", "--router-max-steps", "360"]) == 0
+    line = next(x for x in capsys.readouterr().out.splitlines() if "router train" in x)
+    assert _arg(line.split(), "--max-steps") == "360"
+    assert main([*argv, "--router-max-steps", "0"]) == 2
+    assert "--router-max-steps 0: give at least 1" in capsys.readouterr().err
     for bad, message in (
         (["sorting"], "no plain expert set 'sorting'; its sets: sorting:easy sorting:mixed"),
         (["cooking"], "no task 'cooking'"),

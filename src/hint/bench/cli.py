@@ -418,6 +418,15 @@ def add_bench_parser(sub) -> None:
         "command: use a new --out",
     )
     rep.add_argument(
+        "--router-max-steps",
+        type=int,
+        default=EXPERIMENT.router_max_steps,
+        metavar="N",
+        help="stop the router's training after N steps, its schedule shortened to them "
+        "(default: its full epoch); for several tasks' sets, e.g. 360 with `--router-data "
+        "sorting:easy spelling peg`. Changes the router command: use a new --out",
+    )
+    rep.add_argument(
         "--data-setting",
         nargs="+",
         default=None,
@@ -495,6 +504,10 @@ def cmd_reproduce(args) -> int:
     )
     if args.data_setting:
         exp = with_data_settings(exp, args.data_setting)
+    if args.router_max_steps is not None:
+        if args.router_max_steps < 1:
+            raise ValueError(f"--router-max-steps {args.router_max_steps}: give at least 1")
+        exp = dataclasses.replace(exp, router_max_steps=args.router_max_steps)
     if args.router_data:
         exp = dataclasses.replace(exp, router_data=parse_router_data(args.router_data))
         router_set_names(exp)  # a clear error for a task or setting without such a set

@@ -206,6 +206,9 @@ class Experiment:
     router_warmup_epochs: int = 0
     router_batch: int = 32
     router_lr: float = 1e-3
+    # a cap on the router's steps (None: the full epochs), for several tasks' sets whose
+    # epoch does not fit a session (all three tasks' plain sets: 1429 steps, about 34 min)
+    router_max_steps: int | None = None
     eval_seed: int = 10_000  # eval scenes are never training scenes (those start at 0 / 1000)
     variants: tuple[str, ...] = ("base", "hint")
 
@@ -530,6 +533,8 @@ def commands(
         argv += ["--warmup-epochs", str(exp.router_warmup_epochs)]
         argv += ["--batch-size", str(exp.router_batch)]
         argv += ["--lr", str(exp.router_lr), "--min-lr", "1e-5"]
+        if exp.router_max_steps is not None:
+            argv += ["--max-steps", str(exp.router_max_steps)]
         task = exp.router_data[0][0]  # the command log files it under its first set's task
         cmds.append(Command("router", "router", task, tuple(argv), threads=max(1, jobs)))
     for task in tasks:
@@ -607,7 +612,7 @@ _RERUN_ADVICE = (
 _REPORT_ADVICE = (
     "The report would describe another recipe than the one that ran: give --stage report "
     "the options the experiment ran with (--color-jitter, --hue-jitter, --router-data, "
-    "--steps, ...)."
+    "--router-max-steps, --steps, ...)."
 )
 
 
