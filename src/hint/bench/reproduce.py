@@ -207,7 +207,7 @@ class Experiment:
     router_batch: int = 32
     router_lr: float = 1e-3
     # a cap on the router's steps (None: the full epochs), for several tasks' sets whose
-    # epoch does not fit a session (all three tasks' plain sets: 1429 steps, about 34 min)
+    # epoch does not fit a session (all three tasks' plain sets: about 1260 steps, 30 min)
     router_max_steps: int | None = None
     eval_seed: int = 10_000  # eval scenes are never training scenes (those start at 0 / 1000)
     variants: tuple[str, ...] = ("base", "hint")
