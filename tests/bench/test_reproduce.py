@@ -118,9 +118,8 @@ def test_eval_cells_seeds_and_ablations_follow_the_issue(tmp_path):
     # evaluation scenes are not training scenes
     first = min(int(_arg(c.argv, "--seed")) for c in evals)
     specs = {d.name(p.task): d for p in EXPERIMENT.tasks for d in p.data}
-    assert (
-        specs["peg_id_both_layouts"].noise(EXPERIMENT) != EXPERIMENT.action_noise
-    )  # peg's own, smaller
+    peg = specs["peg_id_both_layouts"]
+    assert peg.noise(EXPERIMENT) != EXPERIMENT.action_noise  # peg's own, smaller
     for c in cmds:
         if c.stage == "collect":
             if "--seeds" in c.argv:  # a set picked by layout: the seeds tried, in order
@@ -763,9 +762,8 @@ def test_a_joint_router_trains_on_every_listed_task_or_says_what_it_needs(tmp_pa
         echo=said.append,
     )
     assert said == [
-        "[router] trains on sorting_id_easy, spelling_id_both_layouts, peg_id_both_layouts: run "
-        "this stage with "
-        "--task sorting spelling peg"
+        "[router] trains on sorting_id_easy, spelling_id_both_layouts, peg_id_both_layouts: "
+        "run this stage with --task sorting spelling peg"
     ]
     text = write_results(joint, tmp_path, tmp_path / "r.md", ["spelling"], None).read_text()
     assert "trained on `sorting_id_easy`, `spelling_id_both_layouts`, `peg_id_both_layouts`" in text

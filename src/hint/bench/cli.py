@@ -501,13 +501,10 @@ def cmd_reproduce(args) -> int:
         expert_align_s=args.expert_align_s,
         expert_square_grip=args.expert_square_grip,
         expert_round_grip=args.expert_round_grip,
+        router_max_steps=args.router_max_steps,
     )
     if args.data_setting:
         exp = with_data_settings(exp, args.data_setting)
-    if args.router_max_steps is not None:
-        if args.router_max_steps < 1:
-            raise ValueError(f"--router-max-steps {args.router_max_steps}: give at least 1")
-        exp = dataclasses.replace(exp, router_max_steps=args.router_max_steps)
     if args.router_data:
         exp = dataclasses.replace(exp, router_data=parse_router_data(args.router_data))
         router_set_names(exp)  # a clear error for a task or setting without such a set

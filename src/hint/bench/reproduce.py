@@ -222,6 +222,8 @@ class Experiment:
             raise ValueError(f"jitter prob must be in [0, 1], got {self.jitter_prob}")
         if not 0 <= self.expert_align_s <= 3:
             raise ValueError(f"expert align must be 0-3 seconds, got {self.expert_align_s}")
+        if self.router_max_steps is not None and self.router_max_steps < 1:
+            raise ValueError(f"--router-max-steps {self.router_max_steps}: give at least 1")
         if self.keep_highlight and not (self.color_jitter or self.hue_jitter):
             raise ValueError(
                 "keep highlight changes the colour jitter: give a colour or hue jitter, or "
