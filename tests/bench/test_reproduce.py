@@ -16,7 +16,9 @@ from hint.bench.reproduce import (
     parse_router_data,
     read_log,
     reproduce,
+    reusable,
     run_stage,
+    take_over,
 )
 from hint.bench.results import augmentation, target_rows, write_results
 from hint.cli import main
@@ -174,6 +176,81 @@ def test_the_stage_runner_skips_finished_commands_and_names_a_failure(tmp_path):
     with pytest.raises(ValueError, match=r"(?s)c1\.json.*ran: hint x 1\n.*now: hint x 1 --lr"):
         run_stage([cmds[0], changed], out, hint_exe=exe, echo=lambda *_: None)
     assert len((tmp_path / "calls.txt").read_text().splitlines()) == 4  # 3 + the bad one
+
+
+def test_finished_work_of_an_earlier_experiment_is_taken_over_not_rerun(tmp_path):
+    """--reuse: a command that finished in the earlier folder with the same line (up to the
+    folder) is hard-linked in and marked done; anything else still runs."""
+    exe = _script(  # writes a file into its --out folder, logs its call
+        tmp_path,
+        "import sys, pathlib\n"
+        f"pathlib.Path({str(tmp_path / 'calls.txt')!r}).open('a').write(' '.join(sys.argv[1:]) + '\\n')\n"
+        "out = pathlib.Path(sys.argv[sys.argv.index('--out') + 1])\n"
+        "out.mkdir(parents=True, exist_ok=True); (out / 'made.txt').write_text(sys.argv[1])\n",
+    )
+
+    def cmds(root, lr="0.01"):
+        return [
+            Command("collect-a", "collect", "sorting", ("collect", "--out", f"{root}/data/a")),
+            Command(
+                "train-a", "train", "sorting", ("train", "--lr", lr, "--out", f"{root}/runs/a")
+            ),
+            Command(
+                "eval-a",
+                "eval",
+                "sorting",
+                ("eval", "--policy", f"{root}/runs/a", "--out", f"{root}/eval"),
+            ),
+        ]
+
+    earlier, out = tmp_path / "earlier", tmp_path / "now"
+    with pytest.raises(ValueError, match="no finished commands there"):
+        reusable(cmds(out), out, earlier)
+    run_stage(cmds(earlier), earlier, hint_exe=exe, echo=lambda *_: None)
+    with pytest.raises(ValueError, match="the experiment folder itself"):
+        reusable(cmds(earlier), earlier, earlier)
+
+    ours = cmds(out, lr="0.001")  # another learning rate: the policy is not the earlier one
+    found = reusable(ours, out, earlier)
+    assert found == {"collect-a": earlier / "data" / "a"}  # eval folders are never taken
+    (out / "data" / "a").mkdir(parents=True)  # a partial run of our own is not overwritten
+    with pytest.raises(ValueError, match="delete that folder"):
+        take_over(ours, out, earlier, found, echo=lambda *_: None)
+    (out / "data" / "a").rmdir()
+    take_over(ours, out, earlier, found, echo=lambda *_: None)
+    made, theirs = out / "data" / "a" / "made.txt", earlier / "data" / "a" / "made.txt"
+    assert made.read_text() == "collect" and made.stat().st_ino == theirs.stat().st_ino
+    rec = {r["key"]: r for r in read_log(out)}["collect-a"]
+    assert f"reused from {earlier}" in rec["note"] and str(out) in rec["command"]
+    assert reusable(ours, out, earlier) == {}  # now done here
+
+    calls = len((tmp_path / "calls.txt").read_text().splitlines())
+    run_stage(ours, out, hint_exe=exe, echo=lambda *_: None)  # only train and eval run
+    ran = (tmp_path / "calls.txt").read_text().splitlines()[calls:]
+    assert [line.split()[0] for line in ran] == ["train", "eval"]
+
+    # a finished command whose output was deleted since: said, not silently rerun
+    later = tmp_path / "later"
+    (earlier / "runs" / "a" / "made.txt").unlink()
+    (earlier / "runs" / "a").rmdir()
+    with pytest.raises(ValueError, match=r"train-a as finished but its output .* is gone"):
+        reusable(cmds(later), later, earlier)
+
+
+def test_reuse_from_the_command_line(tmp_path, capsys):
+    earlier, out = tmp_path / "earlier", tmp_path / "now"
+    argv = ["bench", "reproduce", "--task", "peg", "--stage", "collect", "--dry-run"]
+    (collect,) = [c for c in commands(EXPERIMENT, earlier, ("peg",)) if c.stage == "collect"]
+    done = earlier / "log" / "done" / f"{collect.key}.json"
+    done.parent.mkdir(parents=True)
+    done.write_text(json.dumps({"command": collect.line}))
+    (earlier / "data" / "peg_id_both_layouts").mkdir(parents=True)
+    assert main([*argv, "--out", str(out), "--reuse", str(earlier)]) == 0
+    printed = capsys.readouterr().out
+    assert "1 reused from" in printed and "  (reused) hint bench collect" in printed
+    assert not out.exists()  # a dry run takes nothing over
+    assert main([*argv, "--out", str(out), "--reuse", str(tmp_path / "none")]) == 2
+    assert "no finished commands there" in capsys.readouterr().err
 
 
 def _results_folder(tmp_path, base_mixed, hint_mixed):

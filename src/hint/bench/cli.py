@@ -320,7 +320,10 @@ def add_bench_parser(sub) -> None:
         "  hint bench reproduce --out runs/repro --task sorting --stage export report\n"
         "  # one router on all three tasks' data (the paper's); later stages take the same option\n"
         "  hint bench reproduce --out runs/joint --stage router --router-data sorting:easy "
-        "spelling peg\n",
+        "spelling peg\n"
+        "  # the same recipe with another router: everything else is taken from runs/repro\n"
+        "  hint bench reproduce --out runs/joint2 --reuse runs/repro --router-data "
+        "sorting:easy spelling peg --jobs 2\n",
     )
     rep.add_argument("--out", required=True, help="experiment folder (data/, runs/, eval/, log/)")
     rep.add_argument(
@@ -468,6 +471,15 @@ def add_bench_parser(sub) -> None:
         help="evaluate at most N trials per cell now (the first seeds; a later run without "
         "it completes the cells and reuses the finished episodes)",
     )
+    rep.add_argument(
+        "--reuse",
+        metavar="EARLIER_OUT",
+        default=None,
+        help="take over the collect / render / train / router commands that finished in "
+        "this earlier experiment folder with the same command line (its folders are "
+        "hard-linked into --out, their log notes where they ran): e.g. a new --router-data "
+        "reuses all the data and policies and reruns only the router and the evaluation",
+    )
     rep.add_argument("--dry-run", action="store_true", help="print the commands, run nothing")
     rep.set_defaults(func=cmd_reproduce)
 
@@ -520,6 +532,7 @@ def cmd_reproduce(args) -> int:
             steps=args.steps,
             max_trials=args.max_trials,
             dry_run=args.dry_run,
+            reuse=Path(args.reuse) if args.reuse else None,
         ),
         exp,
     )

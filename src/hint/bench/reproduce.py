@@ -23,6 +23,7 @@ import dataclasses
 import json
 import os
 import shlex
+import shutil
 import subprocess
 import sys
 import time
@@ -717,6 +718,110 @@ def run_stage(
     return results
 
 
+# Stages whose commands each write one folder of their own (eval folders are per task,
+# shared by its cells), so a finished one can be taken over from another experiment.
+REUSABLE_STAGES = ("collect", "render", "train", "router")
+
+
+def _output_of(argv: Sequence[str]) -> Path:
+    return Path(argv[list(argv).index("--out") + 1])
+
+
+def _under(word: str, roots: Sequence[str]) -> str:
+    """``word`` with a leading experiment folder written as ``OUT``."""
+    for root in roots:
+        if word == root or word.startswith(root + os.sep):
+            return "OUT" + word[len(root) :]
+    return word
+
+
+def reusable(cmds: Sequence[Command], out: Path, source: Path) -> dict[str, Path]:
+    """The commands not yet run in ``out`` that finished in experiment ``source`` with the
+    same command line (up to the experiment folder): key -> their output folder there."""
+    out, source = Path(out), Path(source)
+    if not (Paths(source).log / "done").is_dir():
+        raise ValueError(
+            f"--reuse {source}: no finished commands there ({Paths(source).log / 'done'} is "
+            "missing); give the --out folder of an earlier `hint bench reproduce`"
+        )
+    if source.resolve() == out.resolve():
+        raise ValueError(f"--reuse {source} is the experiment folder itself; give another one")
+    state = _states(Paths(out).log, cmds)
+    ours_roots = [str(out)]
+    theirs_roots = sorted({str(source), str(source.resolve())}, key=len, reverse=True)
+    found: dict[str, Path] = {}
+    for c in cmds:
+        if c.stage not in REUSABLE_STAGES or state[c.key] != "todo":
+            continue
+        recorded = _recorded(Paths(source).log, c)
+        if not recorded:  # not finished there, or a marker without its command line
+            continue
+        theirs = [_under(w, theirs_roots) for w in _recipe_part(recorded)]
+        if theirs != [_under(w, ours_roots) for w in _recipe_part(c.line)]:
+            continue
+        src = source / _output_of(c.argv).relative_to(out)
+        if not src.is_dir():
+            raise ValueError(
+                f"{source} records {c.key} as finished but its output {src} is gone; run "
+                "without --reuse (or restore the folder)"
+            )
+        found[c.key] = src
+    return found
+
+
+def _link_tree(src: Path, dst: Path) -> None:
+    """``dst`` as a copy of ``src`` whose files are hard links (no disk space, no copy
+    time); copied where the file system cannot link."""
+
+    def link(a, b):
+        try:
+            os.link(a, b)
+        except OSError:
+            shutil.copy2(a, b)
+
+    shutil.copytree(src, dst, symlinks=True, copy_function=link)
+
+
+def take_over(
+    cmds: Sequence[Command], out: Path, source: Path, found: dict[str, Path], echo=print
+) -> list[dict]:
+    """Bring the ``found`` outputs of ``source`` into ``out`` (see :func:`reusable`) and mark
+    their commands finished, with a note naming where they ran."""
+    log = Paths(Path(out)).log
+    recs = []
+    for c in cmds:
+        if c.key not in found:
+            continue
+        dst = _output_of(c.argv)
+        if dst.exists():  # a partial run of our own: never mixed with the source's files
+            raise ValueError(
+                f"{dst} exists but {c.key} has not finished in {out}; delete that folder to "
+                f"take {found[c.key]} over, or run without --reuse to let it resume"
+            )
+        dst.parent.mkdir(parents=True, exist_ok=True)
+        _link_tree(found[c.key], dst)
+        ran = json.loads(_done_path(Paths(Path(source)).log, c).read_text())
+        rec = {
+            "key": c.key,
+            "stage": c.stage,
+            "task": c.task,
+            "command": c.line,
+            "started": ran.get("started", ""),
+            "wall_s": ran.get("wall_s", 0.0),
+            "rc": 0,
+            "note": f"reused from {source} (ran there; files hard-linked)",
+        }
+        log.mkdir(parents=True, exist_ok=True)
+        with open(log / "commands.jsonl", "a") as fh:
+            fh.write(json.dumps(rec) + "\n")
+        done = _done_path(log, c)
+        done.parent.mkdir(parents=True, exist_ok=True)
+        done.write_text(json.dumps(rec, indent=1))
+        echo(f"  reused: {c.key} from {found[c.key]}")
+        recs.append(rec)
+    return recs
+
+
 def read_log(out: Path) -> list[dict]:
     """The last successful (or annotated) record of every command (commands.jsonl)."""
     path = Paths(Path(out)).log / "commands.jsonl"
@@ -866,6 +971,7 @@ class ReproduceArgs:
     steps: int | None = None
     max_trials: int | None = None
     dry_run: bool = False
+    reuse: Path | None = None  # an earlier experiment folder whose finished work is taken
 
 
 def reproduce(args: ReproduceArgs, exp: Experiment = EXPERIMENT, echo=print) -> Path | None:
@@ -887,16 +993,25 @@ def reproduce(args: ReproduceArgs, exp: Experiment = EXPERIMENT, echo=print) -> 
                 f"--task {' '.join(router_tasks(exp))}"
             )
             continue
+        found = reusable(todo, args.out, args.reuse) if args.reuse else {}
         if args.dry_run:  # what a real run would do: finished commands are skipped
             log = Paths(Path(args.out)).log
             state = {c.key: marker_state(log, c) for c in todo}
+            state |= {k: "reuse" for k in found}
             done = [c for c in todo if state[c.key] == "done"]
-            echo(f"[{stage}] {len(todo)} commands" + (f", {len(done)} done" if done else ""))
+            echo(
+                f"[{stage}] {len(todo)} commands"
+                + (f", {len(done)} done" if done else "")
+                + (f", {len(found)} reused from {args.reuse}" if found else "")
+            )
             tag = {"todo": "  ", "done": "  (done) ", "changed": "  (done with another command) "}
+            tag["reuse"] = "  (reused) "
             for c in todo:
                 echo(tag[state[c.key]] + c.line)
             continue
         echo(f"[{stage}] {len(todo)} commands")
+        if found:
+            take_over(todo, args.out, args.reuse, found, echo=echo)
         run_stage(todo, args.out, args.jobs, echo=echo)
     if "report" in args.stages and not args.dry_run:
         from hint.bench.results import write_results
