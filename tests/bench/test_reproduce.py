@@ -842,6 +842,13 @@ def test_a_joint_router_trains_on_every_listed_task_or_says_what_it_needs(tmp_pa
         "[router] trains on sorting_id_easy, spelling_id_both_layouts, peg_id_both_layouts: "
         "run this stage with --task sorting spelling peg"
     ]
+    # nor can its eval stage run before the router is there: it says what to run first
+    with pytest.raises(
+        ValueError,
+        match=r"not there yet: run --stage router --task sorting "
+        r"spelling peg first \(it trains on .*\), or give --router-data",
+    ):
+        reproduce(ReproduceArgs(out=tmp_path, stages=("eval",), tasks=("sorting",)), joint)
     text = write_results(joint, tmp_path, tmp_path / "r.md", ["spelling"], None).read_text()
     assert "trained on `sorting_id_easy`, `spelling_id_both_layouts`, `peg_id_both_layouts`" in text
     with pytest.raises(

@@ -974,6 +974,21 @@ class ReproduceArgs:
     reuse: Path | None = None  # an earlier experiment folder whose finished work is taken
 
 
+def _no_router(exp: Experiment, out: Path, tasks: Sequence[str]) -> str:
+    """What to run when an eval stage finds no router in ``out``."""
+    need = router_tasks(exp)
+    msg = (
+        f"every eval cell runs with the router of {Paths(Path(out)).router}, which is not "
+        f"there yet: run --stage router --task {' '.join(need)} first"
+    )
+    if not set(need) <= set(tasks):  # e.g. --task sorting with a joint router
+        msg += (
+            f" (it trains on {', '.join(router_set_names(exp))}), or give --router-data "
+            "sets of this run's tasks only"
+        )
+    return msg
+
+
 def reproduce(args: ReproduceArgs, exp: Experiment = EXPERIMENT, echo=print) -> Path | None:
     cmds = commands(exp, args.out, args.tasks, args.jobs, args.steps, args.max_trials)
     for stage in args.stages:
@@ -1009,6 +1024,8 @@ def reproduce(args: ReproduceArgs, exp: Experiment = EXPERIMENT, echo=print) -> 
             for c in todo:
                 echo(tag[state[c.key]] + c.line)
             continue
+        if stage == "eval" and todo and not Paths(Path(args.out)).router.is_dir():
+            raise ValueError(_no_router(exp, args.out, args.tasks))
         echo(f"[{stage}] {len(todo)} commands")
         if found:
             take_over(todo, args.out, args.reuse, found, echo=echo)
