@@ -61,3 +61,29 @@ def test_online_rejects_incomplete_observations():
         online.step(Observation(images, state[0][:7], effort[0]))
     online.step(Observation(images, state[0], effort[0]))  # the bad step left no trace
     assert online.step(Observation(images, state[1], effort[1])).latency_ms > 0
+
+
+def test_a_restricted_router_never_routes_outside_the_plans_families():
+    """restrict(): the argmax runs over the allowed families' labels only, whatever the
+    logits say (a router that always says dexterous contact says transport instead)."""
+    from hint.types import Family
+
+    ep, state, effort, cfg = _episode()
+    torch.manual_seed(0)
+    router = PatternRouter(RouterConfig(image_size=(48, 64))).eval()
+    with torch.no_grad():  # label 4 (dexterous, left) always wins, then 6 (transport)
+        router.pattern_head.weight.zero_()
+        router.pattern_head.bias.copy_(torch.tensor([0.0, 1.0, 1.0, 9.0, 8.0, 5.0]))
+    online = OnlinePatternRouter(router)
+    images = render_frame(ep, 0, cfg.image_size)
+    assert online.step(Observation(images, state[0], effort[0])).raw_label == 4
+    no_insertion = (Family.FREE_MOVE, Family.PRE_CONTACT, Family.TRANSPORT_CONTACT)
+    online.restrict(no_insertion)
+    assert online.allowed == {1, 2, 3, 6}
+    steps = [online.step(Observation(images, state[t], effort[t])) for t in range(1, 6)]
+    assert [s.raw_label for s in steps] == [6] * 5
+    assert steps[-1].label == 6  # the gate, fed 6 for its persistence, switched to it
+    online.restrict(None)  # every label again
+    assert online.step(Observation(images, state[6], effort[6])).raw_label == 4
+    with pytest.raises(ValueError, match="must keep free_move"):
+        online.restrict((Family.TRANSPORT_CONTACT,))

@@ -61,6 +61,19 @@ def test_hint_eval_with_and_without_hint_into_one_report(tmp_path, capsys):
 def test_hint_eval_rejects_contradictory_flags(tmp_path, capsys):
     code = main(["eval", "--no-hint", "--ablation", "no_highlight", "--out", str(tmp_path)])
     assert code == 2 and "--ablation needs HINT" in capsys.readouterr().err
+    for extra in (["--no-hint"], []):  # the base, or the oracle router: nothing to restrict
+        code = main(["eval", "--plan-patterns", *extra, "--out", str(tmp_path)])
+        assert code == 2 and "--plan-patterns restricts a learned router" in capsys.readouterr().err
+
+
+def test_plan_pattern_trials_are_a_method_of_their_own():
+    from hint.eval.runner import EvalConfig
+
+    cfg = EvalConfig(router="runs/router/checkpoint", plan_patterns=True)
+    assert cfg.method == "hint@plan-patterns"
+    assert EvalConfig(ablations=("no_highlight",), plan_patterns=True).method == (
+        "hint/no_highlight@plan-patterns"
+    )
 
 
 def test_action_space_comes_from_the_checkpoint(tmp_path):

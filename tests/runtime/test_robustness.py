@@ -157,3 +157,30 @@ def test_a_rerun_after_retraining_is_refused_instead_of_mixing_two_models(tmp_pa
     assert not (kept.parent / "7.json").exists()  # refused before the episode ran
     (fresh,) = run_eval(cfg, tmp_path / "eval2", progress=False)
     assert fresh.error is None and fresh.weights["policy"] == checkpoint_digest(str(ckpt))
+
+
+@pytest.mark.parametrize(
+    ("task", "plan_patterns", "allowed"),
+    [
+        ("sorting", True, {1, 2, 3, 6}),  # no insertion: never dexterous contact (4, 5)
+        ("peg", True, {1, 2, 3, 4, 5, 6}),
+        ("sorting", False, None),  # the paper's router: every label
+    ],
+)
+def test_the_agent_restricts_the_router_to_the_plans_families(task, plan_patterns, allowed):
+    from hint.runtime.policy import ExpertPolicy
+
+    cfg = EvalConfig(task=task, planner="oracle", image_size=32)
+    env = make_env(cfg)
+    obs, _ = env.reset(seed=0)
+    router = OnlinePatternRouter(PatternRouter(RouterConfig(image_size=(24, 32))))
+    router.allowed = frozenset({1})  # left over from another episode: reset replaces it
+    agent_cfg = AgentConfig(plan_patterns=plan_patterns)
+    perception = make_perception(cfg, env, agent_cfg)
+    agent = HintAgent(ExpertPolicy(env, "joint"), router, perception, agent_cfg)
+    try:
+        agent.reset(env.variant.instruction, obs)
+        assert router.allowed == allowed
+    finally:
+        agent.close()
+        env.close()

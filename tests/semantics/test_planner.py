@@ -193,3 +193,14 @@ def test_task_manager_runs_a_grammar_plan(planner):
         "letter T block", "slot 3",
     ]  # fmt: skip
     assert m.on_transition(1) is None and m.context.completed == (0, 1, 2)
+
+
+def test_only_an_insertion_task_passes_through_dexterous_contact():
+    from hint.semantics.plan import TaskFamily, pattern_families
+    from hint.types import Family
+
+    no_insertion = {Family.FREE_MOVE, Family.PRE_CONTACT, Family.TRANSPORT_CONTACT}
+    assert pattern_families(TaskFamily.SORTING) == no_insertion
+    assert pattern_families(TaskFamily.SPELLING) == no_insertion
+    assert pattern_families(TaskFamily.PEG) == set(Family)
+    assert pattern_families(TaskFamily.PICK_PLACE) == set(Family)  # unknown: anything

@@ -59,6 +59,13 @@ def add_eval_parser(sub) -> None:
     p.add_argument(
         "--router", default="oracle", help="'oracle' (simulator ground truth) or a router folder"
     )
+    p.add_argument(
+        "--plan-patterns",
+        action="store_true",
+        help="a learned --router chooses only among the pattern families the task's plan can "
+        "pass through (no dexterous contact for sorting and spelling); its trials are "
+        "reported as their own method, hint@plan-patterns",
+    )
     p.add_argument("--planner", choices=("grammar", "oracle"), default="grammar")
     p.add_argument(
         "--perception",
@@ -142,6 +149,10 @@ def cmd_eval(args) -> int:
         raise ValueError(f"--episodes must be >= 1, got {args.episodes}")
     if args.no_hint and args.ablation:
         raise ValueError("--ablation needs HINT; drop --no-hint")
+    if args.plan_patterns and (args.no_hint or args.router == "oracle"):
+        raise ValueError(
+            "--plan-patterns restricts a learned router: give --router FOLDER, without --no-hint"
+        )
     if _missing_local_path(args.policy):  # else every trial would crash on it
         raise ValueError(
             f"--policy {args.policy}: no such folder; train it first (hint train-policy) or "
@@ -169,6 +180,7 @@ def cmd_eval(args) -> int:
         video=not args.no_video,
         rerun=args.rerun,
         temporal_ensemble=args.temporal_ensemble,
+        plan_patterns=args.plan_patterns,
     )
     if cfg.rerun:  # fail before any episode runs, with the install hint
         from hint.eval.rerun_log import import_rerun

@@ -54,6 +54,9 @@ class EvalConfig:
     # ACT-style temporal ensembling of a relative-action chunking policy (its weight
     # coefficient; None: execute relative_action_steps of each chunk, then re-plan)
     temporal_ensemble: float | None = None
+    # the learned router chooses only among the families the task's plan can pass through
+    # (AgentConfig.plan_patterns)
+    plan_patterns: bool = False
 
     @property
     def method(self) -> str:
@@ -62,6 +65,8 @@ class EvalConfig:
             name += "/" + "+".join(self.ablations)
         if self.hint and self.async_reasoning:
             name += "@async"
+        if self.hint and self.plan_patterns:  # switches differently: trials of their own
+            name += "@plan-patterns"
         if self.temporal_ensemble is not None:  # acts differently: trials of their own
             name += f"@ens{self.temporal_ensemble:g}"
         return name
@@ -206,7 +211,10 @@ def make_agent(cfg: EvalConfig, env, policy):
     from hint.runtime.agent import AgentConfig, HintAgent
 
     agent_cfg = AgentConfig.ablation(
-        cfg.ablations, async_reasoning=cfg.async_reasoning, bad_observation=cfg.bad_observation
+        cfg.ablations,
+        async_reasoning=cfg.async_reasoning,
+        bad_observation=cfg.bad_observation,
+        plan_patterns=cfg.plan_patterns,
     )
     return HintAgent(policy, make_router(cfg, env), make_perception(cfg, env, agent_cfg), agent_cfg)
 

@@ -9,6 +9,7 @@ from __future__ import annotations
 
 import time
 from collections import deque
+from collections.abc import Iterable
 from dataclasses import dataclass
 
 import numpy as np
@@ -16,14 +17,14 @@ import torch
 
 from hint.patterns.gate import TransitionGate
 from hint.patterns.router import PatternRouter, preprocess_images
-from hint.types import Observation, Transition, View
+from hint.types import Family, Observation, Transition, View
 
 
 @dataclass(frozen=True)
 class PatternStep:
     """What the pattern layer decided at one control step."""
 
-    raw_label: int  # router argmax, before the gate
+    raw_label: int  # router argmax (over the allowed labels, if restricted), before the gate
     progress: np.ndarray  # (4,) per-family progress
     label: int  # gated pattern (the one perception follows)
     transition: Transition | None  # set on the step a transition is accepted
@@ -42,6 +43,19 @@ class OnlinePatternRouter:
         self.gate.vocab = self.vocab
         self._state: deque[np.ndarray] = deque(maxlen=router.config.history)
         self._effort: deque[np.ndarray] = deque(maxlen=router.config.history)
+        self.allowed: frozenset[int] | None = None  # see restrict()
+
+    def restrict(self, families: Iterable[Family] | None) -> None:
+        """From now on the router's argmax is taken over the labels of ``families`` only
+        (``None``: every label), e.g. the families the current task's plan can pass
+        through: a task without an insertion never routes to dexterous contact."""
+        if families is None:
+            self.allowed = None
+            return
+        families = frozenset(Family(f) for f in families)
+        if Family.FREE_MOVE not in families:
+            raise ValueError("a restriction must keep free_move (label 1: the gate relies on it)")
+        self.allowed = frozenset(p.id for p in self.vocab.patterns if p.family in families)
 
     def reset(self) -> None:
         self._state.clear()
@@ -80,6 +94,9 @@ class OnlinePatternRouter:
         logits, progress = self.router(
             images, state[None].to(self.device), effort[None].to(self.device)
         )
+        if self.allowed is not None:  # labels outside the restriction can never win
+            keep = torch.tensor([i + 1 in self.allowed for i in range(logits.shape[-1])])
+            logits = logits.masked_fill(~keep.to(logits.device), float("-inf"))
         raw = int(logits.argmax(-1).item()) + 1
         prog = progress[0].cpu().numpy()
         transition = self.gate.update(raw, prog)

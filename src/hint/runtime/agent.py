@@ -33,6 +33,7 @@ from hint.patterns.vocabulary import FREE_MOVE_LABEL, Vocabulary
 from hint.runtime.policy import ActionPolicy, PolicyInput
 from hint.runtime.timing import StepClock, TimedGrounder, TimedTracker
 from hint.semantics.perception import Perception
+from hint.semantics.plan import pattern_families
 from hint.types import Commitment, Observation, TargetState, Transition, View
 
 ABLATIONS = (
@@ -62,6 +63,9 @@ class AgentConfig:
     # deployment draws what training saw; else this one
     style: HighlightStyle | None = None
     bad_observation: str = "raise"  # "raise" | "skip" (repeat the last action, count it)
+    # the router chooses only among the pattern families the plan's task can pass through
+    # (hint.semantics.plan.pattern_families: no dexterous contact without an insertion)
+    plan_patterns: bool = False
 
     def __post_init__(self) -> None:
         if self.bad_observation not in ("raise", "skip"):
@@ -222,6 +226,10 @@ class HintAgent:
         with self.clock.time("planner"):
             plan = self.perception.on_reset(instruction, o.images, scene)
         self.reset_ms = self.clock.ms.get("planner", 0.0)
+        if hasattr(self.router, "restrict"):  # a learned router (the oracle needs none)
+            self.router.restrict(
+                pattern_families(plan.family) if self.config.plan_patterns else None
+            )
         self.instruction = instruction
         return plan
 

@@ -19,7 +19,7 @@ from enum import StrEnum
 from typing import Any
 
 from hint.semantics.parse import validate
-from hint.types import Role
+from hint.types import Family, Role
 
 
 class TaskFamily(StrEnum):
@@ -27,6 +27,15 @@ class TaskFamily(StrEnum):
     SPELLING = "spelling"
     PEG = "peg"
     PICK_PLACE = "pick_place"  # generic ordered pick-and-place
+
+
+def pattern_families(family: TaskFamily) -> frozenset[Family]:
+    """The manipulation-pattern families a task of this family passes through: every task
+    moves, approaches and carries; only peg's insertion is dexterous contact (the
+    generic pick-and-place might be anything, so it keeps every family)."""
+    if family in (TaskFamily.SORTING, TaskFamily.SPELLING):
+        return frozenset((Family.FREE_MOVE, Family.PRE_CONTACT, Family.TRANSPORT_CONTACT))
+    return frozenset(Family)
 
 
 @dataclass(frozen=True)
