@@ -253,12 +253,12 @@ def test_reuse_from_the_command_line(tmp_path, capsys):
     assert "no finished commands there" in capsys.readouterr().err
 
 
-def _results_folder(tmp_path, base_mixed, hint_mixed):
+def _results_folder(tmp_path, base_mixed, hint_mixed, hint_method="hint"):
     """An eval folder as `hint eval` leaves it: results.json written by write_report."""
     from hint.eval.report import write_report
 
     recs = []
-    for method, decisions in (("base", base_mixed), ("hint", hint_mixed)):
+    for method, decisions in (("base", base_mixed), (hint_method, hint_mixed)):
         for seed, d in enumerate(decisions):
             credits = [float(d[0] and d[1]), float(d[2] and d[3])]
             recs.append(
@@ -389,6 +389,37 @@ def test_dataset_seeds_are_the_written_episodes():
 
     assert seed_ranges([3, 0, 1, 2, 5, 7, 8]) == "0-3, 5, 7-8"
     assert seed_ranges([24]) == "24"
+
+
+def test_plan_patterns_reach_every_hint_row_and_the_report(tmp_path, capsys):
+    exp = dataclasses.replace(EXPERIMENT, plan_patterns=True)
+    evals = [c for c in commands(exp, tmp_path, ["sorting", "spelling"]) if c.stage == "eval"]
+    assert evals and all(
+        ("--plan-patterns" in c.argv) == ("--no-hint" not in c.argv) for c in evals
+    )
+    assert exp.method("base") == "base" and exp.method("hint") == "hint@plan-patterns"
+    assert exp.method("attention", "no_highlight") == "hint/no_highlight@plan-patterns"
+    assert EXPERIMENT.method("attention", "no_highlight") == "hint/no_highlight"
+    argv = ["bench", "reproduce", "--out", str(tmp_path), "--task", "peg", "--stage", "eval"]
+    assert main([*argv, "--plan-patterns", "--dry-run"]) == 0
+    lines = [x for x in capsys.readouterr().out.splitlines() if "hint eval" in x]
+    assert sum("--plan-patterns" in x for x in lines) == 2  # peg's two HINT rows
+    # the report reads the HINT rows under the name their trials carry
+    out = _results_folder(
+        tmp_path,
+        base_mixed=[[1, 1, 1, 1], [0, 0, 0, 0]],
+        hint_mixed=[[1, 1, 1, 1], [1, 1, 1, 1]],
+        hint_method="hint@plan-patterns",
+    )
+    from hint.eval.report import aggregate, load_results
+
+    meta, recs = load_results(out / "eval" / "sorting" / "results.json")
+    tables = {"sorting": aggregate(recs, meta)}
+    gap = "HINT IS >= base + 25 points on mixed sorting"
+    assert {r[0]: r for r in target_rows(exp, tables)}[gap][1] == "hint 100.0% (+50.0 points)"
+    assert gap not in {r[0] for r in target_rows(EXPERIMENT, tables)}  # no such trials
+    text = write_results(exp, out, tmp_path / "r.md", ["sorting"]).read_text()
+    assert "hint@plan-patterns 2 of 20" in text and "`--plan-patterns`" in text
 
 
 def test_results_name_the_seeds_a_set_really_holds(tmp_path):

@@ -430,6 +430,15 @@ def add_bench_parser(sub) -> None:
         "sorting:easy spelling peg`. Changes the router command: use a new --out",
     )
     rep.add_argument(
+        "--plan-patterns",
+        action=argparse.BooleanOptionalAction,
+        default=EXPERIMENT.plan_patterns,
+        help="`hint eval --plan-patterns` on every HINT row: the router chooses only among "
+        "the pattern families of the task's plan (default: "
+        f"{'on' if EXPERIMENT.plan_patterns else 'off'}). Changes the eval commands: use a "
+        "new --out (or --reuse the old one)",
+    )
+    rep.add_argument(
         "--data-setting",
         nargs="+",
         default=None,
@@ -514,6 +523,7 @@ def cmd_reproduce(args) -> int:
         expert_square_grip=args.expert_square_grip,
         expert_round_grip=args.expert_round_grip,
         router_max_steps=args.router_max_steps,
+        plan_patterns=args.plan_patterns,
     )
     if args.data_setting:
         exp = with_data_settings(exp, args.data_setting)

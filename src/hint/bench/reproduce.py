@@ -210,6 +210,9 @@ class Experiment:
     # a cap on the router's steps (None: the full epochs), for several tasks' sets whose
     # epoch does not fit a session (all three tasks' plain sets: about 1260 steps, 30 min)
     router_max_steps: int | None = None
+    # `hint eval --plan-patterns` on the HINT rows: the router chooses only among the
+    # pattern families of the task's plan (hint.semantics.plan.pattern_families)
+    plan_patterns: bool = False
     eval_seed: int = 10_000  # eval scenes are never training scenes (those start at 0 / 1000)
     variants: tuple[str, ...] = ("base", "hint")
 
@@ -230,6 +233,13 @@ class Experiment:
                 "keep highlight changes the colour jitter: give a colour or hue jitter, or "
                 "turn it off (--no-keep-highlight)"
             )
+
+    def method(self, variant: str, flag: str | None = None) -> str:
+        """The method name `hint eval` records for a row: base, hint, hint/<ablation>, with
+        ``@plan-patterns`` on the HINT rows when the recipe restricts the router."""
+        if variant == "base":
+            return "base"
+        return "hint" + (f"/{flag}" if flag else "") + ("@plan-patterns" * self.plan_patterns)
 
     def plan(self, task: str) -> TaskPlan:
         for p in self.tasks:
@@ -552,6 +562,7 @@ def commands(
             argv += ["--policy", str(p.policy(task, variant))]
             argv += ["--no-hint"] if variant == "base" else []
             argv += ["--ablation", flag] if flag else []
+            argv += ["--plan-patterns"] if exp.plan_patterns and variant != "base" else []
             argv += ["--router", str(p.router), "--image-size", size]
             argv += ["--max-steps", str(plan.max_steps), "--workers", str(max(1, jobs))]
             argv += ["--out", str(p.eval(task))]

@@ -71,7 +71,10 @@ def target_rows(exp: Experiment, tables_by_task: dict[str, dict]) -> list[list[s
                 "--" if v is None else ("met" if v >= 0.6 else "missed"),
             ]
         )
-        b, h = _row(sort, "base", "sorting/id/mixed"), _row(sort, "hint", "sorting/id/mixed")
+        b, h = (
+            _row(sort, "base", "sorting/id/mixed"),
+            _row(sort, exp.method("hint"), "sorting/id/mixed"),
+        )
         if b and h and b["IS"]["rate"] is not None and h["IS"]["rate"] is not None:
             gap = 100 * (h["IS"]["rate"] - b["IS"]["rate"])
             lo, hi = b["IS"]["ci95"]
@@ -97,7 +100,7 @@ def target_rows(exp: Experiment, tables_by_task: dict[str, dict]) -> list[list[s
             if cell.split != "ood":
                 continue
             name = _cell_name(plan.task, cell.split, cell.setting)
-            b, h = _row(tables, "base", name), _row(tables, "hint", name)
+            b, h = _row(tables, "base", name), _row(tables, exp.method("hint"), name)
             if not (b and h) or b["IS"]["rate"] is None or h["IS"]["rate"] is None:
                 continue
             above = h["IS"]["rate"] > b["IS"]["rate"]
@@ -419,7 +422,14 @@ def write_results(
         f" px at {exp.image_size} px: the paper's 3 px, scaled to the image; docs/injection.md).",
         "- Closed loop: `hint eval` with the learned Pattern Router "
         f"(`{_short(str(p.router), out)}`, one for every task, trained on "
-        f"{', '.join(f'`{n}`' for n in router_set_names(exp))}), the grammar planner with "
+        f"{', '.join(f'`{n}`' for n in router_set_names(exp))}"
+        + (
+            "; on the HINT rows it chooses only among the pattern families of the task's "
+            "plan, `--plan-patterns`: no dexterous contact in sorting and spelling"
+            if exp.plan_patterns
+            else ""
+        )
+        + "), the grammar planner with "
         "the placement check "
         "(an item hidden at the check completes on trust and is looked at again; "
         "docs/semantics.md) and **oracle (privileged) perception** "
@@ -525,14 +535,15 @@ def write_results(
             f"{_cell_name(task, c.split, c.setting)}: "
             + ", ".join(
                 f"{m} {have.get(_cell_name(task, c.split, c.setting), {}).get(m, 0)}"
-                for m in exp.variants
+                for m in map(exp.method, exp.variants)
             )
             + f" of {c.trials}"
             for c in plan.cells
         )
         for a in plan.ablations:  # the ablation rows, each its own method in its cell
             name = _cell_name(task, a.cell.split, a.cell.setting)
-            progress += f"; {name}: hint/{a.flag} {have.get(name, {}).get(f'hint/{a.flag}', 0)}"
+            method = exp.method(a.variant, a.flag)
+            progress += f"; {name}: {method} {have.get(name, {}).get(method, 0)}"
             progress += f" of {a.cell.trials}"
         lines += [
             f"{snaps[task]['trials']} trials; full report with plots and videos: "
