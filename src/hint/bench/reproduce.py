@@ -235,11 +235,15 @@ class Experiment:
             )
 
     def method(self, variant: str, flag: str | None = None) -> str:
-        """The method name `hint eval` records for a row: base, hint, hint/<ablation>, with
-        ``@plan-patterns`` on the HINT rows when the recipe restricts the router."""
-        if variant == "base":
-            return "base"
-        return "hint" + (f"/{flag}" if flag else "") + ("@plan-patterns" * self.plan_patterns)
+        """The method name `hint eval` records for a row (EvalConfig.method): base, hint,
+        hint/<ablation>, with ``@plan-patterns`` on the HINT rows when the recipe sets it."""
+        from hint.eval.runner import EvalConfig  # numpy: only when used
+
+        return EvalConfig(
+            hint=variant != "base",
+            ablations=(flag,) if flag else (),
+            plan_patterns=self.plan_patterns,
+        ).method
 
     def plan(self, task: str) -> TaskPlan:
         for p in self.tasks:

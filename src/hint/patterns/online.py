@@ -44,18 +44,21 @@ class OnlinePatternRouter:
         self._state: deque[np.ndarray] = deque(maxlen=router.config.history)
         self._effort: deque[np.ndarray] = deque(maxlen=router.config.history)
         self.allowed: frozenset[int] | None = None  # see restrict()
+        self._blocked: torch.Tensor | None = None  # (num_labels,) bool, True: never chosen
 
     def restrict(self, families: Iterable[Family] | None) -> None:
         """From now on the router's argmax is taken over the labels of ``families`` only
         (``None``: every label), e.g. the families the current task's plan can pass
         through: a task without an insertion never routes to dexterous contact."""
         if families is None:
-            self.allowed = None
+            self.allowed, self._blocked = None, None
             return
         families = frozenset(Family(f) for f in families)
         if Family.FREE_MOVE not in families:
             raise ValueError("a restriction must keep free_move (label 1: the gate relies on it)")
         self.allowed = frozenset(p.id for p in self.vocab.patterns if p.family in families)
+        blocked = [p.id not in self.allowed for p in self.vocab.patterns]  # ids are 1..N
+        self._blocked = torch.tensor(blocked, device=self.device)
 
     def reset(self) -> None:
         self._state.clear()
@@ -94,9 +97,8 @@ class OnlinePatternRouter:
         logits, progress = self.router(
             images, state[None].to(self.device), effort[None].to(self.device)
         )
-        if self.allowed is not None:  # labels outside the restriction can never win
-            keep = torch.tensor([i + 1 in self.allowed for i in range(logits.shape[-1])])
-            logits = logits.masked_fill(~keep.to(logits.device), float("-inf"))
+        if self._blocked is not None:  # labels outside the restriction can never win
+            logits = logits.masked_fill(self._blocked, float("-inf"))
         raw = int(logits.argmax(-1).item()) + 1
         prog = progress[0].cpu().numpy()
         transition = self.gate.update(raw, prog)
