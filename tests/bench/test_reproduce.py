@@ -26,6 +26,10 @@ from hint.cli import main
 sys.path.insert(0, str(Path(__file__).parents[1] / "eval"))
 from eval_records import record
 
+# the recipe with a router of sorting's own, for tests that run the sorting task alone (the
+# recipe's router trains on all three tasks' sets)
+SORTING_ROUTER = dataclasses.replace(EXPERIMENT, router_data=(("sorting", "easy"),))
+
 
 def _arg(argv, flag):
     return argv[argv.index(flag) + 1]
@@ -392,18 +396,23 @@ def test_dataset_seeds_are_the_written_episodes():
 
 
 def test_plan_patterns_reach_every_hint_row_and_the_report(tmp_path, capsys):
-    exp = dataclasses.replace(EXPERIMENT, plan_patterns=True)
+    assert EXPERIMENT.plan_patterns  # the recipe's
+    exp, off = EXPERIMENT, dataclasses.replace(EXPERIMENT, plan_patterns=False)
     evals = [c for c in commands(exp, tmp_path, ["sorting", "spelling"]) if c.stage == "eval"]
     assert evals and all(
         ("--plan-patterns" in c.argv) == ("--no-hint" not in c.argv) for c in evals
     )
     assert exp.method("base") == "base" and exp.method("hint") == "hint@plan-patterns"
     assert exp.method("attention", "no_highlight") == "hint/no_highlight@plan-patterns"
-    assert EXPERIMENT.method("attention", "no_highlight") == "hint/no_highlight"
+    assert off.method("attention", "no_highlight") == "hint/no_highlight"
+    assert not any("--plan-patterns" in c.argv for c in commands(off, tmp_path, ["sorting"]))
     argv = ["bench", "reproduce", "--out", str(tmp_path), "--task", "peg", "--stage", "eval"]
-    assert main([*argv, "--plan-patterns", "--dry-run"]) == 0
+    assert main([*argv, "--dry-run"]) == 0
     lines = [x for x in capsys.readouterr().out.splitlines() if "hint eval" in x]
     assert sum("--plan-patterns" in x for x in lines) == 2  # peg's two HINT rows
+    assert main([*argv, "--no-plan-patterns", "--dry-run"]) == 0
+    lines = [x for x in capsys.readouterr().out.splitlines() if "hint eval" in x]
+    assert len(lines) == 4 and not any("--plan-patterns" in x for x in lines)
     # the report reads the HINT rows under the name their trials carry
     out = _results_folder(
         tmp_path,
@@ -417,7 +426,7 @@ def test_plan_patterns_reach_every_hint_row_and_the_report(tmp_path, capsys):
     tables = {"sorting": aggregate(recs, meta)}
     gap = "HINT IS >= base + 25 points on mixed sorting"
     assert {r[0]: r for r in target_rows(exp, tables)}[gap][1] == "hint 100.0% (+50.0 points)"
-    assert gap not in {r[0] for r in target_rows(EXPERIMENT, tables)}  # no such trials
+    assert gap not in {r[0] for r in target_rows(off, tables)}  # no such trials
     text = write_results(exp, out, tmp_path / "r.md", ["sorting"]).read_text()
     assert "hint@plan-patterns 2 of 20" in text and "`--plan-patterns`" in text
 
@@ -465,7 +474,7 @@ def test_takeover_sets_are_collected_with_the_policy_and_trained_on_by_every_var
     ckpt = tmp_path / "rollout"
     ckpt.mkdir()
     spec = TakeoverSpec(str(ckpt), steps=(5, 40))
-    exp = _with_takeover(EXPERIMENT, spec)
+    exp = _with_takeover(SORTING_ROUTER, spec)
     cmds = commands(exp, tmp_path / "out", ["sorting"])
     col = {c.key: c for c in cmds if c.stage == "collect"}
     taken = {k: c for k, c in col.items() if k.endswith("_takeover")}
@@ -712,7 +721,7 @@ def test_edge_sets_are_collected_from_scenes_picked_by_their_first_item(tmp_path
 
     sorting = EXPERIMENT.plan("sorting")
     plan = dataclasses.replace(sorting, data=sorting.data + EDGE_SETS)
-    exp = dataclasses.replace(EXPERIMENT, tasks=(plan,))
+    exp = dataclasses.replace(SORTING_ROUTER, tasks=(plan,))
     edge = [d for d in exp.plan("sorting").data if d.first_object_outside]
     assert [d.name("sorting") for d in edge] == ["sorting_id_easy_edge", "sorting_id_mixed_edge"]
     cmds = commands(exp, tmp_path, ["sorting"], jobs=2)
@@ -848,11 +857,10 @@ def test_colour_augmentation_reaches_every_variant_and_the_report(tmp_path, caps
 
 
 def test_a_joint_router_trains_on_every_listed_task_or_says_what_it_needs(tmp_path):
-    plain = next(c for c in commands(EXPERIMENT, tmp_path, ["sorting"]) if c.stage == "router")
+    plain = next(c for c in commands(SORTING_ROUTER, tmp_path, ["sorting"]) if c.stage == "router")
     assert _args_after(plain.argv, "--dataset") == [str(tmp_path / "data" / "sorting_id_easy")]
-    joint = dataclasses.replace(
-        EXPERIMENT, router_data=(("sorting", "easy"), ("spelling", None), ("peg", None))
-    )
+    joint = EXPERIMENT  # the recipe's: the paper's one router for all three tasks
+    assert joint.router_data == (("sorting", "easy"), ("spelling", None), ("peg", None))
     cmds = commands(joint, tmp_path, ["sorting", "spelling", "peg"])
     router = next(c for c in cmds if c.stage == "router")
     names = ["sorting_id_easy", "spelling_id_both_layouts", "peg_id_both_layouts"]
@@ -901,10 +909,16 @@ def test_router_data_from_the_command_line(tmp_path, capsys):
         str(tmp_path / "data" / "sorting_id_easy"),
         str(tmp_path / "data" / "peg_id_both_layouts"),
     ]
-    assert "--max-steps" not in line.split()  # the router's full epoch by default
+    assert "--max-steps" not in line.split()  # the recipe's: the whole epoch
     assert main([*argv, "--router-data", "sorting:easy", "peg", "--router-max-steps", "360"]) == 0
     line = next(x for x in capsys.readouterr().out.splitlines() if "router train" in x)
     assert _arg(line.split(), "--max-steps") == "360"
+    assert main([*argv, "--router-data", "sorting:easy", "peg", "--router-max-steps", "full"]) == 0
+    line = next(x for x in capsys.readouterr().out.splitlines() if "router train" in x)
+    assert "--max-steps" not in line.split()
+    with pytest.raises(SystemExit):  # argparse's own error and exit status
+        main([*argv, "--router-max-steps", "many"])
+    assert "'many': give a number of steps or `full`" in capsys.readouterr().err
     assert main([*argv, "--router-max-steps", "0"]) == 2
     assert "--router-max-steps 0: give at least 1" in capsys.readouterr().err
     for bad, message in (

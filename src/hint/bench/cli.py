@@ -312,18 +312,18 @@ def add_bench_parser(sub) -> None:
         "recorded in OUT/log/done/ and skipped, interrupted ones resume, so the stages can be "
         "run in separate sessions.",
         epilog="examples:\n"
-        "  hint bench reproduce --out runs/repro --task sorting --dry-run   # list the commands\n"
-        "  hint bench reproduce --out runs/repro --task sorting --stage collect render --jobs 2\n"
-        "  hint bench reproduce --out runs/repro --task sorting --stage train --jobs 2\n"
-        "  hint bench reproduce --out runs/repro --task sorting --stage router eval --jobs 2\n"
-        "  hint bench reproduce --out runs/repro --task sorting --stage eval --max-trials 6\n"
-        "  hint bench reproduce --out runs/repro --task sorting --stage export report\n"
-        "  # one router on all three tasks' data (the paper's); later stages take the same option\n"
-        "  hint bench reproduce --out runs/joint --stage router --router-data sorting:easy "
-        "spelling peg\n"
+        "  hint bench reproduce --out runs/repro --dry-run   # list the commands\n"
+        "  hint bench reproduce --out runs/repro --stage collect render --jobs 2\n"
+        "  hint bench reproduce --out runs/repro --stage train --jobs 2\n"
+        "  hint bench reproduce --out runs/repro --stage router eval --jobs 2\n"
+        "  hint bench reproduce --out runs/repro --stage eval --max-trials 6\n"
+        "  hint bench reproduce --out runs/repro --stage export report\n"
+        "  # one task alone, with a router of its own (the recipe's trains on all three)\n"
+        "  hint bench reproduce --out runs/sorting --task sorting --router-data sorting:easy "
+        "--jobs 2\n"
         "  # the same recipe with another router: everything else is taken from runs/repro\n"
-        "  hint bench reproduce --out runs/joint2 --reuse runs/repro --router-data "
-        "sorting:easy spelling peg --jobs 2\n",
+        "  hint bench reproduce --out runs/router2 --reuse runs/repro --router-max-steps 360 "
+        "--jobs 2\n",
     )
     rep.add_argument("--out", required=True, help="experiment folder (data/, runs/, eval/, log/)")
     rep.add_argument(
@@ -422,12 +422,12 @@ def add_bench_parser(sub) -> None:
     )
     rep.add_argument(
         "--router-max-steps",
-        type=int,
+        type=_steps_or_full,
         default=EXPERIMENT.router_max_steps,
-        metavar="N",
+        metavar="N|full",
         help="stop the router's training after N steps, its schedule shortened to them "
-        "(default: its full epoch); for several tasks' sets, e.g. 360 with `--router-data "
-        "sorting:easy spelling peg`. Changes the router command: use a new --out",
+        "(default `full`: the whole epoch, about 1260 steps on the three tasks' sets). "
+        "Changes the router command: use a new --out",
     )
     rep.add_argument(
         "--plan-patterns",
@@ -491,6 +491,16 @@ def add_bench_parser(sub) -> None:
     )
     rep.add_argument("--dry-run", action="store_true", help="print the commands, run nothing")
     rep.set_defaults(func=cmd_reproduce)
+
+
+def _steps_or_full(text: str) -> int | None:
+    """``--router-max-steps``: a step count, or ``full`` for no cap."""
+    if text == "full":
+        return None
+    try:
+        return int(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"{text!r}: give a number of steps or `full`") from None
 
 
 def cmd_reproduce(args) -> int:

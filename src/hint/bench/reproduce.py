@@ -140,10 +140,15 @@ class TaskPlan:
 @dataclass(frozen=True)
 class Experiment:
     tasks: tuple[TaskPlan, ...]
-    # (task, setting) of each plain expert set the one Pattern Router trains on. The paper
-    # trains it on all three tasks; the runs so far used sorting's easy set alone (several
-    # sets: `hint router train --dataset A B C`, its command then needs all their tasks)
-    router_data: tuple[tuple[str, str | None], ...] = (("sorting", "easy"),)
+    # (task, setting) of each plain expert set the one Pattern Router trains on: all three
+    # tasks', as the paper's (since 2026-12-24; sorting's easy set alone before, which
+    # detected 41 of peg's 106 switches against this one's 66; docs/tiny_vla.md). Its
+    # command (`hint router train --dataset A B C`) needs all their tasks in --task
+    router_data: tuple[tuple[str, str | None], ...] = (
+        ("sorting", "easy"),
+        ("spelling", None),
+        ("peg", None),
+    )
     image_size: int = 96  # tiny_vla's input; the prior grid is image_size / 12
     grid: int = 8
     action_space: str = "ee"
@@ -207,12 +212,13 @@ class Experiment:
     router_warmup_epochs: int = 0
     router_batch: int = 32
     router_lr: float = 1e-3
-    # a cap on the router's steps (None: the full epochs), for several tasks' sets whose
-    # epoch does not fit a session (all three tasks' plain sets: about 1260 steps, 30 min)
+    # a cap on the router's steps (None: the full epochs); all three tasks' plain sets make
+    # an epoch of about 1260 steps (66 min here with decoding). 360 steps were tried: the
+    # router then mixes sorting's contact with peg's insertion (docs/tiny_vla.md)
     router_max_steps: int | None = None
     # `hint eval --plan-patterns` on the HINT rows: the router chooses only among the
     # pattern families of the task's plan (hint.semantics.plan.pattern_families)
-    plan_patterns: bool = False
+    plan_patterns: bool = True
     eval_seed: int = 10_000  # eval scenes are never training scenes (those start at 0 / 1000)
     variants: tuple[str, ...] = ("base", "hint")
 
@@ -926,7 +932,7 @@ def _checkpoints_readme(exp: Experiment, p: Paths, folders: list[Path]) -> str:
     lines = [
         "# Reference checkpoints",
         "",
-        "Written by `hint bench reproduce --task sorting --stage export` from the experiment "
+        "Written by `hint bench reproduce --stage export` from the experiment "
         "in docs/results.md; `hint demo` loads them. Regenerate them with the commands below "
         "(paths relative to the experiment folder `OUT`).",
         "",
@@ -940,7 +946,8 @@ def _checkpoints_readme(exp: Experiment, p: Paths, folders: list[Path]) -> str:
             hist = m.get("history", [{}])
             last = hist[-1] if hist else {}
             acc = last.get("val_frame_accuracy")
-            what = "Pattern Router (ResNet-18 trunk, 3 views), float16"
+            sets = ", ".join(f"`{n}`" for n in router_set_names(exp))
+            what = f"Pattern Router (ResNet-18 trunk, 3 views; one for every task: {sets}), float16"
             train = f"{last.get('step', '?')} steps" + (
                 f", held-out frame accuracy {acc:.1%}" if acc is not None else ""
             )
