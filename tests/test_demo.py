@@ -4,6 +4,7 @@ import json
 
 import pytest
 
+from hint.bench.reproduce import EXPERIMENT
 from hint.cli import main
 from hint.demo import POLICY, REPO_CHECKPOINTS, ROUTER, find_checkpoints, run_demo
 
@@ -39,7 +40,7 @@ def test_demo_runs_hint_and_base_on_the_same_seed_into_one_report(tmp_path):
     assert "IS % [95% CI]" in text and "sorting/id/mixed" in text
     assert "hint demo --no-hint" in text
     report = (out / "report.md").read_text()
-    assert "| base |" in report and "| hint |" in report
+    assert "| base |" in report and f"| {EXPERIMENT.method('hint')} |" in report
     assert len(list((out / "videos").glob("*.mp4"))) == 1  # the HINT episode's
     results = json.loads((out / "results.json").read_text())
     assert {r["seed"] for r in results["records"]} == {20_000}

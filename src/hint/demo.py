@@ -90,6 +90,7 @@ def run_demo(
     echo=print,
 ) -> list:
     """Run the episodes, write the report, print the table; returns this run's records."""
+    from hint.bench.reproduce import EXPERIMENT
     from hint.eval.cli import load_trials
     from hint.eval.report import write_report
     from hint.eval.runner import EvalConfig, run_eval, weight_digests
@@ -108,6 +109,8 @@ def run_demo(
         policy=str(root / POLICY[hint]),
         hint=hint,
         router=str(root / ROUTER),
+        # as the recipe evaluated the reference pair (its HINT rows' `--plan-patterns`)
+        plan_patterns=hint and EXPERIMENT.plan_patterns,
         perception=perception,
         grounder_path=grounder,
         tracker_path=tracker,
@@ -133,7 +136,12 @@ def run_demo(
     }
     everything = load_trials(out)  # this run and any earlier one in the folder (base / hint)
     # an earlier run of the other method counts only if it used today's checkpoints
-    other = dataclasses.replace(cfg, policy=str(root / POLICY[not hint]), hint=not hint)
+    other = dataclasses.replace(
+        cfg,
+        policy=str(root / POLICY[not hint]),
+        hint=not hint,
+        plan_patterns=not hint and EXPERIMENT.plan_patterns,
+    )
     want = weight_digests(other)  # hashes the checkpoint files: once, not per record
     stale = [r for r in everything if r.method == other.method and r.weights not in ({}, want)]
     if stale:

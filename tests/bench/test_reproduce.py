@@ -257,7 +257,7 @@ def test_reuse_from_the_command_line(tmp_path, capsys):
     assert "no finished commands there" in capsys.readouterr().err
 
 
-def _results_folder(tmp_path, base_mixed, hint_mixed, hint_method="hint"):
+def _results_folder(tmp_path, base_mixed, hint_mixed, hint_method=EXPERIMENT.method("hint")):
     """An eval folder as `hint eval` leaves it: results.json written by write_report."""
     from hint.eval.report import write_report
 
@@ -270,7 +270,7 @@ def _results_folder(tmp_path, base_mixed, hint_mixed, hint_method="hint"):
             )
         easy = [1, 1, 1, 1]
         recs.append(record(method=method, seed=9, setting="easy", decisions=easy))
-        ood = [1, 0, 0, 0] if method == "hint" else [0, 0, 0, 0]
+        ood = [0, 0, 0, 0] if method == "base" else [1, 0, 0, 0]
         recs.append(
             record(
                 method=method,
@@ -418,7 +418,6 @@ def test_plan_patterns_reach_every_hint_row_and_the_report(tmp_path, capsys):
         tmp_path,
         base_mixed=[[1, 1, 1, 1], [0, 0, 0, 0]],
         hint_mixed=[[1, 1, 1, 1], [1, 1, 1, 1]],
-        hint_method="hint@plan-patterns",
     )
     from hint.eval.report import aggregate, load_results
 
@@ -748,6 +747,7 @@ def test_edge_sets_are_collected_from_scenes_picked_by_their_first_item(tmp_path
 def test_the_progress_line_counts_the_ablation_rows(tmp_path):
     from hint.eval.report import write_report
 
+    exp = dataclasses.replace(EXPERIMENT, plan_patterns=False)  # plain method names
     recs = [
         record(task="spelling", method=m, seed=s, split="ood")
         for m, n in (("base", 10), ("hint", 10), ("hint/no_highlight", 3))
@@ -755,7 +755,7 @@ def test_the_progress_line_counts_the_ablation_rows(tmp_path):
     ]
     out = tmp_path / "exp"
     write_report(recs, out / "eval" / "spelling", plots=False)
-    text = write_results(EXPERIMENT, out, tmp_path / "r.md", ["spelling"]).read_text()
+    text = write_results(exp, out, tmp_path / "r.md", ["spelling"]).read_text()
     assert (
         "spelling/ood: base 10, hint 10 of 10; spelling/ood: hint/no_highlight 3 of 10; "
         "spelling/ood: hint/no_attention 0 of 10." in text
