@@ -257,10 +257,12 @@ def test_reuse_from_the_command_line(tmp_path, capsys):
     assert "no finished commands there" in capsys.readouterr().err
 
 
-def _results_folder(tmp_path, base_mixed, hint_mixed, hint_method=EXPERIMENT.method("hint")):
-    """An eval folder as `hint eval` leaves it: results.json written by write_report."""
+def _results_folder(tmp_path, base_mixed, hint_mixed, hint_method=None):
+    """An eval folder as `hint eval` leaves it: results.json written by write_report (the
+    HINT rows named as the recipe names them unless `hint_method` says otherwise)."""
     from hint.eval.report import write_report
 
+    hint_method = hint_method or EXPERIMENT.method("hint")
     recs = []
     for method, decisions in (("base", base_mixed), (hint_method, hint_mixed)):
         for seed, d in enumerate(decisions):
