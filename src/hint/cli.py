@@ -76,6 +76,8 @@ def cmd_train_tiny_vla(args) -> int:
         "keypoint_position_bias": True if args.keypoint_position_bias else None,
         "keep_highlight": True if args.keep_highlight else None,
         "target_conditioning": True if args.target_conditioning else None,
+        "action_head": args.action_head,
+        "flow_steps": args.flow_steps,
         "use_state": False if args.no_state else None,
         # offsets are referenced to the latest ee pose, so such a policy re-plans every step
         "relative_actions": True if args.relative_actions else None,
@@ -90,7 +92,7 @@ def cmd_train_tiny_vla(args) -> int:
         torch.set_num_threads(args.threads)
     m = train_tiny_vla(args.dataset, args.out, tc, cache=args.cache)
     print(
-        f"tiny_vla {m['variant']}: {m['steps']} steps (from {m['resumed_from']}), final L1 "
+        f"tiny_vla {m['variant']}: {m['steps']} steps (from {m['resumed_from']}), final loss "
         f"{m['final_loss']:.4f}, {m['steps_per_s']} steps/s; policy: {m['checkpoint']} "
         f"(hint eval --policy ...); loss curve and metrics in {args.out}"
     )
@@ -168,6 +170,8 @@ def cmd_train_policy(args) -> int:
                 "keypoints",
                 "vision_init",
                 "vision_lr_scale",
+                "action_head",
+                "flow_steps",
             )
             if getattr(args, n) is not None
         ]
@@ -651,6 +655,23 @@ def build_parser() -> argparse.ArgumentParser:
         "own estimate of the target's box centre per view, with a gain read from each action "
         "query (zero at the start), so the actions can use where the policy sees the target. "
         "The centres enter standardised by the training targets' mean and std",
+    )
+    tp.add_argument(
+        "--action-head",
+        choices=("l1", "flow"),
+        default=None,
+        help="tiny_vla: how the action queries give the chunk. l1 (default): one chunk "
+        "regressed with L1, the median of the demonstrations where they disagree; flow: flow "
+        "matching as pi0's action expert, the chunk sampled from noise in --flow-steps Euler "
+        "steps, so it follows one demonstrated behaviour instead of their average",
+    )
+    tp.add_argument(
+        "--flow-steps",
+        type=int,
+        default=None,
+        metavar="N",
+        help="tiny_vla, --action-head flow: Euler steps from noise to the chunk at inference "
+        "(default 10)",
     )
     tp.add_argument(
         "--waypoint-loss",

@@ -398,3 +398,68 @@ def test_save_pretrained_then_hint_loads_it_and_acts(tiny_policy, tmp_path):
     with pytest.raises(ValueError, match="outputs joint actions"):
         make_policy(EvalConfig(task="sorting", policy=str(folder), action_space="ee"), env=None)
     make_policy(EvalConfig(task="sorting", policy=str(folder)), env=None).close()
+
+
+def test_flow_head_trains_on_the_velocity_and_samples_reproducibly():
+    torch.manual_seed(0)
+    policy = TinyVLAPolicy(small_config(action_head="flow", flow_steps=4))
+    batch = random_batch(policy.config, b=2)
+    policy.train()
+    loss, info = policy.forward(batch)
+    assert torch.isfinite(loss) and info["flow_loss"] == pytest.approx(loss.item())
+    assert "l1_loss" not in info
+    loss.backward()
+    assert policy.model.noisy_action_proj.weight.grad.abs().sum() > 0
+    assert policy.model.time_mlp[0].weight.grad.abs().sum() > 0
+    # every episode draws the same noise: the chunk is a function of the observation
+    policy.reset()
+    a = policy.predict_action_chunk(batch)
+    b = policy.predict_action_chunk(batch)  # the next draw
+    policy.reset()
+    assert torch.equal(policy.predict_action_chunk(batch), a) and not torch.equal(a, b)
+    assert a.shape == (2, policy.config.chunk_size, 14)
+    # inference is flow_steps Euler steps of the velocity from the noise, one vision pass
+    g = torch.Generator().manual_seed(3)
+    noise = torch.randn(2, policy.config.chunk_size, 14, generator=torch.Generator().manual_seed(3))
+    inputs = policy._inputs(batch)
+    with torch.no_grad():
+        prefix = policy.model.prefix(*inputs)
+        x = noise
+        for i in range(4):
+            x = x + policy.model.decode(prefix, x, torch.full((2,), i / 4))[0] / 4
+    assert torch.allclose(policy.model.sample(*inputs, generator=g), x, atol=1e-6)
+    with pytest.raises(ValueError, match="needs the noisy chunk"):
+        policy.model.run(*inputs)
+    with pytest.raises(ValueError, match="action_head must be 'l1' or 'flow'"):
+        small_config(action_head="diffusion")
+    with pytest.raises(ValueError, match="use one or the other"):
+        small_config(action_head="flow", target_loss_weight=1.0, target_conditioning=True)
+
+
+def test_flow_head_samples_each_demonstrated_mode_where_l1_averages_them():
+    """One observation, two demonstrated chunks (+1 and -1 everywhere): the L1 head learns
+    their median (a chunk between the two) and the flow head draws chunks near one or
+    the other, each about half the time."""
+    torch.manual_seed(0)
+    results = {}
+    for head in ("l1", "flow"):
+        cfg = small_config(action_head=head, flow_steps=8, image_size=24, patch_size=6)
+        policy = TinyVLAPolicy(cfg)
+        batch = random_batch(cfg, b=2, size=24)
+        one = {k: v[:1].expand(16, *v.shape[1:]) for k, v in batch.items() if torch.is_tensor(v)}
+        one["task"] = ["sort the items"] * 16
+        sign = torch.tensor([1.0, -1.0]).repeat(8)
+        one["action"] = sign[:, None, None].expand(16, cfg.chunk_size, 14).clone()
+        opt = torch.optim.Adam(policy.parameters(), lr=3e-3)
+        policy.train()
+        for _ in range(200):
+            opt.zero_grad()
+            policy.forward(one)[0].backward()
+            opt.step()
+        policy.eval().reset()
+        draws = torch.cat([policy.predict_action_chunk(one) for _ in range(2)])  # 32 chunks
+        results[head] = draws.mean(dim=(1, 2))
+    assert results["l1"].abs().max() < 0.5  # the median between the two
+    flow = results["flow"]
+    assert (flow.abs() > 0.6).float().mean() > 0.8  # near one of the two behaviours
+    assert 0.2 < (flow > 0).float().mean() < 0.8  # and both of them

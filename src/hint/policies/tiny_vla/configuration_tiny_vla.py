@@ -90,6 +90,18 @@ class TinyVLAConfig(PreTrainedConfig):
     # from. LeRobot's select_action path re-plans every step (n_action_steps 1), and then the
     # policy stalls: the first offset of a chunk is a few mm, and its error pulls it to zero.
     relative_action_steps: int = 5
+    # how the action chunk is read out of the action queries. "l1": one chunk, regressed
+    # with L1 (a deterministic readout: where the demonstrations disagree, e.g. which of
+    # two items comes next or which basket an item goes to, it predicts their median).
+    # "flow": flow matching, as pi0 / pi0.5's action expert: each query also gets its noisy
+    # action and the time, the head predicts the velocity toward the demonstration, and
+    # inference integrates flow_steps Euler steps from Gaussian noise, so the chunk is a
+    # sample of one demonstrated behaviour instead of their average
+    action_head: str = "l1"
+    flow_steps: int = 10
+    # the seed of the noise generator, re-seeded at every reset(): an episode's actions
+    # are a function of its observations, as with the L1 head
+    flow_seed: int = 0
 
     # the injection layers tiny_vla's injector uses by default (1-based, as the paper)
     vision_inject_layers: tuple[int, ...] = (2,)
@@ -144,6 +156,15 @@ class TinyVLAConfig(PreTrainedConfig):
         if self.relative_actions and not 1 <= self.relative_action_steps <= self.chunk_size:
             raise ValueError(
                 f"relative_action_steps must be in [1, chunk_size], got {self.relative_action_steps}"
+            )
+        if self.action_head not in ("l1", "flow"):
+            raise ValueError(f"action_head must be 'l1' or 'flow', got {self.action_head!r}")
+        if self.flow_steps < 1:
+            raise ValueError(f"flow_steps must be >= 1, got {self.flow_steps}")
+        if self.action_head == "flow" and self.target_conditioning:
+            raise ValueError(
+                "target_conditioning acts on an action readout; with action_head 'flow' the "
+                "head predicts a velocity: use one or the other"
             )
         if self.relative_actions and self.n_action_steps != 1:
             raise ValueError(

@@ -23,7 +23,10 @@ training-only head that predicts the current target's box centre per view; ``way
 one that predicts where each arm's gripper next changes, relative to the hand;
 ``target_conditioning`` lets the action readout act on the target head's estimate;
 ``use_state=False`` blanks the proprio input; ``relative_actions`` (ee actions) predicts
-offsets from ``observation.ee_pose``, which then joins the proprio input.
+offsets from ``observation.ee_pose``, which then joins the proprio input;
+``action_head="flow"`` reads the chunk out by flow matching (pi0's action expert in
+miniature): the queries also embed their noisy action and the time, the head predicts the
+velocity, and ``sample`` integrates it from noise with the vision stack run once.
 """
 
 from __future__ import annotations
@@ -91,6 +94,23 @@ def keypoint_grid(image_size: int) -> int:
     return side
 
 
+def time_features(t: Tensor, dim: int) -> Tensor:
+    """(B,) flow times in [0, 1] -> (B, dim) sines and cosines at geometric frequencies
+    (periods from 2 pi down to about 2 pi / 1000), so the MLP after it tells nearby
+    times apart."""
+    half = dim // 2
+    freqs = torch.exp(torch.linspace(0.0, 6.9, half, dtype=t.dtype, device=t.device))
+    angles = t[:, None] * freqs
+    return torch.cat([angles.sin(), angles.cos()], dim=-1)
+
+
+def sample_flow_times(n: int, generator: torch.Generator | None = None) -> Tensor:
+    """Training times t in (0, 1), t = 0 being pure noise: 1 - Beta(1.5, 1), which draws
+    the noisier times more often (pi0's emphasis, in this module's direction of time)."""
+    u = torch.rand(n, generator=generator)
+    return (1.0 - u ** (1.0 / 1.5)).clamp(1e-3, 1.0 - 1e-3)  # Beta(1.5, 1)'s inverse CDF
+
+
 def resize_views(images: Tensor, size: int) -> Tensor:
     """(..., 3, H, W) -> (..., 3, size, size); area resampling (the prior's geometry:
     ``patch_prior`` is an area resize + patch mean), a no-op at the policy size."""
@@ -149,7 +169,11 @@ class TinyVLA(nn.Module):
         self.queries = nn.Parameter(torch.randn(cfg.chunk_size, d) * 0.02)
         self.policy = nn.ModuleList(layer() for _ in range(cfg.n_policy_layers))
         self.out_norm = nn.LayerNorm(d)
-        self.action_head = nn.Linear(d, cfg.action_feature.shape[0])
+        self.action_head = nn.Linear(d, cfg.action_feature.shape[0])  # or the velocity
+        self.noisy_action_proj = self.time_mlp = None
+        if cfg.action_head == "flow":
+            self.noisy_action_proj = nn.Linear(cfg.action_feature.shape[0], d)
+            self.time_mlp = nn.Sequential(nn.Linear(d, d), nn.GELU(), nn.Linear(d, d))
         self.target_head = None
         if cfg.target_loss_weight > 0:  # a training-only readout unless target_conditioning
             self.target_head = nn.Linear(d, 2 * len(self.cameras))
@@ -190,11 +214,15 @@ class TinyVLA(nn.Module):
         return self.vision_norm(x).reshape(b, v * x.shape[1], -1), kp
 
     def forward(self, images: Tensor, state: Tensor, lang: Tensor) -> Tensor:
-        """images (B, V, 3, H, W) normalised, state (B, S), lang (B, 384) -> (B, chunk, A)."""
+        """images (B, V, 3, H, W) normalised, state (B, S), lang (B, 384) -> (B, chunk, A);
+        with the flow head, the chunk integrated from noise drawn from the global RNG."""
+        if self.cfg.action_head == "flow":
+            return self.sample(images, state, lang)
         return self.run(images, state, lang)[0]
 
-    def run(self, images: Tensor, state: Tensor, lang: Tensor) -> tuple[Tensor, Tensor]:
-        """The action chunk and the action-query outputs (B, chunk, d)."""
+    def prefix(self, images: Tensor, state: Tensor, lang: Tensor) -> tuple[Tensor, ...]:
+        """The tokens before the action queries: lang (B, 1, d), proprio (B, 1, d) and the
+        views (B, V * N, d). The vision stack runs here, once per chunk."""
         images = resize_views(images, self.cfg.image_size)
         if not self.cfg.use_state:
             state = torch.zeros_like(state)
@@ -202,10 +230,34 @@ class TinyVLA(nn.Module):
         lang_tok, state_tok = self.lang_proj(lang)[:, None], self.state_proj(state)[:, None]
         if kp is not None:
             state_tok = state_tok + kp[:, None]
+        return lang_tok, state_tok, views
+
+    def run(
+        self,
+        images: Tensor,
+        state: Tensor,
+        lang: Tensor,
+        noisy: Tensor | None = None,
+        t: Tensor | None = None,
+    ) -> tuple[Tensor, Tensor]:
+        """The head's output (the action chunk; with the flow head the velocity at the noisy
+        chunk ``noisy`` (B, chunk, A) and times ``t`` (B,)) and the action-query outputs
+        (B, chunk, d)."""
+        return self.decode(self.prefix(images, state, lang), noisy, t)
+
+    def decode(
+        self, prefix: tuple[Tensor, ...], noisy: Tensor | None = None, t: Tensor | None = None
+    ) -> tuple[Tensor, Tensor]:
+        lang_tok, state_tok, views = prefix
         # the queries start from the instruction and proprio embeddings too, so each
         # sample's queries differ from step 0 (without it they only tell samples apart
         # through attention over ~200 keys, and learning state conditioning is slow)
         queries = self.queries + lang_tok + state_tok
+        if self.time_mlp is not None:
+            if noisy is None or t is None:
+                raise ValueError("the flow head needs the noisy chunk and its times")
+            tok = self.time_mlp(time_features(t.to(queries.dtype), queries.shape[-1]))
+            queries = queries + self.noisy_action_proj(noisy) + tok[:, None]
         seq = torch.cat([lang_tok, state_tok, views, queries], dim=1)
         for blk in self.policy:
             seq = blk(seq)
@@ -217,6 +269,27 @@ class TinyVLA(nn.Module):
             centres = (centres - self.target_centre_mean) / self.target_centre_std
             actions = actions + self.target_gain(out) * self.target_to_action(centres)[:, None]
         return actions, out
+
+    @torch.no_grad()
+    def sample(
+        self,
+        images: Tensor,
+        state: Tensor,
+        lang: Tensor,
+        generator: torch.Generator | None = None,
+        steps: int | None = None,
+    ) -> Tensor:
+        """Flow head: integrate the predicted velocity from Gaussian noise (t = 0) to the
+        chunk (t = 1) in ``steps`` Euler steps (default ``flow_steps``), the vision stack
+        run once."""
+        prefix = self.prefix(images, state, lang)
+        b, a = images.shape[0], self.cfg.action_feature.shape[0]
+        x = torch.randn(b, self.cfg.chunk_size, a, generator=generator).to(images)
+        steps = steps or self.cfg.flow_steps
+        for i in range(steps):
+            t = torch.full((b,), i / steps, dtype=x.dtype, device=x.device)
+            x = x + self.decode(prefix, x, t)[0] / steps
+        return x
 
 
 class TinyVLAPolicy(PreTrainedPolicy):
@@ -237,6 +310,8 @@ class TinyVLAPolicy(PreTrainedPolicy):
 
     def reset(self) -> None:
         self._action_queue: deque = deque(maxlen=self.config.n_action_steps)
+        # the flow head's noise: the same sequence of draws in every episode
+        self._noise = torch.Generator().manual_seed(self.config.flow_seed)
 
     def _inputs(self, batch: dict) -> tuple[Tensor, Tensor, Tensor]:
         keys = (*self.model.cameras, *self.config.proprio_keys, "task")
@@ -251,6 +326,8 @@ class TinyVLAPolicy(PreTrainedPolicy):
     @torch.no_grad()
     def predict_action_chunk(self, batch: dict, **kwargs) -> Tensor:
         self.eval()
+        if self.config.action_head == "flow":
+            return self.model.sample(*self._inputs(batch), generator=self._noise)
         return self.model(*self._inputs(batch))
 
     @torch.no_grad()
@@ -263,17 +340,27 @@ class TinyVLAPolicy(PreTrainedPolicy):
 
     def forward(self, batch: dict) -> tuple[Tensor, dict]:
         """Masked L1 on the normalised action chunk (padding past an episode's end is
-        ignored), plus ``target_loss_weight`` x the target-centre L1 when the batch
-        carries ``hint.target_xy`` (training batches of the tiny_vla trainer)."""
-        pred, queries = self.model.run(*self._inputs(batch))
-        err = F.l1_loss(pred, batch[ACTION], reduction="none")
+        ignored; the flow head: masked MSE on the velocity at a random time), plus
+        ``target_loss_weight`` x the target-centre L1 when the batch carries
+        ``hint.target_xy`` (training batches of the tiny_vla trainer)."""
+        inputs = self._inputs(batch)
+        if self.config.action_head == "flow":
+            actions = batch[ACTION]
+            noise = torch.randn_like(actions)
+            t = sample_flow_times(actions.shape[0]).to(actions)
+            noisy = (1 - t[:, None, None]) * noise + t[:, None, None] * actions
+            pred, queries = self.model.run(*inputs, noisy=noisy, t=t)
+            err, name = F.mse_loss(pred, actions - noise, reduction="none"), "flow_loss"
+        else:
+            pred, queries = self.model.run(*inputs)
+            err, name = F.l1_loss(pred, batch[ACTION], reduction="none"), "l1_loss"
         pad = batch.get("action_is_pad")
         if pad is None:
             loss = err.mean()
         else:
             valid = (~pad.bool())[..., None].to(err.dtype)
             loss = (err * valid).sum() / (valid.sum() * err.shape[-1]).clamp_min(1)
-        info = {"l1_loss": float(loss.detach())}
+        info = {name: float(loss.detach())}
         # training-only readouts of the pooled queries: the target's box centre per view
         # (B, V, 2) and each arm's next gripper change (B, arms, 3); NaN: none, masked
         pooled = queries.mean(1)

@@ -97,6 +97,8 @@ POLICY_FIELDS = (
     "target_conditioning",
     "relative_actions",
     "relative_action_steps",
+    "action_head",
+    "flow_steps",
 )
 _POLICY_DEFAULT = {f.name: f.default for f in fields(TinyVLAConfig)}
 
@@ -169,6 +171,8 @@ class TrainConfig:
     target_conditioning: bool = _POLICY_DEFAULT["target_conditioning"]
     relative_actions: bool = _POLICY_DEFAULT["relative_actions"]
     relative_action_steps: int = _POLICY_DEFAULT["relative_action_steps"]
+    action_head: str = _POLICY_DEFAULT["action_head"]
+    flow_steps: int = _POLICY_DEFAULT["flow_steps"]
     # injection (attention / hint variants); None: the config's defaults
     vision_layers: tuple[int, ...] | None = None
     policy_layers: tuple[int, ...] | None = None
@@ -226,6 +230,12 @@ class TrainConfig:
             raise ValueError("--keypoint-position-bias needs --keypoints K (K > 0)")
         if self.target_conditioning and not self.target_loss_weight > 0:
             raise ValueError("--target-conditioning needs --target-loss W (W > 0)")
+        if self.action_head not in ("l1", "flow"):  # before the slow cache build
+            raise ValueError(f"--action-head must be l1 or flow, got {self.action_head!r}")
+        if self.action_head == "flow" and self.target_conditioning:
+            raise ValueError("--target-conditioning works with --action-head l1 only")
+        if self.flow_steps < 1:
+            raise ValueError(f"--flow-steps must be >= 1, got {self.flow_steps}")
 
     @property
     def grid(self) -> int:
