@@ -83,7 +83,14 @@ class OpenLoop:
             )
             xy = raw.pop(TARGET_XY_KEY, None)  # a training-only input
             with torch.inference_mode(), self.prior_applied(priors):
-                act, queries = policy.model.run(*policy._inputs(self.pre(raw)))
+                inputs = policy._inputs(self.pre(raw))
+                if policy.config.action_head == "flow":  # a sample, from fixed noise
+                    noise = torch.Generator().manual_seed(i)
+                    act = policy.model.sample(*inputs, generator=noise)
+                    # the query outputs at the end of the integration (t = 1)
+                    queries = policy.model.run(*inputs, noisy=act, t=torch.ones(len(act)))[1]
+                else:
+                    act, queries = policy.model.run(*inputs)
                 parts["pred"].append(self.post(act).numpy())
             parts["queries"].append(queries.numpy())
             parts["true"].append(raw["action"].numpy())
