@@ -61,5 +61,5 @@ def test_demo_runs_hint_and_base_on_the_same_seed_into_one_report(tmp_path):
     text = "\n".join(lines)
     assert "left out of the report: 1 base trial(s) run with other checkpoints" in text
     report = (out / "report.md").read_text()
-    assert "| hint |" in report and "| base |" not in report
+    assert f"| {EXPERIMENT.method('hint')} |" in report and "| base |" not in report
     assert len(list((out / "trials").rglob("*.json"))) == 2  # nothing deleted
