@@ -173,7 +173,8 @@ class TinyVLA(nn.Module):
         self.noisy_action_proj = self.time_mlp = None
         if cfg.action_head == "flow":
             self.noisy_action_proj = nn.Linear(cfg.action_feature.shape[0], d)
-            self.time_mlp = nn.Sequential(nn.Linear(d, d), nn.GELU(), nn.Linear(d, d))
+            feats = 2 * (d // 2)  # time_features' width
+            self.time_mlp = nn.Sequential(nn.Linear(feats, d), nn.GELU(), nn.Linear(d, d))
         self.target_head = None
         if cfg.target_loss_weight > 0:  # a training-only readout unless target_conditioning
             self.target_head = nn.Linear(d, 2 * len(self.cameras))
