@@ -85,10 +85,10 @@ class OpenLoop:
             with torch.inference_mode(), self.prior_applied(priors):
                 inputs = policy._inputs(self.pre(raw))
                 if policy.config.action_head == "flow":  # a sample, from fixed noise
-                    noise = torch.Generator().manual_seed(i)
-                    act = policy.model.sample(*inputs, generator=noise)
+                    prefix = policy.model.prefix(*inputs)  # the vision stack once
+                    act = policy.model.integrate(prefix, torch.Generator().manual_seed(i))
                     # the query outputs at the end of the integration (t = 1)
-                    queries = policy.model.run(*inputs, noisy=act, t=torch.ones(len(act)))[1]
+                    queries = policy.model.decode(prefix, act, torch.ones(len(act)))[1]
                 else:
                     act, queries = policy.model.run(*inputs)
                 parts["pred"].append(self.post(act).numpy())

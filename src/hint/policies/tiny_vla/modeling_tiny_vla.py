@@ -99,15 +99,16 @@ def time_features(t: Tensor, dim: int) -> Tensor:
     (periods from 2 pi down to about 2 pi / 1000), so the MLP after it tells nearby
     times apart."""
     half = dim // 2
-    freqs = torch.exp(torch.linspace(0.0, 6.9, half, dtype=t.dtype, device=t.device))
+    top = 6.9  # about ln(1000); kept exact, since trained checkpoints depend on it
+    freqs = torch.exp(torch.linspace(0.0, top, half, dtype=t.dtype, device=t.device))
     angles = t[:, None] * freqs
     return torch.cat([angles.sin(), angles.cos()], dim=-1)
 
 
-def sample_flow_times(n: int, generator: torch.Generator | None = None) -> Tensor:
+def sample_flow_times(n: int) -> Tensor:
     """Training times t in (0, 1), t = 0 being pure noise: 1 - Beta(1.5, 1), which draws
     the noisier times more often (pi0's emphasis, in this module's direction of time)."""
-    u = torch.rand(n, generator=generator)
+    u = torch.rand(n)
     return (1.0 - u ** (1.0 / 1.5)).clamp(1e-3, 1.0 - 1e-3)  # Beta(1.5, 1)'s inverse CDF
 
 
@@ -283,9 +284,19 @@ class TinyVLA(nn.Module):
         """Flow head: integrate the predicted velocity from Gaussian noise (t = 0) to the
         chunk (t = 1) in ``steps`` Euler steps (default ``flow_steps``), the vision stack
         run once."""
-        prefix = self.prefix(images, state, lang)
-        b, a = images.shape[0], self.cfg.action_feature.shape[0]
-        x = torch.randn(b, self.cfg.chunk_size, a, generator=generator).to(images)
+        return self.integrate(self.prefix(images, state, lang), generator, steps)
+
+    @torch.no_grad()
+    def integrate(
+        self,
+        prefix: tuple[Tensor, ...],
+        generator: torch.Generator | None = None,
+        steps: int | None = None,
+    ) -> Tensor:
+        """``sample`` from the tokens ``prefix`` gives (for callers that reuse them)."""
+        views = prefix[2]
+        b, a = views.shape[0], self.cfg.action_feature.shape[0]
+        x = torch.randn(b, self.cfg.chunk_size, a, generator=generator).to(views)
         steps = steps or self.cfg.flow_steps
         for i in range(steps):
             t = torch.full((b,), i / steps, dtype=x.dtype, device=x.device)
