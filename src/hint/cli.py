@@ -78,6 +78,7 @@ def cmd_train_tiny_vla(args) -> int:
         "target_conditioning": True if args.target_conditioning else None,
         "action_head": args.action_head,
         "flow_steps": args.flow_steps,
+        "prompt": args.prompt,
         "use_state": False if args.no_state else None,
         # offsets are referenced to the latest ee pose, so such a policy re-plans every step
         "relative_actions": True if args.relative_actions else None,
@@ -172,6 +173,7 @@ def cmd_train_policy(args) -> int:
                 "vision_lr_scale",
                 "action_head",
                 "flow_steps",
+                "prompt",
             )
             if getattr(args, n) is not None
         ]
@@ -672,6 +674,17 @@ def build_parser() -> argparse.ArgumentParser:
         metavar="N",
         help="tiny_vla, --action-head flow: Euler steps from noise to the chunk at inference "
         "(default 10)",
+    )
+    tp.add_argument(
+        "--prompt",
+        choices=("episode", "subtask"),
+        default=None,
+        help="tiny_vla: the text the policy reads. episode (default): the episode's "
+        "instruction; subtask: the paper's fine-grained subtask prompts, per frame the "
+        "instruction of the subtask it belongs to, as the Task Manager phrases it ('put the "
+        "banana in the blue basket'; built from the collect log's scenes, so the datasets "
+        "must be `hint bench collect` outputs or their renders). Evaluate such a policy "
+        "with `hint eval --prompt subtask`",
     )
     tp.add_argument(
         "--waypoint-loss",

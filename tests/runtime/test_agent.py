@@ -91,6 +91,33 @@ def test_closed_loop_commits_object_then_goal_for_every_subtask(expert_sorting):
     assert goals == [goal_of[o] for o in objects]
 
 
+def test_subtask_prompts_follow_the_task_managers_commitments(expert_sorting):
+    from hint.semantics.plan import subtask_prompt
+
+    env, _, records, _ = expert_sorting  # the default: the episode's instruction throughout
+    assert {rec.prompt for rec, _ in records} == {env.variant.instruction}
+    cfg = EvalConfig(
+        task="sorting",
+        setting="mixed",
+        planner="grammar",
+        image_size=SIZE,
+        ablations=("no_verify",),
+        prompt="subtask",
+    )
+    env, agent, records, _ = _episode(cfg, steps=160)
+    subtasks = agent.plan.subtasks
+    seen = []
+    for rec, _ in records:
+        c = rec.commitment
+        assert c is not None  # the first step commits at once
+        # one text for both phases of a subtask: the reach and the carry
+        assert rec.prompt == subtask_prompt(subtasks[c.subtask_index])
+        if not seen or seen[-1] != rec.prompt:
+            seen.append(rec.prompt)
+    assert seen[:2] == [subtask_prompt(s) for s in subtasks[:2]]
+    assert seen[0] == f"put the {subtasks[0].obj} in the {subtasks[0].goal}"
+
+
 def test_reasoning_only_on_transitions_and_timings_recorded(expert_sorting):
     _, _agent, records, _ = expert_sorting
     kinds = [r.kind for r, _ in records]

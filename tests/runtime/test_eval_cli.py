@@ -3,6 +3,7 @@
 import json
 
 import av
+import pytest
 
 from hint.cli import main
 
@@ -53,6 +54,15 @@ def test_hint_eval_with_and_without_hint_into_one_report(tmp_path, capsys):
     assert main(common) == 0
     assert len(list((out / "trials").rglob("*.json"))) == 2
 
+    # the base on subtask prompts runs inside the agent, unhighlighted, as its own method
+    assert main([*common, "--no-hint", "--prompt", "subtask", "--no-video"]) == 0
+    results = json.loads((out / "results.json").read_text())
+    sub = next(r for r in results["records"] if r["method"] == "base@subtask-prompts")
+    assert sub["commitments"] and {t["kind"] for t in sub["timings"]} == {"reasoning", "tracking"}
+    first = sub["commitments"][0]
+    assert first["prompt"].startswith("put the ") and first["prompt"] != sub["instruction"]
+    assert len(list((out / "trials").rglob("*.json"))) == 3
+
     again = tmp_path / "again"
     assert main(["eval", "--rereport", str(out / "results.json"), "--out", str(again)]) == 0
     assert (again / "report.md").read_text().count("| hint") == report.count("| hint")
@@ -74,6 +84,39 @@ def test_plan_pattern_trials_are_a_method_of_their_own():
     assert EvalConfig(ablations=("no_highlight",), plan_patterns=True).method == (
         "hint/no_highlight@plan-patterns"
     )
+
+
+def test_subtask_prompt_trials_are_a_method_of_their_own_and_run_the_base_in_the_agent():
+    from hint.eval.runner import EvalConfig
+
+    assert EvalConfig(prompt="subtask").method == "hint@subtask-prompts"
+    base = EvalConfig(hint=False, prompt="subtask", router="r", plan_patterns=True)
+    assert base.agent and base.method == "base@plan-patterns@subtask-prompts"
+    assert not EvalConfig(hint=False, plan_patterns=True).agent  # the plain base: no agent
+    assert EvalConfig(hint=False).method == "base"
+    with pytest.raises(ValueError, match="prompt"):
+        EvalConfig(prompt="words")
+    from hint.eval.runner import make_agent, make_env, make_policy
+
+    cfg = EvalConfig(hint=False, prompt="subtask", image_size=48)
+    env = make_env(cfg)
+    agent = make_agent(cfg, env, make_policy(cfg, env))
+    assert agent.config.prompt == "subtask"
+    assert not agent.config.highlight and not agent.config.attention  # only the text changes
+    env.close()
+
+
+def test_a_policy_is_run_on_the_prompts_it_was_trained_on(tmp_path, capsys):
+    from hint.eval.runner import EvalConfig, make_policy
+
+    ckpt = tmp_path / "ckpt"
+    ckpt.mkdir()
+    (ckpt / "config.json").write_text(json.dumps({"type": "tiny_vla", "prompt": "subtask"}))
+    with pytest.raises(ValueError, match=r"trained on subtask prompts.*--prompt subtask"):
+        make_policy(EvalConfig(policy=str(ckpt), hint=False), env=None)
+    # --plan-patterns is allowed for the base once the router runs for its prompts
+    code = main(["eval", "--no-hint", "--plan-patterns", "--out", str(tmp_path)])
+    assert code == 2 and "(or with --prompt subtask)" in capsys.readouterr().err
 
 
 def test_action_space_comes_from_the_checkpoint(tmp_path):

@@ -66,6 +66,16 @@ def add_eval_parser(sub) -> None:
         "pass through (no dexterous contact for sorting and spelling); its trials are "
         "reported as their own method, hint@plan-patterns",
     )
+    p.add_argument(
+        "--prompt",
+        choices=("episode", "subtask"),
+        default="episode",
+        help="what the policy reads: episode (default), the episode's instruction; subtask, "
+        "the Task Manager's prompt for the active subtask (the paper's fine-grained subtask "
+        "prompts, for a policy trained with `hint train-policy --prompt subtask`). With "
+        "--no-hint the base then runs under the router and Task Manager too, with no "
+        "highlight and no prior; its trials are their own method, e.g. base@subtask-prompts",
+    )
     p.add_argument("--planner", choices=("grammar", "oracle"), default="grammar")
     p.add_argument(
         "--perception",
@@ -149,9 +159,11 @@ def cmd_eval(args) -> int:
         raise ValueError(f"--episodes must be >= 1, got {args.episodes}")
     if args.no_hint and args.ablation:
         raise ValueError("--ablation needs HINT; drop --no-hint")
-    if args.plan_patterns and (args.no_hint or args.router == "oracle"):
+    routed = not args.no_hint or args.prompt == "subtask"  # the router runs
+    if args.plan_patterns and (not routed or args.router == "oracle"):
         raise ValueError(
-            "--plan-patterns restricts a learned router: give --router FOLDER, without --no-hint"
+            "--plan-patterns restricts a learned router: give --router FOLDER, without "
+            "--no-hint (or with --prompt subtask)"
         )
     if _missing_local_path(args.policy):  # else every trial would crash on it
         raise ValueError(
@@ -181,6 +193,7 @@ def cmd_eval(args) -> int:
         rerun=args.rerun,
         temporal_ensemble=args.temporal_ensemble,
         plan_patterns=args.plan_patterns,
+        prompt=args.prompt,
     )
     if cfg.rerun:  # fail before any episode runs, with the install hint
         from hint.eval.rerun_log import import_rerun

@@ -17,7 +17,7 @@ import os
 import time
 import traceback
 from collections.abc import Callable
-from dataclasses import asdict, dataclass
+from dataclasses import asdict, dataclass, replace
 from pathlib import Path
 
 import numpy as np
@@ -57,6 +57,19 @@ class EvalConfig:
     # the learned router chooses only among the families the task's plan can pass through
     # (AgentConfig.plan_patterns)
     plan_patterns: bool = False
+    # what the policy reads: "episode", the episode's instruction; "subtask", the Task
+    # Manager's prompt for the active subtask (the paper's fine-grained subtask prompts;
+    # the base row then runs inside the agent too, with no highlight and no prior)
+    prompt: str = "episode"
+
+    def __post_init__(self) -> None:
+        if self.prompt not in ("episode", "subtask"):
+            raise ValueError(f"prompt must be 'episode' or 'subtask', got {self.prompt!r}")
+
+    @property
+    def agent(self) -> bool:
+        """Whether the policy runs inside ``HintAgent`` (router + Task Manager)."""
+        return self.hint or self.prompt == "subtask"
 
     @property
     def method(self) -> str:
@@ -65,8 +78,10 @@ class EvalConfig:
             name += "/" + "+".join(self.ablations)
         if self.hint and self.async_reasoning:
             name += "@async"
-        if self.hint and self.plan_patterns:  # switches differently: trials of their own
+        if self.agent and self.plan_patterns:  # switches differently: trials of their own
             name += "@plan-patterns"
+        if self.prompt == "subtask":  # reads other text: trials of their own
+            name += "@subtask-prompts"
         if self.temporal_ensemble is not None:  # acts differently: trials of their own
             name += f"@ens{self.temporal_ensemble:g}"
         return name
@@ -120,6 +135,13 @@ def make_policy(cfg: EvalConfig, env):
         raise FileNotFoundError(
             f"--policy {cfg.policy!r}: no such folder. Give 'expert', a LeRobot checkpoint "
             "folder (…/checkpoints/last/pretrained_model) or 'module:factory'."
+        )
+    config = path / "config.json"
+    trained = json.loads(config.read_text()).get("prompt") if config.is_file() else None
+    if trained not in (None, cfg.prompt):  # recorded by tiny_vla (TinyVLAConfig.prompt)
+        raise ValueError(
+            f"the policy at {path} was trained on {trained} prompts (its config.json); run "
+            f"with --prompt {trained}"
         )
     attention = cfg.hint and "no_attention" not in cfg.ablations
     policy = LeRobotPolicy.from_pretrained(
@@ -215,7 +237,10 @@ def make_agent(cfg: EvalConfig, env, policy):
         async_reasoning=cfg.async_reasoning,
         bad_observation=cfg.bad_observation,
         plan_patterns=cfg.plan_patterns,
+        prompt=cfg.prompt,
     )
+    if not cfg.hint:  # the base row with subtask prompts: the Task Manager's text only
+        agent_cfg = replace(agent_cfg, highlight=False, attention=False)
     return HintAgent(policy, make_router(cfg, env), make_perception(cfg, env, agent_cfg), agent_cfg)
 
 
@@ -256,7 +281,7 @@ def run_trial(
     obs, _ = env.reset(seed=seed)
     v = env.variant
     policy = make_policy(cfg, env)
-    agent = make_agent(cfg, env, policy) if cfg.hint else None
+    agent = make_agent(cfg, env, policy) if cfg.agent else None
     gt = ScenePatternOracle()
     resolve = _Resolver(env)
     rec = TrialRecord(
@@ -314,7 +339,9 @@ def run_trial(
                 c = step.commitment
                 key = None if c is None else (c.subtask_index, c.target, str(c.role))
                 if key != last_commit:
-                    rec.commitments.append(_commitment_dict(t, c, resolve))
+                    rec.commitments.append(
+                        _commitment_dict(t, c, resolve) | {"prompt": step.prompt}
+                    )
                     last_commit = key
                 rec.timings.append(StepTiming(step.kind, dict(step.timings)))
                 for sink in sinks:

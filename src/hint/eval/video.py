@@ -272,6 +272,9 @@ class TrialVideo:
         ]
         if states:
             line2 += " | " + ", ".join(states)
+        prompt = getattr(step, "prompt", None)
+        if prompt is not None and prompt != instruction:  # subtask prompts
+            line2 += f" | policy reads '{prompt}'"
         return f"{line1}\n{line2}"
 
     def add_frame(self, step, obs: Mapping, env=None, t: int = 0) -> None:

@@ -33,7 +33,7 @@ from hint.patterns.vocabulary import FREE_MOVE_LABEL, Vocabulary
 from hint.runtime.policy import ActionPolicy, PolicyInput
 from hint.runtime.timing import StepClock, TimedGrounder, TimedTracker
 from hint.semantics.perception import Perception
-from hint.semantics.plan import pattern_families
+from hint.semantics.plan import pattern_families, subtask_prompt
 from hint.types import Commitment, Observation, TargetState, Transition, View
 
 ABLATIONS = (
@@ -66,8 +66,14 @@ class AgentConfig:
     # the router chooses only among the pattern families the plan's task can pass through
     # (hint.semantics.plan.pattern_families: no dexterous contact without an insertion)
     plan_patterns: bool = False
+    # what the policy reads as its task: "episode", the human's instruction; "subtask", the
+    # Task Manager's prompt for the active subtask (hint.semantics.plan.subtask_prompt;
+    # the paper's fine-grained subtask prompts), the last one kept once the plan is done
+    prompt: str = "episode"
 
     def __post_init__(self) -> None:
+        if self.prompt not in ("episode", "subtask"):
+            raise ValueError(f"prompt must be 'episode' or 'subtask', got {self.prompt!r}")
         if self.bad_observation not in ("raise", "skip"):
             raise ValueError(
                 f"bad_observation must be 'raise' or 'skip', got {self.bad_observation!r}"
@@ -122,6 +128,7 @@ class StepRecord:
     pending: bool = False  # async: a grounding is in flight, acting on the previous target
     skipped: str | None = None  # bad observation skipped (bad_observation="skip")
     images: Mapping[View, np.ndarray] | None = None  # what the policy saw
+    prompt: str | None = None  # the task text the policy read
 
 
 class BadObservation(ValueError):
@@ -231,6 +238,11 @@ class HintAgent:
                 pattern_families(plan.family) if self.config.plan_patterns else None
             )
         self.instruction = instruction
+        self.plan = plan
+        # subtask prompts: the first subtask's until the Task Manager commits (at once,
+        # unless reasoning is asynchronous)
+        subtask = self.config.prompt == "subtask" and plan.subtasks
+        self.prompt = subtask_prompt(plan.subtasks[0]) if subtask else instruction
         return plan
 
     def close(self) -> None:
@@ -279,9 +291,10 @@ class HintAgent:
             kind = "reasoning"  # a re-grounding also makes this a reasoning frame
         routed = self.perception.routed
         images, highlighted, priors, mass = self._inject(o.images, targets, routed)
+        self.prompt = self._prompt(self.perception.commitment)
         with clock.time("policy"):
             action = self.policy.act(
-                PolicyInput(images, o.state, self.instruction, priors, extras=policy_extras(o))
+                PolicyInput(images, o.state, self.prompt, priors, extras=policy_extras(o))
             )
         self._last_action = action
         rec = StepRecord(
@@ -299,9 +312,19 @@ class HintAgent:
             prior_mass=mass,
             pending=pending,
             images=images,
+            prompt=self.prompt,
         )
         self._t += 1
         return action, rec
+
+    def _prompt(self, commitment: Commitment | None) -> str:
+        """The task text for this step (AgentConfig.prompt); with subtask prompts the
+        previous step's stays while no subtask is active (after the last one)."""
+        if self.config.prompt == "episode":
+            return self.instruction
+        if commitment is None:
+            return self.prompt
+        return subtask_prompt(self.plan.subtasks[commitment.subtask_index])
 
     def _commit(self, label: int, images):
         """The Task Manager's decision, timed as planner (its placement check's groundings

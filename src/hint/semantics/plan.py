@@ -60,6 +60,12 @@ class Subtask:
         return self.obj if role is Role.OBJECT else self.goal
 
 
+def subtask_prompt(sub: Subtask) -> str:
+    """The fine-grained prompt a policy reads for ``sub`` (``--prompt subtask``): the whole
+    subtask, in both of its phases, so that one text covers the reach and the carry."""
+    return sub.instruction(Role.GOAL)
+
+
 @dataclass(frozen=True)
 class Plan:
     """P = [sigma_r], in execution order, with the facts it was built from."""

@@ -113,6 +113,10 @@ class TinyVLAConfig(PreTrainedConfig):
     # draws its highlight the same way. None: not trained on highlights, or trained before
     # the style was recorded (then it was the fixed 3 px contour)
     highlight_style: dict | None = None
+    # what "task" the policy reads: "episode", the episode's instruction; "subtask", the
+    # Task Manager's prompt for the current subtask (hint.bench.prompts). The closed loop
+    # must hand it the same kind (hint eval --prompt), which it checks against this
+    prompt: str = "episode"
 
     # 1e-3 since 2026-12-18: at 3e-4 the 2700-step runs learnt the item's y and still not
     # its x when the cosine schedule ended (docs/tiny_vla.md "x is learnt late")
@@ -161,6 +165,8 @@ class TinyVLAConfig(PreTrainedConfig):
             raise ValueError(f"action_head must be 'l1' or 'flow', got {self.action_head!r}")
         if self.flow_steps < 1:
             raise ValueError(f"flow_steps must be >= 1, got {self.flow_steps}")
+        if self.prompt not in ("episode", "subtask"):
+            raise ValueError(f"prompt must be 'episode' or 'subtask', got {self.prompt!r}")
         if self.action_head == "flow" and self.target_conditioning:
             raise ValueError(
                 "target_conditioning acts on an action readout; with action_head 'flow' the "

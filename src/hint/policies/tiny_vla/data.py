@@ -37,6 +37,7 @@ from hint.data.schema import (
     MASK_PREFIX,
     PATTERN_KEY,
     STATE_KEY,
+    SUBTASK_KEY,
     TARGET_XY_KEY,
     DatasetSchemaError,
     episode_items,
@@ -51,6 +52,9 @@ WITH_PRIOR = {"base": False, "highlight": False, "attention": True, "hint": True
 RENDER_MARKER = "hint_render.json"  # hint.data.render.MARKER (not imported: no cv2 at import)
 CACHE_VERSION = 1
 HIGHLIGHT_MASKS = "highlight_mask.npy"
+# written on demand by ``add_subtask_prompts``: per frame an index into the prompt list
+SUBTASK_PROMPT_INDEX = "subtask_prompt_index.npy"
+SUBTASK_PROMPTS = "subtask_prompts.json"
 HIGHLIGHT_MASK_KEY = "hint.highlight_mask"  # a batch key, not a dataset column
 
 
@@ -215,16 +219,30 @@ class FrameCache:
         # views it did not route); written on demand by ``add_highlight_masks``
         masks = self.folder / HIGHLIGHT_MASKS
         self.highlight_mask = np.load(masks, mmap_mode="r") if masks.is_file() else None
+        # the subtask prompt per frame (``--prompt subtask``), once ``add_subtask_prompts`` ran
+        prompts = self.folder / SUBTASK_PROMPTS
+        self.subtask_prompts = json.loads(prompts.read_text()) if prompts.is_file() else None
+        self.subtask_prompt_index = (
+            np.load(self.folder / SUBTASK_PROMPT_INDEX, mmap_mode="r")
+            if prompts.is_file()
+            else None
+        )
 
     def __len__(self) -> int:
         return int(self.state.shape[0])
 
     def batch(
-        self, idx: np.ndarray, chunk: int, with_prior: bool, with_masks: bool = False
+        self,
+        idx: np.ndarray,
+        chunk: int,
+        with_prior: bool,
+        with_masks: bool = False,
+        prompt: str = "episode",
     ) -> tuple[dict, dict]:
         """(LeRobot-style batch before the preprocessor, priors by camera or {});
         ``with_masks``: also the drawn highlight's (B, V, S, S) bool masks under
-        ``HIGHLIGHT_MASK_KEY``."""
+        ``HIGHLIGHT_MASK_KEY``; ``prompt``: "task" holds the episode's instruction or
+        ("subtask") the prompt of the subtask the frame belongs to."""
         idx = np.sort(np.asarray(idx, dtype=np.int64))  # sorted: sequential memmap reads
         imgs = torch.from_numpy(np.ascontiguousarray(self.images[idx])).float().div_(255.0)
         batch = {c: imgs[:, i] for i, c in enumerate(self.cameras)}
@@ -237,7 +255,14 @@ class FrameCache:
         steps = np.minimum(steps, end - 1)
         batch["action"] = torch.from_numpy(np.ascontiguousarray(self.action[steps]))
         batch["action_is_pad"] = torch.from_numpy(pad)
-        batch["task"] = [self.tasks[int(t)] for t in self.task_index[idx]]
+        if prompt == "subtask":
+            if self.subtask_prompts is None:
+                raise DatasetSchemaError(
+                    f"the cache at {self.folder} has no subtask prompts (add_subtask_prompts)"
+                )
+            batch["task"] = [self.subtask_prompts[int(k)] for k in self.subtask_prompt_index[idx]]
+        else:
+            batch["task"] = [self.tasks[int(t)] for t in self.task_index[idx]]
         if self.target_xy is not None:
             batch[TARGET_XY_KEY] = torch.from_numpy(np.ascontiguousarray(self.target_xy[idx]))
         if with_masks:
@@ -281,12 +306,19 @@ class ConcatFrames:
         return int(self.offsets[-1])
 
     def batch(
-        self, idx: np.ndarray, chunk: int, with_prior: bool, with_masks: bool = False
+        self,
+        idx: np.ndarray,
+        chunk: int,
+        with_prior: bool,
+        with_masks: bool = False,
+        prompt: str = "episode",
     ) -> tuple[dict, dict]:
         idx = np.sort(np.asarray(idx, dtype=np.int64))
         which = np.searchsorted(self.offsets, idx, side="right") - 1
         parts = [
-            self.caches[k].batch(idx[which == k] - self.offsets[k], chunk, with_prior, with_masks)
+            self.caches[k].batch(
+                idx[which == k] - self.offsets[k], chunk, with_prior, with_masks, prompt
+            )
             for k in np.unique(which)
         ]
         if len(parts) == 1:
@@ -517,6 +549,53 @@ def add_highlight_masks(cache: FrameCache, info: DatasetInfo) -> FrameCache:
     packed = np.stack([np.asarray(hf[c], np.uint8).reshape(len(cache), -1) for c in cols], 1)
     masks = drawn_masks(packed, np.asarray(hf[PATTERN_KEY]), views)
     np.save(cache.folder / HIGHLIGHT_MASKS, masks)
+    return FrameCache(cache.folder)
+
+
+def add_subtask_prompts(cache: FrameCache, info: DatasetInfo) -> FrameCache:
+    """Write the per-frame subtask prompts into ``cache`` unless they are there; returns
+    the cache reopened. Frame f of episode e reads the prompt of subtask
+    ``hint.subtask[f]`` of e's plan (hint.bench.prompts), the last one once the plan is
+    done (the expert's retreat after the last place: at run time the last commitment's
+    prompt stays)."""
+    if cache.subtask_prompts is not None:
+        return cache
+    from hint.bench.prompts import episode_subtask_prompts
+
+    feats = json.loads((info.root / "meta" / "info.json").read_text())["features"]
+    if SUBTASK_KEY not in feats:
+        raise DatasetSchemaError(
+            f"'{info.root}' has no {SUBTASK_KEY} column, which subtask prompts need "
+            "(a `hint bench collect` dataset or its render)"
+        )
+    plans = episode_subtask_prompts(info.root)
+    hf = open_dataset(info.root).hf_dataset.with_format("numpy")
+    episode = np.asarray(hf["episode_index"]).reshape(-1).astype(np.int64)
+    subtask = np.asarray(hf[SUBTASK_KEY]).reshape(-1).astype(np.int64)
+    if len(episode) != len(cache):
+        raise DatasetSchemaError(f"the cache at {cache.folder} is not of '{info.root}'")
+    missing = sorted(set(np.unique(episode).tolist()) - set(plans))
+    if missing:
+        raise DatasetSchemaError(
+            f"'{info.root}': episodes {missing[:5]} are not in its collect log, so their "
+            "plans (and subtask prompts) are unknown"
+        )
+    texts: list[str] = []
+    number: dict[str, int] = {}
+    index = np.empty(len(episode), np.int64)
+    for i, (e, s) in enumerate(zip(episode.tolist(), subtask.tolist(), strict=True)):
+        prompts = plans[e]
+        if s < 0 or s > len(prompts):
+            raise DatasetSchemaError(
+                f"'{info.root}': frame {i} (episode {e}) has {SUBTASK_KEY} {s}, its plan "
+                f"has {len(prompts)} subtasks"
+            )
+        text = prompts[min(s, len(prompts) - 1)]
+        index[i] = number.setdefault(text, len(number))
+        if index[i] == len(texts):
+            texts.append(text)
+    np.save(cache.folder / SUBTASK_PROMPT_INDEX, index)
+    (cache.folder / SUBTASK_PROMPTS).write_text(json.dumps(texts, indent=1))  # written last
     return FrameCache(cache.folder)
 
 

@@ -62,6 +62,7 @@ from hint.policies.tiny_vla.data import (
     ConcatFrames,
     DatasetInfo,
     add_highlight_masks,
+    add_subtask_prompts,
     build_cache,
     check_compatible,
     check_dataset_for,
@@ -99,6 +100,7 @@ POLICY_FIELDS = (
     "relative_action_steps",
     "action_head",
     "flow_steps",
+    "prompt",
 )
 _POLICY_DEFAULT = {f.name: f.default for f in fields(TinyVLAConfig)}
 
@@ -173,6 +175,9 @@ class TrainConfig:
     relative_action_steps: int = _POLICY_DEFAULT["relative_action_steps"]
     action_head: str = _POLICY_DEFAULT["action_head"]
     flow_steps: int = _POLICY_DEFAULT["flow_steps"]
+    # the "task" the policy trains on: the episode's instruction, or the prompt of the
+    # subtask each frame belongs to (the paper's fine-grained subtask prompts)
+    prompt: str = _POLICY_DEFAULT["prompt"]
     # injection (attention / hint variants); None: the config's defaults
     vision_layers: tuple[int, ...] | None = None
     policy_layers: tuple[int, ...] | None = None
@@ -236,6 +241,8 @@ class TrainConfig:
             raise ValueError("--target-conditioning works with --action-head l1 only")
         if self.flow_steps < 1:
             raise ValueError(f"--flow-steps must be >= 1, got {self.flow_steps}")
+        if self.prompt not in ("episode", "subtask"):
+            raise ValueError(f"--prompt must be episode or subtask, got {self.prompt!r}")
 
     @property
     def grid(self) -> int:
@@ -610,6 +617,8 @@ def train_tiny_vla(
     ]
     if tc.keep_highlight:  # where the render drew the highlight, to draw it again
         caches = [add_highlight_masks(c, i) for c, i in zip(caches, infos, strict=True)]
+    if tc.prompt == "subtask":  # the per-frame subtask prompts, from the episodes' plans
+        caches = [add_subtask_prompts(c, i) for c, i in zip(caches, infos, strict=True)]
     frames = caches[0] if len(caches) == 1 else ConcatFrames(caches)
     if tc.target_loss_weight > 0:
         lacking = [str(i.root) for i, c in zip(infos, caches, strict=True) if c.target_xy is None]
@@ -683,7 +692,9 @@ def train_tiny_vla(
     with injector if injector is not None else contextlib.nullcontext():
         for step in range(start, tc.steps):
             idx = fixed if fixed is not None else draw_frames(n, tc.batch_size, draw, gen)
-            raw, priors = frames.batch(idx, cfg.chunk_size, with_prior, tc.keep_highlight)
+            raw, priors = frames.batch(
+                idx, cfg.chunk_size, with_prior, tc.keep_highlight, tc.prompt
+            )
             target_xy = raw.pop(TARGET_XY_KEY, None)  # not a LeRobot feature: kept out of `pre`
             views = [raw[c] for c in cams]
             if style is not None:
@@ -741,6 +752,13 @@ def train_tiny_vla(
         "frames": sum(i.frames for i in infos),
         "episodes": sum(i.episodes for i in infos),
         "tasks": frames.tasks,
+        "prompt": tc.prompt,
+        # the subtask prompts trained on (--prompt subtask), in first-seen order
+        "subtask_prompts": (
+            sorted({t for c in caches for t in (c.subtask_prompts or [])})
+            if tc.prompt == "subtask"
+            else None
+        ),
         "action_space": info.action_space,
         "parameters": sum(p.numel() for p in policy.parameters()),
         "steps": tc.steps,

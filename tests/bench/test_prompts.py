@@ -1,0 +1,116 @@
+"""Fine-grained subtask prompts (`--prompt subtask`): per-frame texts from the episodes'
+plans, through a render and a takeover set's segments, into tiny_vla's training batches."""
+
+import json
+import shutil
+import sys
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from hint.bench.collect import CollectConfig, collect, read_episode_log
+from hint.bench.prompts import episode_subtask_prompts
+from hint.bench.takeover import Takeover
+from hint.data.render import RenderOptions, render_dataset
+from hint.data.schema import SUBTASK_KEY, DatasetSchemaError, open_dataset
+
+sys.path.insert(0, str(Path(__file__).parent))
+from test_takeover import build_ee_tiny_vla
+
+
+@pytest.fixture(scope="module")
+def taken(tmp_path_factory):
+    """One sorting takeover episode written as several expert segments, and its render."""
+    root = tmp_path_factory.mktemp("prompts")
+    ckpt = build_ee_tiny_vla(root / "ckpt")
+    base = dict(task="sorting", setting="mixed", episodes=1, seed=5, image_size=48)
+    base |= dict(action_space="ee", max_steps=600)
+    takeover = Takeover(str(ckpt), steps=(6, 6), switches=3, expert_steps=(15, 15))
+    collect(root / "taken", CollectConfig(**base, takeover=takeover), progress=False)
+    prior = RenderOptions(highlight=False, prior=True, grid=8)
+    rendered = render_dataset(root / "taken", root / "taken.prior", prior, progress=False)
+    return root, root / "taken", rendered
+
+
+def test_every_segment_of_an_episode_gets_its_plan_in_the_task_managers_words(taken):
+    _, raw, rendered = taken
+    record = read_episode_log(raw)[0]
+    assert len(record["segments"]) > 1
+    plan = [s["instruction"] for s in record["variant"]["plan"]]  # the bench's own phrasing
+    for root in (raw, rendered):  # a render reads its source's collect log
+        prompts = episode_subtask_prompts(root)
+        assert sorted(prompts) == list(range(len(record["segments"])))
+        # sorting's grammar-planner phrasing is the bench's: "put the <item> in the <basket>"
+        assert all(list(p) == plan for p in prompts.values())
+
+
+def test_the_cache_gives_each_frame_the_prompt_of_its_subtask(taken, tmp_path):
+    from hint.policies.tiny_vla.data import add_subtask_prompts, build_cache, inspect_dataset
+
+    _, raw, rendered = taken
+    info = inspect_dataset(rendered)
+    cache = build_cache(info, tmp_path / "cache", 48, progress=False)
+    assert cache.subtask_prompts is None
+    with pytest.raises(DatasetSchemaError, match="add_subtask_prompts"):
+        cache.batch(np.arange(4), 4, False, prompt="subtask")
+    cache = add_subtask_prompts(cache, info)
+    plan = [s["instruction"] for s in read_episode_log(raw)[0]["variant"]["plan"]]
+    subtask = np.asarray(open_dataset(rendered).hf_dataset.with_format("numpy")[SUBTASK_KEY])
+    subtask = subtask.reshape(-1)
+    assert subtask.max() == len(plan)  # the frames after the last place ("done")
+    idx = np.arange(len(cache))
+    batch, _ = cache.batch(idx, 4, False, prompt="subtask")
+    expected = [plan[min(int(s), len(plan) - 1)] for s in subtask]
+    assert batch["task"] == expected
+    episode, _ = cache.batch(idx, 4, False)  # the default stays the episode's instruction
+    assert set(episode["task"]) == {read_episode_log(raw)[0]["instruction"]}
+    # written once: reopening the cache reads them back
+    again = add_subtask_prompts(build_cache(info, tmp_path / "cache", 48, progress=False), info)
+    assert again.subtask_prompts == cache.subtask_prompts
+
+
+def test_training_on_subtask_prompts_is_recorded_in_the_checkpoint(taken, tmp_path):
+    from hint.policies.tiny_vla.train import TrainConfig, train_tiny_vla
+    from hint.runtime.policy import LeRobotPolicy
+
+    _, raw, rendered = taken
+    small = dict(image_size=48, patch_size=6, chunk_size=4, n_action_steps=2, dim_model=32)
+    small |= dict(n_heads=2, dim_feedforward=64, stem_channels=8, n_vision_layers=1)
+    small |= dict(n_policy_layers=1, batch_size=8, warmup_steps=1, save_every=1000)
+    tc = TrainConfig(variant="base", steps=2, prompt="subtask", **small)
+    m = train_tiny_vla(rendered, tmp_path / "run", tc, progress=False)
+    plan = [s["instruction"] for s in read_episode_log(raw)[0]["variant"]["plan"]]
+    assert m["prompt"] == "subtask" and m["subtask_prompts"] == sorted(plan)
+    folder = tmp_path / "run/checkpoints/last/pretrained_model"
+    assert json.loads((folder / "config.json").read_text())["prompt"] == "subtask"
+    LeRobotPolicy.from_pretrained(str(folder)).close()
+    with pytest.raises(ValueError, match="prompt"):
+        TrainConfig(prompt="words")
+
+
+def test_datasets_without_episode_plans_are_refused_with_the_reason(taken, tmp_path):
+    _, raw, rendered = taken
+    # a render whose source is gone: the plans went with the collect log
+    moved = tmp_path / "moved"
+    shutil.copytree(rendered, moved)
+    marker = moved / "meta" / "hint_render.json"
+    job = json.loads(marker.read_text())
+    job["job"]["source"] = str(tmp_path / "gone")
+    marker.write_text(json.dumps(job))
+    with pytest.raises(DatasetSchemaError, match="no collect log"):
+        episode_subtask_prompts(moved)
+    plain = tmp_path / "plain"  # a dataset that is no bench collect at all
+    shutil.copytree(raw, plain)
+    (plain / "meta" / "hint_episodes.jsonl").unlink()
+    with pytest.raises(DatasetSchemaError, match="no collect log"):
+        episode_subtask_prompts(plain)
+    # a log whose scene this version of the bench no longer samples for its seed
+    edited = tmp_path / "edited"
+    shutil.copytree(raw, edited)
+    log = edited / "meta" / "hint_episodes.jsonl"
+    recs = [json.loads(line) for line in log.read_text().splitlines()]
+    recs[0]["instruction"] = "something else"
+    log.write_text("\n".join(json.dumps(r) for r in recs) + "\n")
+    with pytest.raises(DatasetSchemaError, match="another scene"):
+        episode_subtask_prompts(edited)
