@@ -432,6 +432,30 @@ def test_plan_patterns_reach_every_hint_row_and_the_report(tmp_path, capsys):
     assert "hint@plan-patterns 2 of 20" in text and "`--plan-patterns`" in text
 
 
+def test_subtask_prompts_reach_every_train_and_eval_command(tmp_path, capsys):
+    assert EXPERIMENT.prompt == "episode"  # the recipe's
+    sub = dataclasses.replace(EXPERIMENT, prompt="subtask")
+    cmds = commands(sub, tmp_path, ["sorting"])
+    trains = [c for c in cmds if c.stage == "train"]
+    evals = [c for c in cmds if c.stage == "eval"]
+    assert trains and all(c.argv[-2:] == ("--prompt", "subtask") for c in trains)
+    # every row, the base's too, runs under the plan-restricted router with the prompts
+    assert evals and all({"--prompt", "--plan-patterns"} <= set(c.argv) for c in evals)
+    assert sub.method("base") == "base@plan-patterns@subtask-prompts"
+    assert sub.method("hint") == "hint@plan-patterns@subtask-prompts"
+    assert not any("--prompt" in c.argv for c in commands(EXPERIMENT, tmp_path, ["sorting"]))
+    argv = ["bench", "reproduce", "--out", str(tmp_path), "--task", "peg", "--stage", "train"]
+    assert main([*argv, "--prompt", "subtask", "--dry-run"]) == 0
+    lines = [x for x in capsys.readouterr().out.splitlines() if "hint train-policy" in x]
+    assert len(lines) == 2 and all("--prompt subtask" in x for x in lines)
+    # the report reads the base rows under the name their trials carry
+    out = _results_folder(tmp_path, base_mixed=[[1, 1, 1, 1]], hint_mixed=[[1, 1, 1, 1]])
+    text = write_results(sub, out, tmp_path / "r.md", ["sorting"]).read_text()
+    assert "fine-grained subtask prompts" in text
+    with pytest.raises(ValueError, match="prompt"):
+        dataclasses.replace(EXPERIMENT, prompt="words")
+
+
 def test_results_name_the_seeds_a_set_really_holds(tmp_path):
     from hint.bench.collect import EPISODES_FILE
 

@@ -439,6 +439,16 @@ def add_bench_parser(sub) -> None:
         "new --out (or --reuse the old one)",
     )
     rep.add_argument(
+        "--prompt",
+        choices=("episode", "subtask"),
+        default=EXPERIMENT.prompt,
+        help="what every policy trains on and reads in the closed loop (default: "
+        f"{EXPERIMENT.prompt}): episode, the episode's instruction; subtask, the paper's "
+        "fine-grained subtask prompts from the Task Manager (the base rows then run under "
+        "the router too, without highlight or prior). Changes the train and eval commands: "
+        "use a new --out",
+    )
+    rep.add_argument(
         "--data-setting",
         nargs="+",
         default=None,
@@ -534,6 +544,7 @@ def cmd_reproduce(args) -> int:
         expert_round_grip=args.expert_round_grip,
         router_max_steps=args.router_max_steps,
         plan_patterns=args.plan_patterns,
+        prompt=args.prompt,
     )
     if args.data_setting:
         exp = with_data_settings(exp, args.data_setting)

@@ -219,6 +219,11 @@ class Experiment:
     # `hint eval --plan-patterns` on the HINT rows: the router chooses only among the
     # pattern families of the task's plan (hint.semantics.plan.pattern_families)
     plan_patterns: bool = True
+    # what the policies read (`hint train-policy --prompt`, `hint eval --prompt`), every
+    # variant alike: "episode", the episode's instruction; "subtask", the paper's
+    # fine-grained subtask prompts (the base rows then run under the router and Task
+    # Manager too, with --plan-patterns when it is set, and no highlight or prior)
+    prompt: str = "episode"
     eval_seed: int = 10_000  # eval scenes are never training scenes (those start at 0 / 1000)
     variants: tuple[str, ...] = ("base", "hint")
 
@@ -234,6 +239,8 @@ class Experiment:
             raise ValueError(f"expert align must be 0-3 seconds, got {self.expert_align_s}")
         if self.router_max_steps is not None and self.router_max_steps < 1:
             raise ValueError(f"--router-max-steps {self.router_max_steps}: give at least 1")
+        if self.prompt not in ("episode", "subtask"):
+            raise ValueError(f"prompt must be episode or subtask, got {self.prompt!r}")
         if self.keep_highlight and not (self.color_jitter or self.hue_jitter):
             raise ValueError(
                 "keep highlight changes the colour jitter: give a colour or hue jitter, or "
@@ -242,14 +249,20 @@ class Experiment:
 
     def method(self, variant: str, flag: str | None = None) -> str:
         """The method name `hint eval` records for a row (EvalConfig.method): base, hint,
-        hint/<ablation>, with ``@plan-patterns`` on the HINT rows when the recipe sets it."""
+        hint/<ablation>, with ``@plan-patterns`` on the rows the router runs in when the
+        recipe sets it and ``@subtask-prompts`` with subtask prompts."""
         from hint.eval.runner import EvalConfig  # numpy: only when used
 
         return EvalConfig(
             hint=variant != "base",
             ablations=(flag,) if flag else (),
             plan_patterns=self.plan_patterns,
+            prompt=self.prompt,
         ).method
+
+    def routed(self, variant: str) -> bool:
+        """Whether the row's policy runs inside the agent (router + Task Manager)."""
+        return variant != "base" or self.prompt == "subtask"
 
     def plan(self, task: str) -> TaskPlan:
         for p in self.tasks:
@@ -548,6 +561,7 @@ def commands(
             argv += ["--jitter-prob", f"{exp.jitter_prob:g}"] if jittered else []
             highlighted = _render_of(variant) == "hint"
             argv += ["--keep-highlight"] if exp.keep_highlight and highlighted else []
+            argv += ["--prompt", exp.prompt] if exp.prompt != "episode" else []
             cmds.append(Command(f"train-{task}_{variant}", "train", task, tuple(argv), 1))
     if set(router_tasks(exp)) <= set(tasks):
         sets = [str(p.data(name)) for name in router_set_names(exp)]
@@ -572,7 +586,8 @@ def commands(
             argv += ["--policy", str(p.policy(task, variant))]
             argv += ["--no-hint"] if variant == "base" else []
             argv += ["--ablation", flag] if flag else []
-            argv += ["--plan-patterns"] if exp.plan_patterns and variant != "base" else []
+            argv += ["--plan-patterns"] if exp.plan_patterns and exp.routed(variant) else []
+            argv += ["--prompt", exp.prompt] if exp.prompt != "episode" else []
             argv += ["--router", str(p.router), "--image-size", size]
             argv += ["--max-steps", str(plan.max_steps), "--workers", str(max(1, jobs))]
             argv += ["--out", str(p.eval(task))]

@@ -62,7 +62,7 @@ def target_rows(exp: Experiment, tables_by_task: dict[str, dict]) -> list[list[s
     rows = []
     sort = tables_by_task.get("sorting")
     if sort is not None:
-        easy = _row(sort, "base", "sorting/id/easy")
+        easy = _row(sort, exp.method("base"), "sorting/id/easy")
         v = easy and easy["SubSR"]["rate"]
         rows.append(
             [
@@ -72,7 +72,7 @@ def target_rows(exp: Experiment, tables_by_task: dict[str, dict]) -> list[list[s
             ]
         )
         b, h = (
-            _row(sort, "base", "sorting/id/mixed"),
+            _row(sort, exp.method("base"), "sorting/id/mixed"),
             _row(sort, exp.method("hint"), "sorting/id/mixed"),
         )
         if b and h and b["IS"]["rate"] is not None and h["IS"]["rate"] is not None:
@@ -100,7 +100,7 @@ def target_rows(exp: Experiment, tables_by_task: dict[str, dict]) -> list[list[s
             if cell.split != "ood":
                 continue
             name = _cell_name(plan.task, cell.split, cell.setting)
-            b, h = _row(tables, "base", name), _row(tables, exp.method("hint"), name)
+            b, h = _row(tables, exp.method("base"), name), _row(tables, exp.method("hint"), name)
             if not (b and h) or b["IS"]["rate"] is None or h["IS"]["rate"] is None:
                 continue
             above = h["IS"]["rate"] > b["IS"]["rate"]
@@ -398,6 +398,14 @@ def write_results(
             if exp.relative_actions
             else ""
         )
+        + (
+            "; every policy reads the paper's fine-grained subtask prompts (`--prompt "
+            "subtask`: in training each frame's subtask in the grammar planner's words, in "
+            "the closed loop the Task Manager's, so the base rows run under the router and "
+            "Task Manager too, without highlight or prior)"
+            if exp.prompt == "subtask"
+            else ""
+        )
         + ". Base and HINT (and the ablation variants) train on "
         "the same demonstrations, with the same architecture, optimiser, schedule, seed and "
         f"budget ({exp.train_steps} steps, batch {exp.batch}, peak lr {exp.lr:g}; {exp.keypoints} "
@@ -424,7 +432,8 @@ def write_results(
         f"(`{_short(str(p.router), out)}`, one for every task, trained on "
         f"{', '.join(f'`{n}`' for n in router_set_names(exp))}"
         + (
-            "; on the HINT rows it chooses only among the pattern families of the task's "
+            f"; on the {'HINT ' if exp.prompt == 'episode' else ''}rows it chooses only "
+            "among the pattern families of the task's "
             "plan, `--plan-patterns`: no dexterous contact in sorting and spelling"
             if exp.plan_patterns
             else ""
