@@ -21,14 +21,6 @@ from pathlib import Path
 
 from hint.data.schema import DatasetSchemaError
 
-PROMPTS = ("episode", "subtask")
-
-
-def check_prompt(prompt: str) -> str:
-    if prompt not in PROMPTS:
-        raise ValueError(f"prompt must be one of {PROMPTS}, got {prompt!r}")
-    return prompt
-
 
 def collect_log_of(root: str | Path) -> tuple[Path, list[dict]]:
     """(the folder whose log it is, the collect log records) of a dataset or its render

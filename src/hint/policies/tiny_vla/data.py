@@ -580,8 +580,7 @@ def add_subtask_prompts(cache: FrameCache, info: DatasetInfo) -> FrameCache:
             f"'{info.root}': episodes {missing[:5]} are not in its collect log, so their "
             "plans (and subtask prompts) are unknown"
         )
-    texts: list[str] = []
-    number: dict[str, int] = {}
+    number: dict[str, int] = {}  # prompt -> its index, in first-seen order
     index = np.empty(len(episode), np.int64)
     for i, (e, s) in enumerate(zip(episode.tolist(), subtask.tolist(), strict=True)):
         prompts = plans[e]
@@ -590,12 +589,10 @@ def add_subtask_prompts(cache: FrameCache, info: DatasetInfo) -> FrameCache:
                 f"'{info.root}': frame {i} (episode {e}) has {SUBTASK_KEY} {s}, its plan "
                 f"has {len(prompts)} subtasks"
             )
-        text = prompts[min(s, len(prompts) - 1)]
-        index[i] = number.setdefault(text, len(number))
-        if index[i] == len(texts):
-            texts.append(text)
+        index[i] = number.setdefault(prompts[min(s, len(prompts) - 1)], len(number))
     np.save(cache.folder / SUBTASK_PROMPT_INDEX, index)
-    (cache.folder / SUBTASK_PROMPTS).write_text(json.dumps(texts, indent=1))  # written last
+    # written last: its presence says the cache has the prompts
+    (cache.folder / SUBTASK_PROMPTS).write_text(json.dumps(list(number), indent=1))
     return FrameCache(cache.folder)
 
 

@@ -753,7 +753,7 @@ def train_tiny_vla(
         "episodes": sum(i.episodes for i in infos),
         "tasks": frames.tasks,
         "prompt": tc.prompt,
-        # the subtask prompts trained on (--prompt subtask), in first-seen order
+        # the subtask prompts trained on (--prompt subtask), sorted
         "subtask_prompts": (
             sorted({t for c in caches for t in (c.subtask_prompts or [])})
             if tc.prompt == "subtask"
