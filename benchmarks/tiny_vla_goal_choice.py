@@ -20,6 +20,12 @@ whose actions do not use what it knows:
   second (the lift, where the basket is chosen: a policy that does not know the goal can
   still follow a carry already under way) against the rest.
 
+``--swap-colours`` runs the frames again with "blue" and "red" exchanged in the prompt
+(the episode's instruction, or the subtask prompt of a ``--prompt subtask`` run): a policy
+whose carry reads the basket's colour from the text then heads to the other basket, one
+that ignores the text to the same one; printed: how often the actions still head to the
+demonstration's goal, and the median shift of the chunk's end between the two prompts.
+
 The baskets' positions come from each episode's re-sampled variant (its seed in the
 collect log, ``meta/hint_episodes.jsonl``; a rendered copy has no log, so give the raw
 dataset with ``--episodes-from``).
@@ -103,6 +109,12 @@ def main() -> None:
         "--episodes-from", type=Path, default=None, help="raw dataset (its collect log)"
     )
     ap.add_argument("--margin", type=float, default=0.05, help="metres (0.05)")
+    ap.add_argument(
+        "--swap-colours",
+        action="store_true",
+        help="also predict with 'blue' and 'red' exchanged in the prompt (does the text move "
+        "the carry?)",
+    )
     args = ap.parse_args()
     torch.set_num_threads(args.threads)
     probe = OpenLoop(args.run, args.cache)
@@ -187,6 +199,24 @@ def main() -> None:
                 else f"{int(head_right[mc].sum())}/{int(mc.sum())}"
             )
             print(f"| {when}: {name} | {int(mc.sum())} | {acts} | {head} |")
+    if args.swap_colours:
+        swapped = probe.outputs(idx, edit_task=swap_colours)["pred"][:, STEPS - 1]
+        swapped = swapped.reshape(n, arms, EE_DIM_PER_ARM)[np.arange(n), arm, :2]
+        still = d(swapped, goal_xy) < d(swapped, other_xy)
+        shift = 1000 * d(swapped, pred)
+        print(
+            f"prompt with blue <-> red ({probe.prompt} prompts): actions head to the "
+            f"demonstration's goal {int(still[clear].sum())}/{int(clear.sum())} (true prompt "
+            f"{int(act_right[clear].sum())}/{int(clear.sum())}); the chunk's end moves a "
+            f"median {np.median(shift[clear]):.0f} mm (p90 {np.percentile(shift[clear], 90):.0f});"
+            f" the baskets are {1000 * np.median(d(goal_xy, other_xy)):.0f} mm apart"
+        )
+
+
+def swap_colours(text: str) -> str:
+    """The prompt with the words blue and red exchanged."""
+    words = {"blue": "red", "red": "blue"}
+    return " ".join(words.get(w, w) for w in text.split(" "))
 
 
 if __name__ == "__main__":

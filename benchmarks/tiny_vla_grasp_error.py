@@ -58,6 +58,9 @@ class OpenLoop:
             p for p in (run / "cache", run / "cache" / "0") if (p / "cache.json").is_file()
         )
         self.frames = FrameCache(self.cache)
+        # the text the run trained on: the episode's instruction or each frame's subtask
+        # prompt (`--prompt subtask`; the cache must have them, as its training wrote)
+        self.prompt = getattr(self.policy.config, "prompt", "episode")
         variant = json.loads((run / "train_config.json").read_text())["variant"]
         self.with_prior = self.frames.prior is not None and WITH_PRIOR[variant]
         self.injector = (
@@ -70,17 +73,20 @@ class OpenLoop:
         out = self.outputs(idx, batch)
         return out["pred"], out["true"]
 
-    def outputs(self, idx: np.ndarray, batch: int = 24) -> dict[str, np.ndarray]:
+    def outputs(self, idx: np.ndarray, batch: int = 24, edit_task=None) -> dict[str, np.ndarray]:
         """Frames ``idx`` (sorted, as FrameCache.batch returns them) through the policy:
         ``pred`` / ``true`` absolute action chunks (n, chunk, A), ``queries`` the action-query
-        outputs (n, chunk, d) and, when the cache has them, ``target_xy`` (n, V, 2)."""
+        outputs (n, chunk, d) and, when the cache has them, ``target_xy`` (n, V, 2).
+        ``edit_task(text) -> text`` changes each frame's prompt first (a counterfactual)."""
         policy = self.policy
         idx = np.sort(np.asarray(idx))
         parts: dict[str, list] = {"pred": [], "true": [], "queries": [], "target_xy": []}
         for i in range(0, len(idx), batch):
             raw, priors = self.frames.batch(
-                idx[i : i + batch], policy.config.chunk_size, self.with_prior
+                idx[i : i + batch], policy.config.chunk_size, self.with_prior, prompt=self.prompt
             )
+            if edit_task is not None:
+                raw["task"] = [edit_task(t) for t in raw["task"]]
             xy = raw.pop(TARGET_XY_KEY, None)  # a training-only input
             with torch.inference_mode(), self.prior_applied(priors):
                 inputs = policy._inputs(self.pre(raw))
