@@ -76,6 +76,7 @@ def cmd_train_tiny_vla(args) -> int:
         "keypoint_position_bias": True if args.keypoint_position_bias else None,
         "keep_highlight": True if args.keep_highlight else None,
         "target_conditioning": True if args.target_conditioning else None,
+        "language_norm": True if args.language_norm else None,
         "action_head": args.action_head,
         "flow_steps": args.flow_steps,
         "prompt": args.prompt,
@@ -181,6 +182,7 @@ def cmd_train_policy(args) -> int:
         + (["--relative-actions"] if args.relative_actions else [])
         + (["--keypoint-position-bias"] if args.keypoint_position_bias else [])
         + (["--target-conditioning"] if args.target_conditioning else [])
+        + (["--language-norm"] if args.language_norm else [])
         + (["--keep-highlight"] if args.keep_highlight else [])
     )
     if tiny_only:
@@ -657,6 +659,13 @@ def build_parser() -> argparse.ArgumentParser:
         "own estimate of the target's box centre per view, with a gain read from each action "
         "query (zero at the start), so the actions can use where the policy sees the target. "
         "The centres enter standardised by the training targets' mean and std",
+    )
+    tp.add_argument(
+        "--language-norm",
+        action="store_true",
+        help="tiny_vla: centre the instruction embedding on the training prompts' mean and "
+        "scale it by their RMS about it, so that what tells two prompts apart (a basket's "
+        "colour) is not a small part of a nearly shared MiniLM vector",
     )
     tp.add_argument(
         "--action-head",

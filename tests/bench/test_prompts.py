@@ -89,6 +89,41 @@ def test_training_on_subtask_prompts_is_recorded_in_the_checkpoint(taken, tmp_pa
         TrainConfig(prompt="words")
 
 
+def test_language_norm_standardises_the_training_prompts_and_travels_with_the_checkpoint(
+    taken, tmp_path
+):
+    import torch
+
+    from hint.policies.tiny_vla import TinyVLAPolicy
+    from hint.policies.tiny_vla.language import embed_tasks
+    from hint.policies.tiny_vla.train import TrainConfig, train_tiny_vla
+
+    _, raw, rendered = taken
+    small = dict(image_size=48, patch_size=6, chunk_size=4, n_action_steps=2, dim_model=32)
+    small |= dict(n_heads=2, dim_feedforward=64, stem_channels=8, n_vision_layers=1)
+    small |= dict(n_policy_layers=1, batch_size=8, warmup_steps=1, save_every=1000)
+    tc = TrainConfig(variant="base", steps=2, prompt="subtask", language_norm=True, **small)
+    m = train_tiny_vla(rendered, tmp_path / "run", tc, progress=False)
+    plan = sorted({s["instruction"] for s in read_episode_log(raw)[0]["variant"]["plan"]})
+    assert m["language_norm"]["prompts"] == len(plan)
+    folder = tmp_path / "run/checkpoints/last/pretrained_model"
+    model = TinyVLAPolicy.from_pretrained(folder).model
+    e = embed_tasks(plan)
+    z = (e - model.lang_mean) / model.lang_scale
+    torch.testing.assert_close(z.mean(0), torch.zeros(e.shape[1]), atol=1e-5, rtol=0)
+    assert float(z.pow(2).mean()) == pytest.approx(1.0, rel=1e-4)  # unit RMS, one scale
+    assert float(model.lang_scale) < 0.05  # the prompts differ by a small part of the vector
+    # without the flag the model has no such buffers (checkpoints from before load as ever)
+    plain = train_tiny_vla(
+        rendered, tmp_path / "plain", TrainConfig(variant="base", steps=1, **small), False
+    )
+    assert plain["language_norm"] is None
+    plain_model = TinyVLAPolicy.from_pretrained(
+        tmp_path / "plain/checkpoints/last/pretrained_model"
+    )
+    assert plain_model.model.lang_mean is None
+
+
 def test_datasets_without_episode_plans_are_refused_with_the_reason(taken, tmp_path):
     _, raw, rendered = taken
     # a render whose source is gone: the plans went with the collect log

@@ -80,6 +80,12 @@ class TinyVLAConfig(PreTrainedConfig):
     # generalises to unseen scenes (1-2 px) where the action head does not read the
     # item's x at all; this hands the actions that estimate directly
     target_conditioning: bool = False
+    # centre the instruction embedding on the training prompts' mean and scale it by one
+    # number, their RMS about it (the trainer sets both), before the language projection:
+    # MiniLM embeds the prompts a policy is told apart as nearly the same vector (e.g.
+    # cosine 0.89 between "put the apple in the blue basket" and "... red basket"), so
+    # what tells them apart is a small part of the input until the shared part is removed
+    language_norm: bool = False
     # ee actions only: predict every action of the chunk as an offset from the measured end
     # effector (observation.ee_pose, also fed to the proprio token) of the frame it is
     # predicted from; the processors convert (processor_tiny_vla). LeRobot's processors

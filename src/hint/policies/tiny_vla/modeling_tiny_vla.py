@@ -165,6 +165,11 @@ class TinyVLA(nn.Module):
         self.vision = nn.ModuleList(layer() for _ in range(cfg.n_vision_layers))
         self.vision_norm = nn.LayerNorm(d)
         self.lang_proj = nn.Linear(MINILM_DIM, d)
+        if cfg.language_norm:  # set by the trainer from its prompts (set_language_stats)
+            self.register_buffer("lang_mean", torch.zeros(MINILM_DIM))
+            self.register_buffer("lang_scale", torch.ones(()))
+        else:
+            self.lang_mean = self.lang_scale = None
         proprio = sum(cfg.input_features[k].shape[0] for k in cfg.proprio_keys)
         self.state_proj = nn.Linear(proprio, d)
         self.queries = nn.Parameter(torch.randn(cfg.chunk_size, d) * 0.02)
@@ -229,6 +234,8 @@ class TinyVLA(nn.Module):
         if not self.cfg.use_state:
             state = torch.zeros_like(state)
         views, kp = self.encode_views(images)
+        if self.lang_mean is not None:
+            lang = (lang - self.lang_mean) / self.lang_scale
         lang_tok, state_tok = self.lang_proj(lang)[:, None], self.state_proj(state)[:, None]
         if kp is not None:
             state_tok = state_tok + kp[:, None]

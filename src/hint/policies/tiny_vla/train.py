@@ -96,6 +96,7 @@ POLICY_FIELDS = (
     "target_loss_weight",
     "waypoint_loss_weight",
     "target_conditioning",
+    "language_norm",
     "relative_actions",
     "relative_action_steps",
     "action_head",
@@ -171,6 +172,7 @@ class TrainConfig:
     target_loss_weight: float = _POLICY_DEFAULT["target_loss_weight"]
     waypoint_loss_weight: float = _POLICY_DEFAULT["waypoint_loss_weight"]
     target_conditioning: bool = _POLICY_DEFAULT["target_conditioning"]
+    language_norm: bool = _POLICY_DEFAULT["language_norm"]
     relative_actions: bool = _POLICY_DEFAULT["relative_actions"]
     relative_action_steps: int = _POLICY_DEFAULT["relative_action_steps"]
     action_head: str = _POLICY_DEFAULT["action_head"]
@@ -412,6 +414,23 @@ def set_target_centre_stats(policy, caches) -> None:
     policy.model.target_centre_std.copy_(torch.as_tensor(std, dtype=torch.float32))
 
 
+def set_language_stats(policy, prompts) -> dict:
+    """``--language-norm``: the training prompts' mean MiniLM embedding and their RMS
+    distance from it per dimension (each distinct prompt counted once), into the model's
+    buffers; returns them as numbers for the run's metrics."""
+    from hint.policies.tiny_vla.language import embed_tasks
+
+    texts = sorted(set(prompts))
+    e = embed_tasks(texts).double()
+    mean = e.mean(0)
+    # one scale for every dimension: no direction is blown up by a small per-dim spread
+    scale = float((e - mean).pow(2).mean().sqrt()) if len(texts) > 1 else 1.0
+    scale = max(scale, 1e-4)
+    policy.model.lang_mean.copy_(mean.float())
+    policy.model.lang_scale.fill_(scale)
+    return {"prompts": len(texts), "scale": scale}
+
+
 def scaled_waypoints(infos: list[DatasetInfo], caches: list) -> tuple[np.ndarray, list]:
     """``--waypoint-loss`` targets of the pooled frames, (N, arms, 3) divided by their std
     per arm and axis (NaN: no gripper change ahead), and that std in metres."""
@@ -641,6 +660,12 @@ def train_tiny_vla(
         load_encoder(policy.model, tc.vision_init)
     if cfg.target_conditioning:
         set_target_centre_stats(policy, caches)
+    language = None
+    if cfg.language_norm:  # a resumed run overwrites them with its checkpoint's
+        texts = frames.tasks
+        if tc.prompt == "subtask":
+            texts = sorted({t for c in caches for t in c.subtask_prompts})
+        language = set_language_stats(policy, texts)
     ema = copy.deepcopy(policy).eval().requires_grad_(False)
     proprio = list(cfg.proprio_keys)
     stats = dataset_stats(datasets, [*info.cameras, *proprio, "action"])
@@ -753,6 +778,7 @@ def train_tiny_vla(
         "episodes": sum(i.episodes for i in infos),
         "tasks": frames.tasks,
         "prompt": tc.prompt,
+        "language_norm": language,
         # the subtask prompts trained on (--prompt subtask), sorted
         "subtask_prompts": (
             sorted({t for c in caches for t in (c.subtask_prompts or [])})
