@@ -36,18 +36,16 @@ def _episode(cfg: EvalConfig, seed=1, steps=None, policy=None, reorder=None):
     return env, agent, records, score
 
 
+# the expert ignores the highlight and keeps its own order, so the Task Manager's
+# placement check is off here: the blind grammar walks the plan cycle by cycle
+EXPERT_SORTING = EvalConfig(
+    task="sorting", setting="mixed", planner="grammar", image_size=SIZE, ablations=("no_verify",)
+)
+
+
 @pytest.fixture(scope="module")
 def expert_sorting():
-    # the expert ignores the highlight and keeps its own order, so the Task Manager's
-    # placement check is off here: the blind grammar walks the plan cycle by cycle
-    cfg = EvalConfig(
-        task="sorting",
-        setting="mixed",
-        planner="grammar",
-        image_size=SIZE,
-        ablations=("no_verify",),
-    )
-    return _episode(cfg)
+    return _episode(EXPERT_SORTING)
 
 
 def test_placement_check_follows_what_was_placed_in_any_order():
@@ -96,14 +94,7 @@ def test_subtask_prompts_follow_the_task_managers_commitments(expert_sorting):
 
     env, _, records, _ = expert_sorting  # the default: the episode's instruction throughout
     assert {rec.prompt for rec, _ in records} == {env.variant.instruction}
-    cfg = EvalConfig(
-        task="sorting",
-        setting="mixed",
-        planner="grammar",
-        image_size=SIZE,
-        ablations=("no_verify",),
-        prompt="subtask",
-    )
+    cfg = dataclasses.replace(EXPERT_SORTING, prompt="subtask")
     env, agent, records, _ = _episode(cfg, steps=160)
     subtasks = agent.plan.subtasks
     seen = []
