@@ -400,6 +400,7 @@ def cmd_router_demo(args) -> int:
 def build_parser() -> argparse.ArgumentParser:
     from hint import __version__
     from hint.demo import DEMO_MAX_STEPS, DEMO_SEED  # plain constants: a cheap import
+    from hint.types import PROMPTS
 
     p = argparse.ArgumentParser(
         prog="hint",
@@ -686,7 +687,7 @@ def build_parser() -> argparse.ArgumentParser:
     )
     tp.add_argument(
         "--prompt",
-        choices=("episode", "subtask"),
+        choices=PROMPTS,
         default=None,
         help="tiny_vla: the text the policy reads. episode (default): the episode's "
         "instruction; subtask: the paper's fine-grained subtask prompts, per frame the "

@@ -21,6 +21,15 @@ from enum import IntEnum, StrEnum
 
 import numpy as np
 
+# what text a policy reads as its task: "episode", the human's instruction; "subtask", the
+# Task Manager's prompt for the active subtask (the paper's fine-grained subtask prompts)
+PROMPTS = ("episode", "subtask")
+
+
+def check_prompt(prompt: str) -> None:
+    if prompt not in PROMPTS:
+        raise ValueError(f"prompt must be one of {', '.join(PROMPTS)}, got {prompt!r}")
+
 
 class Family(IntEnum):
     """The four task-independent manipulation-pattern families.

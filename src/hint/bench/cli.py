@@ -370,6 +370,7 @@ def add_bench_parser(sub) -> None:
         EXPERIMENT,
         router_set_label,
     )
+    from hint.types import PROMPTS  # the eval parser imports it (and numpy) anyway
 
     rep.add_argument(
         "--steps",
@@ -440,7 +441,7 @@ def add_bench_parser(sub) -> None:
     )
     rep.add_argument(
         "--prompt",
-        choices=("episode", "subtask"),
+        choices=PROMPTS,
         default=EXPERIMENT.prompt,
         help="what every policy trains on and reads in the closed loop (default: "
         f"{EXPERIMENT.prompt}): episode, the episode's instruction; subtask, the paper's "

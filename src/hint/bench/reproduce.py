@@ -239,8 +239,9 @@ class Experiment:
             raise ValueError(f"expert align must be 0-3 seconds, got {self.expert_align_s}")
         if self.router_max_steps is not None and self.router_max_steps < 1:
             raise ValueError(f"--router-max-steps {self.router_max_steps}: give at least 1")
-        if self.prompt not in ("episode", "subtask"):
-            raise ValueError(f"prompt must be episode or subtask, got {self.prompt!r}")
+        from hint.types import check_prompt  # numpy: only when used
+
+        check_prompt(self.prompt)
         if self.keep_highlight and not (self.color_jitter or self.hue_jitter):
             raise ValueError(
                 "keep highlight changes the colour jitter: give a colour or hue jitter, or "

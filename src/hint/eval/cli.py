@@ -29,6 +29,7 @@ and HINT runs into the same folder are compared side by side.
 
 def add_eval_parser(sub) -> None:
     from hint.runtime.agent import ABLATIONS
+    from hint.types import PROMPTS
 
     p = sub.add_parser(
         "eval",
@@ -68,7 +69,7 @@ def add_eval_parser(sub) -> None:
     )
     p.add_argument(
         "--prompt",
-        choices=("episode", "subtask"),
+        choices=PROMPTS,
         default="episode",
         help="what the policy reads: episode (default), the episode's instruction; subtask, "
         "the Task Manager's prompt for the active subtask (the paper's fine-grained subtask "

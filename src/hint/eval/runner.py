@@ -24,6 +24,7 @@ import numpy as np
 
 from hint.data.schema import EE_POSE_KEY
 from hint.eval.records import StepTiming, TrialRecord
+from hint.types import check_prompt
 
 POLICY_EXPERT = "expert"
 
@@ -63,8 +64,7 @@ class EvalConfig:
     prompt: str = "episode"
 
     def __post_init__(self) -> None:
-        if self.prompt not in ("episode", "subtask"):
-            raise ValueError(f"prompt must be 'episode' or 'subtask', got {self.prompt!r}")
+        check_prompt(self.prompt)
 
     @property
     def agent(self) -> bool:

@@ -34,7 +34,7 @@ from hint.runtime.policy import ActionPolicy, PolicyInput
 from hint.runtime.timing import StepClock, TimedGrounder, TimedTracker
 from hint.semantics.perception import Perception
 from hint.semantics.plan import pattern_families, subtask_prompt
-from hint.types import Commitment, Observation, TargetState, Transition, View
+from hint.types import Commitment, Observation, TargetState, Transition, View, check_prompt
 
 ABLATIONS = (
     "no_highlight",
@@ -72,8 +72,7 @@ class AgentConfig:
     prompt: str = "episode"
 
     def __post_init__(self) -> None:
-        if self.prompt not in ("episode", "subtask"):
-            raise ValueError(f"prompt must be 'episode' or 'subtask', got {self.prompt!r}")
+        check_prompt(self.prompt)
         if self.bad_observation not in ("raise", "skip"):
             raise ValueError(
                 f"bad_observation must be 'raise' or 'skip', got {self.bad_observation!r}"

@@ -20,6 +20,7 @@ from lerobot.optim import AdamWConfig
 from lerobot.utils.constants import OBS_STATE
 
 from hint.data.schema import EE_POSE_KEY
+from hint.types import check_prompt
 
 MINILM_DIM = 384  # all-MiniLM-L6-v2 sentence embeddings
 
@@ -171,8 +172,7 @@ class TinyVLAConfig(PreTrainedConfig):
             raise ValueError(f"action_head must be 'l1' or 'flow', got {self.action_head!r}")
         if self.flow_steps < 1:
             raise ValueError(f"flow_steps must be >= 1, got {self.flow_steps}")
-        if self.prompt not in ("episode", "subtask"):
-            raise ValueError(f"prompt must be 'episode' or 'subtask', got {self.prompt!r}")
+        check_prompt(self.prompt)
         if self.action_head == "flow" and self.target_conditioning:
             raise ValueError(
                 "target_conditioning acts on an action readout; with action_head 'flow' the "

@@ -75,6 +75,7 @@ from hint.policies.tiny_vla.data import (
 )
 from hint.policies.tiny_vla.pretrain_vision import ENCODER_PREFIXES, load_encoder
 from hint.policies.tiny_vla.processor_tiny_vla import action_names, to_ee_offsets
+from hint.types import check_prompt
 
 LAST = "last"
 
@@ -243,8 +244,7 @@ class TrainConfig:
             raise ValueError("--target-conditioning works with --action-head l1 only")
         if self.flow_steps < 1:
             raise ValueError(f"--flow-steps must be >= 1, got {self.flow_steps}")
-        if self.prompt not in ("episode", "subtask"):
-            raise ValueError(f"--prompt must be episode or subtask, got {self.prompt!r}")
+        check_prompt(self.prompt)
 
     @property
     def grid(self) -> int:
@@ -639,6 +639,12 @@ def train_tiny_vla(
     if tc.prompt == "subtask":  # the per-frame subtask prompts, from the episodes' plans
         caches = [add_subtask_prompts(c, i) for c, i in zip(caches, infos, strict=True)]
     frames = caches[0] if len(caches) == 1 else ConcatFrames(caches)
+    # the texts the policy trains on: the datasets' instructions or their subtask prompts
+    prompts = (
+        frames.tasks
+        if tc.prompt == "episode"
+        else sorted({t for c in caches for t in c.subtask_prompts})
+    )
     if tc.target_loss_weight > 0:
         lacking = [str(i.root) for i, c in zip(infos, caches, strict=True) if c.target_xy is None]
         if lacking:
@@ -662,10 +668,7 @@ def train_tiny_vla(
         set_target_centre_stats(policy, caches)
     language = None
     if cfg.language_norm:  # a resumed run overwrites them with its checkpoint's
-        texts = frames.tasks
-        if tc.prompt == "subtask":
-            texts = sorted({t for c in caches for t in c.subtask_prompts})
-        language = set_language_stats(policy, texts)
+        language = set_language_stats(policy, prompts)
     ema = copy.deepcopy(policy).eval().requires_grad_(False)
     proprio = list(cfg.proprio_keys)
     stats = dataset_stats(datasets, [*info.cameras, *proprio, "action"])
@@ -780,11 +783,7 @@ def train_tiny_vla(
         "prompt": tc.prompt,
         "language_norm": language,
         # the subtask prompts trained on (--prompt subtask), sorted
-        "subtask_prompts": (
-            sorted({t for c in caches for t in (c.subtask_prompts or [])})
-            if tc.prompt == "subtask"
-            else None
-        ),
+        "subtask_prompts": prompts if tc.prompt == "subtask" else None,
         "action_space": info.action_space,
         "parameters": sum(p.numel() for p in policy.parameters()),
         "steps": tc.steps,
