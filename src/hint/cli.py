@@ -77,6 +77,7 @@ def cmd_train_tiny_vla(args) -> int:
         "keep_highlight": True if args.keep_highlight else None,
         "target_conditioning": True if args.target_conditioning else None,
         "language_norm": True if args.language_norm else None,
+        "language_tokens": args.language_tokens,
         "action_head": args.action_head,
         "flow_steps": args.flow_steps,
         "prompt": args.prompt,
@@ -175,6 +176,7 @@ def cmd_train_policy(args) -> int:
                 "action_head",
                 "flow_steps",
                 "prompt",
+                "language_tokens",
             )
             if getattr(args, n) is not None
         ]
@@ -667,6 +669,17 @@ def build_parser() -> argparse.ArgumentParser:
         help="tiny_vla: centre the instruction embedding on the training prompts' mean and "
         "scale it by their RMS about it, so that what tells two prompts apart (a basket's "
         "colour) is not a small part of a nearly shared MiniLM vector",
+    )
+    tp.add_argument(
+        "--language-tokens",
+        type=int,
+        default=None,
+        metavar="L",
+        help="tiny_vla: the instruction enters as L tokens, MiniLM's state of each word piece "
+        "(zero-padded), instead of one pooled sentence embedding, so the policy can read a "
+        "single word (pooling leaves a sorting instruction and its colour-swapped twin at "
+        "cosine 0.996-1.000). HINT-Bench's longest instruction is 28 word pieces: use 32. "
+        "A longer training prompt is refused before the first step",
     )
     tp.add_argument(
         "--action-head",

@@ -124,6 +124,27 @@ def test_language_norm_standardises_the_training_prompts_and_travels_with_the_ch
     assert plain_model.model.lang_mean is None
 
 
+def test_training_on_word_piece_tokens_checks_the_prompts_and_records_the_count(taken, tmp_path):
+    from hint.policies.tiny_vla import TinyVLAPolicy
+    from hint.policies.tiny_vla.language import count_word_pieces
+    from hint.policies.tiny_vla.train import TrainConfig, train_tiny_vla
+
+    _, raw, rendered = taken
+    small = dict(image_size=48, patch_size=6, chunk_size=4, n_action_steps=2, dim_model=32)
+    small |= dict(n_heads=2, dim_feedforward=64, stem_channels=8, n_vision_layers=1)
+    small |= dict(n_policy_layers=1, batch_size=8, warmup_steps=1, save_every=1000)
+    longest = count_word_pieces(read_episode_log(raw)[0]["instruction"])
+    short = TrainConfig(variant="base", steps=1, language_tokens=longest - 1, **small)
+    with pytest.raises(ValueError, match=f"--language-tokens {longest}"):
+        train_tiny_vla(rendered, tmp_path / "short", short, progress=False)
+    assert not (tmp_path / "short/checkpoints").exists()  # refused before training
+    tc = TrainConfig(variant="base", steps=2, language_tokens=longest, **small)
+    m = train_tiny_vla(rendered, tmp_path / "run", tc, progress=False)
+    assert m["language_tokens"] == longest
+    folder = tmp_path / "run/checkpoints/last/pretrained_model"
+    assert TinyVLAPolicy.from_pretrained(folder).config.prefix_tokens == longest + 1
+
+
 def test_datasets_without_episode_plans_are_refused_with_the_reason(taken, tmp_path):
     _, raw, rendered = taken
     # a render whose source is gone: the plans went with the collect log

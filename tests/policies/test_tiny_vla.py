@@ -11,7 +11,6 @@ from hint.injection.train import InjectionOptions, attach
 from hint.policies.tiny_vla import TinyVLAPolicy, capture_attention
 from hint.policies.tiny_vla.modeling_tiny_vla import (
     KEYPOINT_BIAS_GAIN,
-    N_PREFIX,
     keypoint_grid,
     spatial_softmax,
 )
@@ -283,7 +282,10 @@ def _reweighted(w_old, bias):
     return out / out.sum(-1, keepdim=True)
 
 
-def test_policy_level_biases_only_action_query_rows_at_injected_layers(tiny_policy):
+@pytest.mark.parametrize("language_tokens", [0, 12])
+def test_policy_level_biases_only_action_query_rows_at_injected_layers(language_tokens):
+    torch.manual_seed(0)
+    tiny_policy = TinyVLAPolicy(small_config(language_tokens=language_tokens)).eval()
     cfg = tiny_policy.config
     batch = random_batch(cfg)
     w = _prior()
@@ -295,8 +297,10 @@ def test_policy_level_biases_only_action_query_rows_at_injected_layers(tiny_poli
             tiny_policy.predict_action_chunk(batch)
             after = {k: b.weights.clone() for k, b in blocks.items()}
             assert inj.applied == {"tiny_vla.policy.2": 1}
-    q, start = cfg.chunk_size, N_PREFIX + N  # left_wrist is the second view
-    target = torch.zeros(N_PREFIX + 3 * N + q, dtype=torch.bool)
+    prefix = max(language_tokens, 1) + 1  # language, proprio
+    assert cfg.prefix_tokens == prefix
+    q, start = cfg.chunk_size, prefix + N  # left_wrist is the second view
+    target = torch.zeros(prefix + 3 * N + q, dtype=torch.bool)
     target[start : start + N] = torch.from_numpy(w > 0)
     for k in ("vision.1", "vision.2", "policy.1"):  # upstream of / not injected
         assert torch.equal(after[k], before[k]), k

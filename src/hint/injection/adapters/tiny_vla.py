@@ -4,9 +4,9 @@
   the encoder runs on (B * V, N, d), sample-major and camera-minor; every patch
   query of view v gets view v's prior on its N keys.
 - **Policy level** (``policy_layers``, 1-based layers of the policy transformer):
-  keys are ``[lang, proprio, view_1 (N), ..., view_V (N), queries (chunk)]``; only
-  the ``chunk_size`` action-query rows get the token map
-  ``[0, 0, w^1, ..., w^V, 0...]`` (each view's prior on that view's tokens).
+  keys are ``[lang (L), proprio, view_1 (N), ..., view_V (N), queries (chunk)]``
+  (L = 1, or ``language_tokens``); only the ``chunk_size`` action-query rows get the
+  token map ``[0 (L + 1), w^1, ..., w^V, 0...]`` (each view's prior on that view's tokens).
 
 The patch grid is ``image_size / patch_size`` (8x8 by default), row-major, the
 grid of ``hint data render --grid``; the views are stretched to ``image_size``
@@ -19,7 +19,6 @@ import torch
 
 from hint.injection.adapters.base import PolicyInjector
 from hint.injection.bias import InjectionLayoutError, Site, explicit_layers
-from hint.policies.tiny_vla.modeling_tiny_vla import N_PREFIX
 
 
 class TinyVLAInjector(PolicyInjector):
@@ -39,6 +38,7 @@ class TinyVLAInjector(PolicyInjector):
         self.grid = (cfg.grid, cfg.grid)
         self.tokens_per_view = cfg.tokens_per_view
         self.chunk = cfg.chunk_size
+        self.n_prefix = cfg.prefix_tokens
         model = policy.model
         vision_layers = cfg.vision_inject_layers if vision_layers is None else vision_layers
         policy_layers = cfg.policy_inject_layers if policy_layers is None else policy_layers
@@ -71,17 +71,18 @@ class TinyVLAInjector(PolicyInjector):
 
     def _resolve_policy(self, step, q_len, k_len, batch):
         n_vis = len(self.camera_keys) * self.tokens_per_view
-        if k_len != N_PREFIX + n_vis + self.chunk or q_len != k_len:
+        if k_len != self.n_prefix + n_vis + self.chunk or q_len != k_len:
             raise InjectionLayoutError(
                 f"tiny_vla policy attention sees {q_len}x{k_len} tokens; expected "
-                f"{N_PREFIX} + {n_vis} visual + {self.chunk} action queries"
+                f"{self.n_prefix} language and proprio + {n_vis} visual + {self.chunk} "
+                "action queries"
             )
         if self.skip(step):
             return None
         dev = self._device()
         bias = torch.cat(
             [
-                torch.zeros(batch, N_PREFIX, device=dev),
+                torch.zeros(batch, self.n_prefix, device=dev),
                 self.view_bias(step, self.camera_keys, batch, self.tokens_per_view, dev),
                 torch.zeros(batch, self.chunk, device=dev),
             ],

@@ -87,6 +87,13 @@ class TinyVLAConfig(PreTrainedConfig):
     # cosine 0.89 between "put the apple in the blue basket" and "... red basket"), so
     # what tells them apart is a small part of the input until the shared part is removed
     language_norm: bool = False
+    # how the instruction enters the policy transformer. 0: one token, the pooled MiniLM
+    # sentence embedding. L > 0: L tokens, MiniLM's state of each word piece (unit-norm,
+    # zero rows after the last), so the policy can attend to single words: pooling maps a
+    # sorting instruction and its colour-swapped twin to cosine 0.996-1.000, the word
+    # states at the colour differ (cosine ~0.6). HINT-Bench's longest instruction is 28
+    # word pieces; a longer one is refused (language.embed_task_tokens)
+    language_tokens: int = 0
     # ee actions only: predict every action of the chunk as an offset from the measured end
     # effector (observation.ee_pose, also fed to the proprio token) of the frame it is
     # predicted from; the processors convert (processor_tiny_vla). LeRobot's processors
@@ -173,6 +180,13 @@ class TinyVLAConfig(PreTrainedConfig):
         if self.flow_steps < 1:
             raise ValueError(f"flow_steps must be >= 1, got {self.flow_steps}")
         check_prompt(self.prompt)
+        if self.language_tokens < 0:
+            raise ValueError(f"language_tokens must be >= 0, got {self.language_tokens}")
+        if self.language_tokens and self.language_norm:
+            raise ValueError(
+                "language_norm centres the pooled sentence embedding; with language_tokens > 0 "
+                "the instruction enters as word-piece states: use one or the other"
+            )
         if self.action_head == "flow" and self.target_conditioning:
             raise ValueError(
                 "target_conditioning acts on an action readout; with action_head 'flow' the "
@@ -191,6 +205,11 @@ class TinyVLAConfig(PreTrainedConfig):
     @property
     def tokens_per_view(self) -> int:
         return self.grid * self.grid
+
+    @property
+    def prefix_tokens(self) -> int:
+        """Tokens before the first view in the policy transformer: language, proprio."""
+        return max(self.language_tokens, 1) + 1
 
     def get_optimizer_preset(self) -> AdamWConfig:
         return AdamWConfig(lr=self.optimizer_lr, weight_decay=self.optimizer_weight_decay)

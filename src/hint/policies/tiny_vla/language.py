@@ -3,6 +3,14 @@
 The model is not part of the policy (no parameters, not in the checkpoint): it
 is loaded once per process, and each distinct task string is encoded once and
 cached, so a training run with three instructions encodes three sentences.
+
+Two forms: ``embed_tasks``, one pooled sentence vector per task (the default
+language token), and ``embed_task_tokens``, MiniLM's last-layer state of every
+word piece ([CLS] and [SEP] included), each unit-norm, zero-padded to a fixed
+count (``language_tokens``). The pooled vector averages the words away: two
+sorting instructions that differ only by which colour goes with fruits have
+cosine 0.996-1.000 there, while their token states at the colour words differ
+(cosine about 0.6).
 """
 
 from __future__ import annotations
@@ -15,6 +23,7 @@ import torch
 _LOCK = threading.Lock()
 _MODEL = None
 _CACHE: dict[str, torch.Tensor] = {}
+_TOKEN_CACHE: dict[str, torch.Tensor] = {}
 
 
 def _model():
@@ -40,3 +49,41 @@ def embed_tasks(tasks: Sequence[str] | str, device: torch.device | str = "cpu") 
                 _CACHE[t] = e.detach().to("cpu", torch.float32).clone()
         rows = torch.stack([_CACHE[t] for t in tasks])
     return rows.to(device)
+
+
+def embed_task_tokens(
+    tasks: Sequence[str] | str, length: int, device: torch.device | str = "cpu"
+) -> torch.Tensor:
+    """(B, length, 384) float32: each task's word-piece states (unit-norm), then zero rows.
+
+    A task with more word pieces than ``length`` is refused rather than cut, since the
+    words past the cut (often the ones that tell two instructions apart) would be lost.
+    """
+    if isinstance(tasks, str):
+        tasks = [tasks]
+    tasks = [str(t) for t in tasks]
+    with _LOCK:
+        new = sorted({t for t in tasks if t not in _TOKEN_CACHE})
+        if new:
+            with torch.inference_mode():
+                out = _model().encode(new, output_value="token_embeddings")
+            for t, e in zip(new, out, strict=True):
+                e = torch.nn.functional.normalize(e.detach().to("cpu", torch.float32), dim=-1)
+                _TOKEN_CACHE[t] = e.clone()
+        states = [_TOKEN_CACHE[t] for t in tasks]
+    rows = torch.zeros(len(tasks), length, states[0].shape[-1] if states else 384)
+    for i, (t, e) in enumerate(zip(tasks, states, strict=True)):
+        if e.shape[0] > length:
+            raise ValueError(
+                f"the instruction {t!r} is {e.shape[0]} MiniLM word pieces, more than this "
+                f"policy's {length} language tokens (language_tokens); train with a larger "
+                "--language-tokens or shorten the instruction"
+            )
+        rows[i, : e.shape[0]] = e
+    return rows.to(device)
+
+
+def count_word_pieces(task: str) -> int:
+    """How many language tokens ``task`` takes (its word pieces with [CLS] and [SEP])."""
+    with _LOCK:
+        return len(_model().tokenizer(str(task))["input_ids"])

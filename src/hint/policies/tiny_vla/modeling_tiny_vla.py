@@ -8,13 +8,15 @@ position and camera embedding are added, and a self-attention stack shared by
 all views encodes each view on its own (``vision``). The policy transformer
 (``policy``) then runs over::
 
-    [lang (1), proprio (1), view_1 (N), ..., view_V (N), action queries (chunk_size)]
+    [lang (L), proprio (1), view_1 (N), ..., view_V (N), action queries (chunk_size)]
 
 with ``N = (image_size / patch_size)^2`` and the views in ``config.image_features``
-order; the action-query outputs are read out as the action chunk. The
-instruction token is the frozen all-MiniLM-L6-v2 embedding of the task string,
-projected; the action queries are learned embeddings plus the instruction and
-proprio embeddings. All attention is ``nn.MultiheadAttention`` (batch first), which the
+order (``config.prefix_tokens`` = L + 1 tokens come before the first view); the
+action-query outputs are read out as the action chunk. The instruction is the
+frozen all-MiniLM-L6-v2 embedding of the task string, projected: one pooled
+sentence token (L = 1, the default) or, with ``language_tokens`` L > 0, one token
+per word piece (padding rows are zero inputs); the action queries are learned
+embeddings plus the (mean word) instruction and proprio embeddings. All attention is ``nn.MultiheadAttention`` (batch first), which the
 HINT bias engine biases through its ``attn_mask`` (``TinyVLAInjector``).
 
 Options (off by default, see docs/tiny_vla.md): ``keypoints`` adds a small CNN per view
@@ -42,9 +44,7 @@ from torch import Tensor, nn
 
 from hint.data.schema import EE_FIELDS, TARGET_XY_KEY, WAYPOINT_KEY
 from hint.policies.tiny_vla.configuration_tiny_vla import MINILM_DIM, TinyVLAConfig
-from hint.policies.tiny_vla.language import embed_tasks
-
-N_PREFIX = 2  # lang, proprio: the tokens before the first view
+from hint.policies.tiny_vla.language import embed_task_tokens, embed_tasks
 
 
 class Block(nn.Module):
@@ -221,25 +221,36 @@ class TinyVLA(nn.Module):
         return self.vision_norm(x).reshape(b, v * x.shape[1], -1), kp
 
     def forward(self, images: Tensor, state: Tensor, lang: Tensor) -> Tensor:
-        """images (B, V, 3, H, W) normalised, state (B, S), lang (B, 384) -> (B, chunk, A);
+        """images (B, V, 3, H, W) normalised, state (B, S), lang (B, 384) or, with
+        ``language_tokens`` L, (B, L, 384) word-piece states -> (B, chunk, A);
         with the flow head, the chunk integrated from noise drawn from the global RNG."""
         if self.cfg.action_head == "flow":
             return self.sample(images, state, lang)
         return self.run(images, state, lang)[0]
 
     def prefix(self, images: Tensor, state: Tensor, lang: Tensor) -> tuple[Tensor, ...]:
-        """The tokens before the action queries: lang (B, 1, d), proprio (B, 1, d) and the
-        views (B, V * N, d). The vision stack runs here, once per chunk."""
+        """The tokens before the action queries: lang (B, L, d), proprio (B, 1, d) and the
+        views (B, V * N, d), plus the instruction's summary for the queries (B, 1, d): the
+        lang token itself, or the projected mean of the word-piece states. The vision
+        stack runs here, once per chunk."""
         images = resize_views(images, self.cfg.image_size)
         if not self.cfg.use_state:
             state = torch.zeros_like(state)
         views, kp = self.encode_views(images)
         if self.lang_mean is not None:
             lang = (lang - self.lang_mean) / self.lang_scale
-        lang_tok, state_tok = self.lang_proj(lang)[:, None], self.state_proj(state)[:, None]
+        state_tok = self.state_proj(state)[:, None]
+        if lang.dim() == 2:  # the pooled sentence embedding: one token
+            lang_tok = self.lang_proj(lang)[:, None]
+            summary = lang_tok
+        else:  # word-piece states, zero rows after the last word piece
+            lang_tok = self.lang_proj(lang)
+            real = (lang.abs().sum(-1, keepdim=True) > 0).to(lang.dtype)
+            mean = (lang * real).sum(1) / real.sum(1).clamp_min(1)
+            summary = self.lang_proj(mean)[:, None]
         if kp is not None:
             state_tok = state_tok + kp[:, None]
-        return lang_tok, state_tok, views
+        return lang_tok, state_tok, views, summary
 
     def run(
         self,
@@ -257,11 +268,11 @@ class TinyVLA(nn.Module):
     def decode(
         self, prefix: tuple[Tensor, ...], noisy: Tensor | None = None, t: Tensor | None = None
     ) -> tuple[Tensor, Tensor]:
-        lang_tok, state_tok, views = prefix
+        lang_tok, state_tok, views, summary = prefix
         # the queries start from the instruction and proprio embeddings too, so each
         # sample's queries differ from step 0 (without it they only tell samples apart
         # through attention over ~200 keys, and learning state conditioning is slow)
-        queries = self.queries + lang_tok + state_tok
+        queries = self.queries + summary + state_tok
         if self.time_mlp is not None:
             if noisy is None or t is None:
                 raise ValueError("the flow head needs the noisy chunk and its times")
@@ -340,7 +351,10 @@ class TinyVLAPolicy(PreTrainedPolicy):
         size = self.config.image_size
         images = torch.stack([resize_views(batch[k], size) for k in self.model.cameras], dim=1)
         state = torch.cat([batch[k] for k in self.config.proprio_keys], dim=-1)
-        return images, state, embed_tasks(batch["task"], state.device)
+        n = self.config.language_tokens
+        tasks = batch["task"]
+        lang = embed_task_tokens(tasks, n, state.device) if n else embed_tasks(tasks, state.device)
+        return images, state, lang
 
     @torch.no_grad()
     def predict_action_chunk(self, batch: dict, **kwargs) -> Tensor:

@@ -98,6 +98,7 @@ POLICY_FIELDS = (
     "waypoint_loss_weight",
     "target_conditioning",
     "language_norm",
+    "language_tokens",
     "relative_actions",
     "relative_action_steps",
     "action_head",
@@ -174,6 +175,7 @@ class TrainConfig:
     waypoint_loss_weight: float = _POLICY_DEFAULT["waypoint_loss_weight"]
     target_conditioning: bool = _POLICY_DEFAULT["target_conditioning"]
     language_norm: bool = _POLICY_DEFAULT["language_norm"]
+    language_tokens: int = _POLICY_DEFAULT["language_tokens"]
     relative_actions: bool = _POLICY_DEFAULT["relative_actions"]
     relative_action_steps: int = _POLICY_DEFAULT["relative_action_steps"]
     action_head: str = _POLICY_DEFAULT["action_head"]
@@ -431,6 +433,20 @@ def set_language_stats(policy, prompts) -> dict:
     return {"prompts": len(texts), "scale": scale}
 
 
+def check_language_tokens(prompts, length: int) -> None:
+    """``--language-tokens L``: every training prompt fits in L word pieces."""
+    from hint.policies.tiny_vla.language import count_word_pieces
+
+    long = {t: n for t in sorted(set(prompts)) if (n := count_word_pieces(t)) > length}
+    if long:
+        worst = max(long, key=long.get)
+        raise ValueError(
+            f"{len(long)} training prompt(s) need more than --language-tokens {length} word "
+            f"pieces, up to {long[worst]} ({worst!r}); give --language-tokens {long[worst]} "
+            "or more"
+        )
+
+
 def scaled_waypoints(infos: list[DatasetInfo], caches: list) -> tuple[np.ndarray, list]:
     """``--waypoint-loss`` targets of the pooled frames, (N, arms, 3) divided by their std
     per arm and axis (NaN: no gripper change ahead), and that std in metres."""
@@ -666,6 +682,8 @@ def train_tiny_vla(
         load_encoder(policy.model, tc.vision_init)
     if cfg.target_conditioning:
         set_target_centre_stats(policy, caches)
+    if cfg.language_tokens:  # refuse before the first step, not at the first long prompt
+        check_language_tokens(prompts, cfg.language_tokens)
     language = None
     if cfg.language_norm:  # a resumed run overwrites them with its checkpoint's
         language = set_language_stats(policy, prompts)
@@ -782,6 +800,7 @@ def train_tiny_vla(
         "tasks": frames.tasks,
         "prompt": tc.prompt,
         "language_norm": language,
+        "language_tokens": cfg.language_tokens,
         # the subtask prompts trained on (--prompt subtask), sorted
         "subtask_prompts": prompts if tc.prompt == "subtask" else None,
         "action_space": info.action_space,
