@@ -78,6 +78,7 @@ def cmd_train_tiny_vla(args) -> int:
         "target_conditioning": True if args.target_conditioning else None,
         "language_norm": True if args.language_norm else None,
         "language_tokens": args.language_tokens,
+        "language_film": True if args.language_film else None,
         "action_head": args.action_head,
         "flow_steps": args.flow_steps,
         "prompt": args.prompt,
@@ -185,6 +186,7 @@ def cmd_train_policy(args) -> int:
         + (["--keypoint-position-bias"] if args.keypoint_position_bias else [])
         + (["--target-conditioning"] if args.target_conditioning else [])
         + (["--language-norm"] if args.language_norm else [])
+        + (["--language-film"] if args.language_film else [])
         + (["--keep-highlight"] if args.keep_highlight else [])
     )
     if tiny_only:
@@ -680,6 +682,13 @@ def build_parser() -> argparse.ArgumentParser:
         "single word (pooling leaves a sorting instruction and its colour-swapped twin at "
         "cosine 0.996-1.000). HINT-Bench's longest instruction is 28 word pieces: use 32. "
         "A longer training prompt is refused before the first step",
+    )
+    tp.add_argument(
+        "--language-film",
+        action="store_true",
+        help="tiny_vla, with --keypoints: the instruction scales and shifts each channel of "
+        "the keypoint CNN (FiLM, as RT-1; zero at the start), so the keypoints can follow "
+        "what the text names, e.g. the basket of the prompt's colour",
     )
     tp.add_argument(
         "--action-head",

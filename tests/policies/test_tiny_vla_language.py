@@ -61,3 +61,27 @@ def test_the_policy_reads_each_word_piece_as_a_key_and_round_trips(tmp_path):
     again = TinyVLAPolicy.from_pretrained(tmp_path).eval()
     assert again.config.language_tokens == 24
     torch.testing.assert_close(again.predict_action_chunk(batch), out)
+
+
+def test_language_film_starts_unconditioned_and_learns_to_condition_the_keypoints():
+    with pytest.raises(ValueError, match="keypoints"):
+        small_config(language_film=True)
+    torch.manual_seed(0)
+    plain = TinyVLAPolicy(small_config(keypoints=4)).eval()
+    torch.manual_seed(0)
+    film = TinyVLAPolicy(small_config(keypoints=4, language_film=True)).eval()
+    film.model.load_state_dict(plain.model.state_dict(), strict=False)
+    batch = random_batch(film.config)
+    # zero-initialised: the same policy as without FiLM until it trains
+    torch.testing.assert_close(film.predict_action_chunk(batch), plain.predict_action_chunk(batch))
+    film.train()
+    loss, _ = film.forward(batch)
+    loss.backward()
+    assert film.model.keypoint_film.weight.grad.abs().sum() > 0
+    # once it has weights, the keypoints (and so the actions) depend on the words
+    with torch.no_grad():
+        film.model.keypoint_film.weight.normal_()
+    film.eval()
+    a = film.predict_action_chunk(dict(batch, task=[BLUE, BLUE]))
+    b = film.predict_action_chunk(dict(batch, task=[BLUE, RED]))
+    assert torch.equal(a[0], b[0]) and not torch.allclose(a[1], b[1])

@@ -94,6 +94,12 @@ class TinyVLAConfig(PreTrainedConfig):
     # states at the colour differ (cosine ~0.6). HINT-Bench's longest instruction is 28
     # word pieces; a longer one is refused (language.embed_task_tokens)
     language_tokens: int = 0
+    # with keypoints: the instruction vector (pooled, after language_norm if on) scales and
+    # shifts each channel of the keypoint CNN's last hidden layer (FiLM, as RT-1's
+    # language-conditioned image encoder; zero-initialised, so it starts unconditioned):
+    # the keypoints can then follow what the text names (the basket "blue" means), which
+    # an encoder that never sees the text cannot
+    language_film: bool = False
     # ee actions only: predict every action of the chunk as an offset from the measured end
     # effector (observation.ee_pose, also fed to the proprio token) of the frame it is
     # predicted from; the processors convert (processor_tiny_vla). LeRobot's processors
@@ -182,6 +188,8 @@ class TinyVLAConfig(PreTrainedConfig):
         check_prompt(self.prompt)
         if self.language_tokens < 0:
             raise ValueError(f"language_tokens must be >= 0, got {self.language_tokens}")
+        if self.language_film and not self.keypoints:
+            raise ValueError("language_film conditions the keypoint CNN: give keypoints > 0")
         if self.language_tokens and self.language_norm:
             raise ValueError(
                 "language_norm centres the pooled sentence embedding; with language_tokens > 0 "

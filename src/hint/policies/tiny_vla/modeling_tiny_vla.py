@@ -152,6 +152,11 @@ class TinyVLA(nn.Module):
                 nn.Conv2d(c, cfg.keypoints, 1),
             )
             self.keypoint_proj = nn.Linear(2 * cfg.keypoints * len(self.cameras), d)
+            self.keypoint_film = None
+            if cfg.language_film:  # (scale, shift) per channel of the maps' last hidden layer
+                self.keypoint_film = nn.Linear(MINILM_DIM, 2 * c)
+                nn.init.zeros_(self.keypoint_film.weight)  # starts as the unconditioned CNN
+                nn.init.zeros_(self.keypoint_film.bias)
             self.keypoint_bias = None
             if cfg.keypoint_position_bias:
                 side = keypoint_grid(cfg.image_size)
@@ -201,10 +206,13 @@ class TinyVLA(nn.Module):
         if cfg.waypoint_loss_weight > 0:  # training-only readout, x y z per arm
             self.waypoint_head = nn.Linear(d, 3 * (cfg.action_feature.shape[0] // len(EE_FIELDS)))
 
-    def encode_views(self, images: Tensor) -> tuple[Tensor, Tensor | None]:
+    def encode_views(
+        self, images: Tensor, film: Tensor | None = None
+    ) -> tuple[Tensor, Tensor | None]:
         """(B, V, 3, S, S) -> tokens (B, V * N, d) and, with keypoints on, (B, d) from all
         views' keypoints. The vision stack sees (B * V, N, d), sample-major and
-        camera-minor (the injector's layout)."""
+        camera-minor (the injector's layout). ``film`` (B, 384), with ``language_film``:
+        the instruction vector that scales and shifts the keypoint CNN's last features."""
         b, v = images.shape[:2]
         flat = images.flatten(0, 1)
         x = self.stem(flat).flatten(2).transpose(1, 2)  # (B*V, N, d)
@@ -213,7 +221,15 @@ class TinyVLA(nn.Module):
             x = blk(x)
         kp = None
         if self.keypoint_maps is not None:
-            maps = self.keypoint_maps(flat)  # (B*V, K, h, w), camera-minor
+            if self.keypoint_film is None:
+                maps = self.keypoint_maps(flat)  # (B*V, K, h, w), camera-minor
+            else:
+                if film is None:
+                    raise ValueError("language_film needs the instruction vector (film=)")
+                feat = self.keypoint_maps[:-1](flat)
+                scale, shift = self.keypoint_film(film).repeat_interleave(v, 0).chunk(2, -1)
+                feat = feat * (1 + scale[..., None, None]) + shift[..., None, None]
+                maps = self.keypoint_maps[-1](feat)
             if self.keypoint_bias is not None:  # (V, K, h, w), broadcast over the batch
                 maps = maps.unflatten(0, (b, v)) + KEYPOINT_BIAS_GAIN * self.keypoint_bias
                 maps = maps.flatten(0, 1)
@@ -236,18 +252,19 @@ class TinyVLA(nn.Module):
         images = resize_views(images, self.cfg.image_size)
         if not self.cfg.use_state:
             state = torch.zeros_like(state)
-        views, kp = self.encode_views(images)
         if self.lang_mean is not None:
             lang = (lang - self.lang_mean) / self.lang_scale
+        film = None
+        if self.cfg.language_film:  # word pieces: their mean (the pooled sentence, unnormed)
+            film = lang if lang.dim() == 2 else masked_token_mean(lang)
+        views, kp = self.encode_views(images, film)
         state_tok = self.state_proj(state)[:, None]
         if lang.dim() == 2:  # the pooled sentence embedding: one token
             lang_tok = self.lang_proj(lang)[:, None]
             summary = lang_tok
         else:  # word-piece states, zero rows after the last word piece
             lang_tok = self.lang_proj(lang)
-            real = (lang.abs().sum(-1, keepdim=True) > 0).to(lang.dtype)
-            mean = (lang * real).sum(1) / real.sum(1).clamp_min(1)
-            summary = self.lang_proj(mean)[:, None]
+            summary = self.lang_proj(masked_token_mean(lang))[:, None]
         if kp is not None:
             state_tok = state_tok + kp[:, None]
         return lang_tok, state_tok, views, summary
@@ -411,6 +428,12 @@ class TinyVLAPolicy(PreTrainedPolicy):
                 info[name] = float(aux.detach())
                 loss = loss + weight * aux
         return loss, info
+
+
+def masked_token_mean(lang: Tensor) -> Tensor:
+    """(B, L, D) word-piece states with zero rows after the last -> (B, D), their mean."""
+    real = (lang.abs().sum(-1, keepdim=True) > 0).to(lang.dtype)
+    return (lang * real).sum(1) / real.sum(1).clamp_min(1)
 
 
 def masked_l1(guess: Tensor, target: Tensor) -> Tensor:

@@ -99,6 +99,7 @@ POLICY_FIELDS = (
     "target_conditioning",
     "language_norm",
     "language_tokens",
+    "language_film",
     "relative_actions",
     "relative_action_steps",
     "action_head",
@@ -176,6 +177,7 @@ class TrainConfig:
     target_conditioning: bool = _POLICY_DEFAULT["target_conditioning"]
     language_norm: bool = _POLICY_DEFAULT["language_norm"]
     language_tokens: int = _POLICY_DEFAULT["language_tokens"]
+    language_film: bool = _POLICY_DEFAULT["language_film"]
     relative_actions: bool = _POLICY_DEFAULT["relative_actions"]
     relative_action_steps: int = _POLICY_DEFAULT["relative_action_steps"]
     action_head: str = _POLICY_DEFAULT["action_head"]
