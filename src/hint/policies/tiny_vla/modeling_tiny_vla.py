@@ -16,7 +16,8 @@ action-query outputs are read out as the action chunk. The instruction is the
 frozen all-MiniLM-L6-v2 embedding of the task string, projected: one pooled
 sentence token (L = 1, the default) or, with ``language_tokens`` L > 0, one token
 per word piece (padding rows are zero inputs); the action queries are learned
-embeddings plus the (mean word) instruction and proprio embeddings. All attention is ``nn.MultiheadAttention`` (batch first), which the
+embeddings plus the instruction (with word pieces: their mean) and proprio
+embeddings. All attention is ``nn.MultiheadAttention`` (batch first), which the
 HINT bias engine biases through its ``attn_mask`` (``TinyVLAInjector``).
 
 Options (off by default, see docs/tiny_vla.md): ``keypoints`` adds a small CNN per view
@@ -24,6 +25,7 @@ whose spatial-softmax keypoints join the proprio token; ``target_loss_weight`` a
 training-only head that predicts the current target's box centre per view; ``waypoint_loss_weight``
 one that predicts where each arm's gripper next changes, relative to the hand;
 ``target_conditioning`` lets the action readout act on the target head's estimate;
+``language_film`` lets the instruction scale and shift the keypoint CNN's features;
 ``use_state=False`` blanks the proprio input; ``relative_actions`` (ee actions) predicts
 offsets from ``observation.ee_pose``, which then joins the proprio input;
 ``action_head="flow"`` reads the chunk out by flow matching (pi0's action expert in
