@@ -20,6 +20,8 @@ from collections.abc import Sequence
 
 import torch
 
+from hint.policies.tiny_vla.configuration_tiny_vla import MINILM_DIM
+
 _LOCK = threading.Lock()
 _MODEL = None
 _CACHE: dict[str, torch.Tensor] = {}
@@ -35,20 +37,27 @@ def _model():
     return _MODEL
 
 
-def embed_tasks(tasks: Sequence[str] | str, device: torch.device | str = "cpu") -> torch.Tensor:
-    """(B, 384) float32 unit-norm sentence embeddings, one row per task string."""
+def _cached(tasks: Sequence[str] | str, cache: dict, **encode) -> tuple[list, list]:
+    """The task strings and their MiniLM outputs (``encode``'s form), each distinct new
+    string encoded once into ``cache``, unit-norm along the last axis, float32 on CPU."""
     if isinstance(tasks, str):
         tasks = [tasks]
     tasks = [str(t) for t in tasks]
     with _LOCK:
-        new = sorted({t for t in tasks if t not in _CACHE})
+        new = sorted({t for t in tasks if t not in cache})
         if new:
             with torch.inference_mode():
-                out = _model().encode(new, convert_to_tensor=True, normalize_embeddings=True)
+                out = _model().encode(new, **encode)
             for t, e in zip(new, out, strict=True):
-                _CACHE[t] = e.detach().to("cpu", torch.float32).clone()
-        rows = torch.stack([_CACHE[t] for t in tasks])
-    return rows.to(device)
+                e = torch.nn.functional.normalize(e.detach().to("cpu", torch.float32), dim=-1)
+                cache[t] = e.clone()
+        return tasks, [cache[t] for t in tasks]
+
+
+def embed_tasks(tasks: Sequence[str] | str, device: torch.device | str = "cpu") -> torch.Tensor:
+    """(B, 384) float32 unit-norm sentence embeddings, one row per task string."""
+    _, rows = _cached(tasks, _CACHE, convert_to_tensor=True, normalize_embeddings=True)
+    return torch.stack(rows).to(device)
 
 
 def embed_task_tokens(
@@ -59,19 +68,8 @@ def embed_task_tokens(
     A task with more word pieces than ``length`` is refused rather than cut, since the
     words past the cut (often the ones that tell two instructions apart) would be lost.
     """
-    if isinstance(tasks, str):
-        tasks = [tasks]
-    tasks = [str(t) for t in tasks]
-    with _LOCK:
-        new = sorted({t for t in tasks if t not in _TOKEN_CACHE})
-        if new:
-            with torch.inference_mode():
-                out = _model().encode(new, output_value="token_embeddings")
-            for t, e in zip(new, out, strict=True):
-                e = torch.nn.functional.normalize(e.detach().to("cpu", torch.float32), dim=-1)
-                _TOKEN_CACHE[t] = e.clone()
-        states = [_TOKEN_CACHE[t] for t in tasks]
-    rows = torch.zeros(len(tasks), length, states[0].shape[-1] if states else 384)
+    tasks, states = _cached(tasks, _TOKEN_CACHE, output_value="token_embeddings")
+    rows = torch.zeros(len(tasks), length, MINILM_DIM)
     for i, (t, e) in enumerate(zip(tasks, states, strict=True)):
         if e.shape[0] > length:
             raise ValueError(
