@@ -82,6 +82,6 @@ def embed_task_tokens(
 
 
 def count_word_pieces(task: str) -> int:
-    """How many language tokens ``task`` takes (its word pieces with [CLS] and [SEP])."""
-    with _LOCK:
-        return len(_model().tokenizer(str(task))["input_ids"])
+    """How many language tokens ``task`` takes (its word pieces with [CLS] and [SEP]),
+    counted on the states ``embed_task_tokens`` reads (and cached for it)."""
+    return _cached(task, _TOKEN_CACHE, output_value="token_embeddings")[1][0].shape[0]

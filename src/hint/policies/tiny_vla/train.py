@@ -663,6 +663,8 @@ def train_tiny_vla(
         if tc.prompt == "episode"
         else sorted({t for c in caches for t in c.subtask_prompts})
     )
+    if tc.language_tokens:  # refuse before any training work, not at the first long prompt
+        check_language_tokens(prompts, tc.language_tokens)
     if tc.target_loss_weight > 0:
         lacking = [str(i.root) for i, c in zip(infos, caches, strict=True) if c.target_xy is None]
         if lacking:
@@ -684,8 +686,6 @@ def train_tiny_vla(
         load_encoder(policy.model, tc.vision_init)
     if cfg.target_conditioning:
         set_target_centre_stats(policy, caches)
-    if cfg.language_tokens:  # refuse before the first step, not at the first long prompt
-        check_language_tokens(prompts, cfg.language_tokens)
     language = None
     if cfg.language_norm:  # a resumed run overwrites them with its checkpoint's
         language = set_language_stats(policy, prompts)
