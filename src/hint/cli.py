@@ -64,6 +64,7 @@ def cmd_train_tiny_vla(args) -> int:
         "color_jitter": args.color_jitter,
         "hue_jitter": args.hue_jitter,
         "jitter_prob": args.jitter_prob,
+        "random_shift": args.random_shift,
         "recovery_weight": args.recovery_weight,
         "recovery_frames": args.recovery_frames,
         "reach_weight": args.reach_weight,
@@ -165,6 +166,7 @@ def cmd_train_policy(args) -> int:
                 "color_jitter",
                 "hue_jitter",
                 "jitter_prob",
+                "random_shift",
                 "recovery_weight",
                 "recovery_frames",
                 "reach_weight",
@@ -607,6 +609,16 @@ def build_parser() -> argparse.ArgumentParser:
         metavar="P",
         help="tiny_vla: the share of training samples that get --color-jitter / --hue-jitter; "
         "the rest keep their true colours (default 1: every sample)",
+    )
+    tp.add_argument(
+        "--random-shift",
+        type=int,
+        default=None,
+        metavar="PX",
+        help="tiny_vla: shift every training view by a random whole number of pixels in "
+        "[-PX, PX] along each axis (edges repeated; the target labels move with it), so the "
+        "encoder cannot fit where things sit in the image (default 0: off; 4 at 96 px); give "
+        "base and HINT variants the same value",
     )
     tp.add_argument(
         "--keep-highlight",

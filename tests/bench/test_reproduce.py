@@ -848,6 +848,17 @@ def test_colour_augmentation_reaches_every_variant_and_the_report(tmp_path, caps
     assert "jitter" not in capsys.readouterr().out
     with pytest.raises(ValueError, match="keep highlight changes the colour jitter"):
         dataclasses.replace(EXPERIMENT, color_jitter=0.0, hue_jitter=0.0)
+
+    # the random shift reaches every variant's command alike, and the report's column
+    assert all("--random-shift" not in c.argv for c in recipe)
+    shifted = dataclasses.replace(EXPERIMENT, random_shift=4)
+    for c in (c for c in commands(shifted, tmp_path, ["spelling"]) if c.stage == "train"):
+        assert _arg(c.argv, "--random-shift") == "4"
+    assert main([*argv, "--dry-run", "--random-shift", "4"]) == 0
+    assert capsys.readouterr().out.count("--random-shift 4") == 2  # peg: base and hint
+    with pytest.raises(ValueError, match="random shift must be 0-16 pixels"):
+        dataclasses.replace(EXPERIMENT, random_shift=40)
+    assert augmentation({"hue_jitter": 45.0, "random_shift": 4}) == "hue +-45 deg, shift +-4 px"
     assert augmentation({"hue_jitter": 30.0, "keep_highlight": True}).endswith("highlight kept")
     assert augmentation({"jitter_prob": 0.5}) == "none"
     # the report names each run's augmentation (from its metrics) and the protocol's

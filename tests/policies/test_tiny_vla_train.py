@@ -715,6 +715,56 @@ def test_training_with_color_jitter_is_seeded_and_differs_from_without(datasets,
     assert (saved["color_jitter"], saved["hue_jitter"]) == (0.3, 30.0)
 
 
+def test_random_shift_moves_each_view_and_its_target_by_whole_pixels():
+    from hint.policies.tiny_vla.augment import shift_views
+
+    gen = torch.Generator().manual_seed(3)
+    size, pad = 24, 3
+    views = [torch.zeros(50, 3, size, size) for _ in range(2)]
+    for v in views:  # one bright pixel at (row 10, col 14) in every sample
+        v[:, :, 10, 14] = 1.0
+    centre = torch.tensor([(2 * 14 + 1) / size - 1.0, (2 * 10 + 1) / size - 1.0])
+    xy = centre.expand(50, 2, 2).clone()
+    xy[0, 1] = float("nan")  # a view without a target stays without one
+    before = gen.get_state()
+    assert shift_views(views, xy, 0, gen) == (views, xy)  # off: untouched, nothing drawn
+    assert torch.equal(gen.get_state(), before)
+    out, moved = shift_views(views, xy, pad, gen)
+    assert torch.isnan(moved[0, 1]).all() and not torch.isnan(moved[1:]).any()
+    rows, cols = [], []
+    for k, v in enumerate(out):
+        assert v.shape == views[k].shape and torch.equal(views[k].sum(), torch.tensor(150.0))
+        for i in range(50):
+            r, c = divmod(int(v[i, 0].flatten().argmax()), size)
+            assert v[i, :, r, c].tolist() == [1.0, 1.0, 1.0] and float(v[i].sum()) == 3.0
+            rows.append(r - 10)
+            cols.append(c - 14)
+            if not (i == 0 and k == 1):  # the label follows the pixel exactly
+                want = torch.tensor([(2 * c + 1) / size - 1.0, (2 * r + 1) / size - 1.0])
+                torch.testing.assert_close(moved[i, k], want)
+    assert set(rows) == set(cols) == set(range(-pad, pad + 1))  # every shift in [-pad, pad]
+    a, b = out[0][:, 0].flatten(1).argmax(1), out[1][:, 0].flatten(1).argmax(1)
+    assert (a != b).any()  # each view draws its own shift
+    again, _ = shift_views(views, xy, pad, torch.Generator().set_state(before))
+    assert all(torch.equal(x, y) for x, y in zip(again, out, strict=True))  # seeded
+    edge = torch.arange(size, dtype=torch.float32).expand(1, 3, size, size)  # a ramp in x
+    (ramp,), _ = shift_views([edge], None, pad, torch.Generator().manual_seed(0))
+    assert ramp.min() >= 0 and ramp.max() <= size - 1  # the border repeats the edge pixels
+    with pytest.raises(ValueError, match="random_shift"):
+        TrainConfig(random_shift=-1)
+
+
+def test_training_with_random_shift_is_seeded_and_recorded(datasets, tmp_path):
+    tc = TrainConfig(variant="hint", steps=2, **SMALL)
+    shifted = TrainConfig(**(tc.to_json() | {"random_shift": 4}))
+    for name, c in (("plain", tc), ("s1", shifted), ("s2", shifted)):
+        train_tiny_vla(datasets["hint"], tmp_path / name, c, progress=False)
+    losses = [[h[1] for h in _history(tmp_path / n)] for n in ("plain", "s1", "s2")]
+    assert losses[1] == losses[2] and losses[1] != losses[0]
+    saved = json.loads((tmp_path / "s1" / "train_config.json").read_text())
+    assert saved["random_shift"] == 4
+
+
 def _highlighted(gen, n=6, size=24):
     """Scenes, masks (one sample without any) and the scenes highlighted as deployment does."""
     from hint.injection.highlight import HighlightStyle, highlight_torch

@@ -403,6 +403,14 @@ def add_bench_parser(sub) -> None:
         f"(default {EXPERIMENT.jitter_prob:g}: all)",
     )
     rep.add_argument(
+        "--random-shift",
+        type=int,
+        default=EXPERIMENT.random_shift,
+        metavar="PX",
+        help="likewise `--random-shift`: every training view shifted by up to PX pixels "
+        f"(default {EXPERIMENT.random_shift}: off). Changes the train commands: use a new --out",
+    )
+    rep.add_argument(
         "--keep-highlight",
         action=argparse.BooleanOptionalAction,
         default=EXPERIMENT.keep_highlight,
@@ -539,6 +547,7 @@ def cmd_reproduce(args) -> int:
         color_jitter=args.color_jitter,
         hue_jitter=args.hue_jitter,
         jitter_prob=args.jitter_prob,
+        random_shift=args.random_shift,
         keep_highlight=args.keep_highlight,
         expert_align_s=args.expert_align_s,
         expert_square_grip=args.expert_square_grip,

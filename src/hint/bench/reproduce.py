@@ -197,6 +197,8 @@ class Experiment:
     color_jitter: float = 0.0
     hue_jitter: float = 0.0
     jitter_prob: float = 1.0  # `--jitter-prob`: the share of samples jittered
+    # `--random-shift` (pixels) for every variant alike (0: off, the runs so far)
+    random_shift: int = 0
     # `--keep-highlight` for the highlighted variants: their jitter leaves the highlight in
     # its true colours (the base variant shows none, so its command is the same)
     keep_highlight: bool = False
@@ -235,6 +237,8 @@ class Experiment:
             raise ValueError(f"hue jitter must be 0-180 degrees, got {self.hue_jitter}")
         if not 0 <= self.jitter_prob <= 1:
             raise ValueError(f"jitter prob must be in [0, 1], got {self.jitter_prob}")
+        if not 0 <= self.random_shift <= 16:
+            raise ValueError(f"random shift must be 0-16 pixels, got {self.random_shift}")
         if not 0 <= self.expert_align_s <= 3:
             raise ValueError(f"expert align must be 0-3 seconds, got {self.expert_align_s}")
         if self.router_max_steps is not None and self.router_max_steps < 1:
@@ -560,6 +564,7 @@ def commands(
             argv += ["--hue-jitter", f"{exp.hue_jitter:g}"] if exp.hue_jitter else []
             jittered = (exp.color_jitter or exp.hue_jitter) and exp.jitter_prob != 1
             argv += ["--jitter-prob", f"{exp.jitter_prob:g}"] if jittered else []
+            argv += ["--random-shift", str(exp.random_shift)] if exp.random_shift else []
             highlighted = _render_of(variant) == "hint"
             argv += ["--keep-highlight"] if exp.keep_highlight and highlighted else []
             argv += ["--prompt", exp.prompt] if exp.prompt != "episode" else []

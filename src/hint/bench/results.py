@@ -226,6 +226,8 @@ def augmentation(config: dict) -> str:
         parts.append(f"on {config['jitter_prob']:.0%} of samples")
     if parts and config.get("keep_highlight"):
         parts.append("highlight kept")
+    if config.get("random_shift"):
+        parts.append(f"shift +-{config['random_shift']} px")
     return ", ".join(parts) or "none"
 
 
@@ -424,6 +426,7 @@ def write_results(
             if exp.color_jitter or exp.hue_jitter
             else ""
         )
+        + (f", random shift +-{exp.random_shift} px" if exp.random_shift else "")
         + "); base reads a "
         "`--prior` render (raw pixels, re-encoded), HINT the highlight + prior render of the "
         f"same episodes (contour {HighlightStyle().contour_width(exp.image_size, exp.image_size)}"

@@ -146,3 +146,37 @@ def jitter_colors_under_highlight(
         redrawn = highlight_torch(jittered, m, style.color, style.alpha, width, style.contour_color)
         out.append(_pass_kept(d, v, redrawn))
     return out
+
+
+def shift_views(
+    views: list[torch.Tensor],
+    target_xy: torch.Tensor | None,
+    pad: int,
+    gen: torch.Generator,
+) -> tuple[list[torch.Tensor], torch.Tensor | None]:
+    """Random-shift augmentation (DrQ's, as Diffusion Policy's random crop): every view of
+    every sample ((B, 3, H, W)) moved by its own whole number of pixels in
+    [-pad, pad] along each axis, the border filled by repeating the edge pixels.
+
+    With few scenes the encoder can fit where things sit in the image instead of where
+    they sit against the hand; a shift keeps the hand-object offset and breaks the
+    absolute position. ``target_xy`` ((B, V, 2) box centres in [-1, 1], NaN: none) moves
+    with its view. ``pad = 0`` returns the inputs and draws nothing."""
+    if pad == 0:
+        return views, target_xy
+    b, h, w = views[0].shape[0], views[0].shape[-2], views[0].shape[-1]
+    offsets = torch.randint(0, 2 * pad + 1, (len(views), b, 2), generator=gen)
+    rows, cols = torch.arange(h), torch.arange(w)
+    batch = torch.arange(b)[:, None, None]
+    out = []
+    for v, off in zip(views, offsets, strict=True):
+        padded = torch.nn.functional.pad(v, (pad, pad, pad, pad), mode="replicate")
+        r = (rows[None, :] + off[:, 0:1])[:, :, None]  # (B, H, 1)
+        c = (cols[None, :] + off[:, 1:2])[:, None, :]  # (B, 1, W)
+        out.append(padded.permute(0, 2, 3, 1)[batch, r, c].permute(0, 3, 1, 2).contiguous())
+    if target_xy is not None:
+        # a pixel at p moves to p - (offset - pad): the centre by 2 (offset - pad) / size
+        moved = (offsets - pad).permute(1, 0, 2).to(target_xy.dtype)  # (B, V, [dy, dx])
+        scale = torch.tensor([2.0 / w, 2.0 / h], dtype=target_xy.dtype)
+        target_xy = target_xy - moved.flip(-1) * scale
+    return out, target_xy

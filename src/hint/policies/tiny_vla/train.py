@@ -53,7 +53,11 @@ from hint.data.schema import (
     WAYPOINT_KEY,
     DatasetSchemaError,
 )
-from hint.policies.tiny_vla.augment import jitter_colors, jitter_colors_under_highlight
+from hint.policies.tiny_vla.augment import (
+    jitter_colors,
+    jitter_colors_under_highlight,
+    shift_views,
+)
 from hint.policies.tiny_vla.configuration_tiny_vla import TinyVLAConfig
 from hint.policies.tiny_vla.data import (
     HIGHLIGHT_MASK_KEY,
@@ -137,6 +141,9 @@ class TrainConfig:
     # the share of samples that get the colour jitter (the rest keep their true colours);
     # 1: every sample, the jittered runs so far
     jitter_prob: float = 1.0
+    # shift every training view by up to this many pixels along each axis, its own draw
+    # per view (augment.shift_views; the target labels move with it); 0: off
+    random_shift: int = 0
     # highlighted variants: jitter the scene under the highlight and draw the highlight
     # again in its true colours (augment.jitter_colors_under_highlight), as the closed loop
     # shows it; False: the rendered image is jittered highlight and all
@@ -206,6 +213,11 @@ class TrainConfig:
             raise ValueError(f"hue_jitter must be 0-180 degrees, got {self.hue_jitter}")
         if not 0 <= self.jitter_prob <= 1:
             raise ValueError(f"jitter_prob must be in [0, 1], got {self.jitter_prob}")
+        if not 0 <= self.random_shift <= 16:
+            raise ValueError(
+                f"random_shift must be 0-16 pixels, got {self.random_shift} (4 at 96 px is "
+                "the usual)"
+            )
         if self.keep_highlight and not HIGHLIGHTED[self.variant]:
             raise ValueError(
                 f"--keep-highlight is for highlighted variants (highlight, hint); variant "
@@ -750,6 +762,7 @@ def train_tiny_vla(
                 jittered = jitter_colors_under_highlight(views, masks, style, gen=gen, **jitter)
             else:
                 jittered = jitter_colors(views, gen=gen, **jitter)
+            jittered, target_xy = shift_views(jittered, target_xy, tc.random_shift, gen)
             for c, v in zip(cams, jittered, strict=True):
                 raw[c] = v
             batch = pre(raw)
