@@ -35,6 +35,20 @@ NEAR_M = 0.04
 CLOSING = 0.5  # commanded opening below which the gripper counts as closing
 
 
+def grip_yaw_error(hand_yaw: float, obj_yaw: float, grip_faces: int) -> float | None:
+    """Degrees between the hand's world yaw and the nearest yaw that grips the object
+    (None: a round one, any yaw grips it). The fingers close along the tool's y axis, so
+    an elongated object (``grip_faces`` 2, held across its x axis) is gripped at its yaw
+    +-90 degrees (the scripted expert's ``_grasp_yaw``); a square one (4) at any multiple
+    of 90 degrees from it."""
+    if grip_faces == 0:
+        return None
+    period = np.pi / 2 if grip_faces == 4 else np.pi
+    gripping = obj_yaw + (np.pi / 2 if grip_faces != 4 else 0.0)
+    err = (hand_yaw - gripping) % period
+    return round(float(np.degrees(min(err, period - err))), 1)
+
+
 def first_close(log: list[dict]) -> dict:
     """The close summary of one episode's per-step log (see the module docstring)."""
     grip = np.array([r["cmd_grip"] for r in log])
@@ -48,12 +62,7 @@ def first_close(log: list[dict]) -> dict:
     c, s = np.cos(log[i]["obj_yaw"]), np.sin(log[i]["obj_yaw"])
     off = hand[i, :2] - obj[i, :2]
     local = (c * off[0] + s * off[1], -s * off[0] + c * off[1])
-    # the hand's yaw against the nearest yaw that grips the object (None: round, any yaw)
-    period = {0: None, 4: np.pi / 2}.get(log[i]["grip_faces"], np.pi)
-    yaw_err = None
-    if period is not None:
-        err = (log[i]["hand_yaw"] - log[i]["obj_yaw"]) % period
-        yaw_err = round(float(np.degrees(min(err, period - err))), 1)
+    yaw_err = grip_yaw_error(log[i]["hand_yaw"], log[i]["obj_yaw"], log[i]["grip_faces"])
     return {
         "closed": True,
         "step": i,

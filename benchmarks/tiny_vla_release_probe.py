@@ -15,9 +15,9 @@ pick-release cycle the judge reports (hint.bench.scoring) it prints one row:
 - ``held_s``: seconds from grasp to release; ``grip``: the measured opening at the release
   (a closed hand on nothing reads near 0; on an object, its width);
 - at the grasp: ``offset_mm``, the hand's x-y offset from the object's centre in the
-  object's frame (x: across its long axis, y: along it), and ``yaw_err_deg``, the hand's
-  yaw against the nearest yaw that grips it (as benchmarks/tiny_vla_first_close.py; None
-  for a round object);
+  object's frame (x: across an elongated one, y: along it), and ``yaw_err_deg``, the
+  hand's yaw against the nearest yaw that grips it (tiny_vla_first_close.grip_yaw_error;
+  None for a round object);
 
 then a summary by kind and by object. Cheap (the closed loop's own cost):
 
@@ -33,6 +33,8 @@ import json
 import tempfile
 
 import numpy as np
+
+from tiny_vla_first_close import grip_yaw_error
 
 OPEN = 0.5  # commanded opening above which the policy counts as letting go
 CONTROL_HZ = 10  # HINT-Bench control steps per second (docs/bench.md)
@@ -56,16 +58,12 @@ def classify(log: list[dict], cycle: dict, window: int = 3) -> str:
 
 def grasp_geometry(step: dict, obj: str, arm: str) -> dict:
     """The hand against the object at one step: x-y offset in the object's frame and yaw
-    error modulo the object's grip symmetry (``grip_faces``: 0 round, 4 square, else 2)."""
+    error against the nearest gripping yaw (tiny_vla_first_close.grip_yaw_error)."""
     yaw = step["obj_yaw"][obj]
     c, s = np.cos(yaw), np.sin(yaw)
     off = step["hand"][arm][:2] - step["obj"][obj][:2]
     local = (c * off[0] + s * off[1], -s * off[0] + c * off[1])
-    period = {0: None, 4: np.pi / 2}.get(step["grip_faces"][obj], np.pi)
-    err = None
-    if period is not None:
-        e = (step["hand_yaw"][arm] - yaw) % period
-        err = round(float(np.degrees(min(e, period - e))), 1)
+    err = grip_yaw_error(step["hand_yaw"][arm], yaw, step["grip_faces"][obj])
     return {"offset_mm": [round(float(v) * 1000, 1) for v in local], "yaw_err_deg": err}
 
 

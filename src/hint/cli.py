@@ -79,6 +79,7 @@ def cmd_train_tiny_vla(args) -> int:
         "target_conditioning": True if args.target_conditioning else None,
         "language_norm": True if args.language_norm else None,
         "language_tokens": args.language_tokens,
+        "symmetric_gripper": True if args.symmetric_gripper else None,
         "language_film": True if args.language_film else None,
         "action_head": args.action_head,
         "flow_steps": args.flow_steps,
@@ -189,6 +190,7 @@ def cmd_train_policy(args) -> int:
         + (["--target-conditioning"] if args.target_conditioning else [])
         + (["--language-norm"] if args.language_norm else [])
         + (["--language-film"] if args.language_film else [])
+        + (["--symmetric-gripper"] if args.symmetric_gripper else [])
         + (["--keep-highlight"] if args.keep_highlight else [])
     )
     if tiny_only:
@@ -609,6 +611,13 @@ def build_parser() -> argparse.ArgumentParser:
         metavar="P",
         help="tiny_vla: the share of training samples that get --color-jitter / --hue-jitter; "
         "the rest keep their true colours (default 1: every sample)",
+    )
+    tp.add_argument(
+        "--symmetric-gripper",
+        action="store_true",
+        help="tiny_vla, ee actions: score each arm's yaw action modulo 180 degrees (the "
+        "parallel-jaw gripper grips the same turned half a turn), so demonstrations that turn "
+        "the wrist +90 and -90 degrees onto alike-looking items are not averaged to 0",
     )
     tp.add_argument(
         "--random-shift",

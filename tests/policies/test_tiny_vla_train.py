@@ -532,6 +532,54 @@ def test_relative_actions_train_on_offsets_and_act_in_world_coordinates(ee_datas
     ens.close()
 
 
+def test_periodic_l1_counts_the_yaw_around_its_circle():
+    from hint.policies.tiny_vla.modeling_tiny_vla import periodic_l1
+
+    period = torch.tensor([0.0, 2.0])  # dim 0 plain, dim 1 periodic with period 2
+    target = torch.zeros(4, 2)
+    pred = torch.tensor([[2.0, 2.0], [0.5, 0.5], [1.5, 1.5], [-1.9, -1.9]], requires_grad=True)
+    err = periodic_l1(pred, target, period)
+    torch.testing.assert_close(err[:, 0], torch.tensor([2.0, 0.5, 1.5, 1.9]))  # unchanged
+    torch.testing.assert_close(err[:, 1], torch.tensor([0.0, 0.5, 0.5, 0.1]))  # the short way
+    err[:, 1].sum().backward()
+    assert pred.grad[:, 1].tolist() == [0.0, 1.0, -1.0, 1.0]  # descent: to the nearest turn
+    torch.testing.assert_close(periodic_l1(pred, target, None), (pred - target).abs())
+    from tiny_vla_helpers import small_config
+
+    with pytest.raises(ValueError, match=r"symmetric_gripper .* needs the ee action space"):
+        small_config(symmetric_gripper=True, action_space="joint")
+    with pytest.raises(ValueError, match="and the l1 head"):
+        small_config(symmetric_gripper=True, action_space="ee", action_head="flow")
+
+
+def test_symmetric_gripper_trains_with_half_a_turn_of_yaw_per_arm(ee_dataset, tmp_path):
+    from hint.policies.tiny_vla import TinyVLAPolicy
+    from hint.policies.tiny_vla.processor_tiny_vla import action_names
+
+    small = SMALL | {"n_action_steps": 1, "relative_action_steps": 3}
+    tc = TrainConfig(variant="base", steps=2, relative_actions=True, **small)
+    sym = TrainConfig(**(tc.to_json() | {"symmetric_gripper": True}))
+    for name, c in (("plain", tc), ("sym", sym)):
+        train_tiny_vla(ee_dataset, tmp_path / name, c, progress=False)
+    loaded = TinyVLAPolicy.from_pretrained(tmp_path / "sym/checkpoints/last/pretrained_model")
+    assert loaded.config.symmetric_gripper
+    names = action_names(loaded.config)
+    period = loaded.model.action_period
+    yaw = [i for i, n in enumerate(names) if n.endswith("yaw")]
+    assert len(yaw) == 2 and (period[yaw] > 0).all()
+    assert (period[[i for i in range(len(names)) if i not in yaw]] == 0).all()
+    plain = TinyVLAPolicy.from_pretrained(tmp_path / "plain/checkpoints/last/pretrained_model")
+    assert plain.model.action_period is None and not plain.config.symmetric_gripper
+    # half a turn in normalised units is pi over the yaw offsets' std the normaliser saved
+    from safetensors.torch import load_file
+
+    ckpt = tmp_path / "sym/checkpoints/last/pretrained_model"
+    stats = load_file(
+        next(ckpt.glob("policy_preprocessor_step_*_normalizer_processor.safetensors"))
+    )
+    torch.testing.assert_close(period[yaw], np.pi / stats["action.std"][yaw])
+
+
 def test_relative_actions_without_the_ee_pose_column_are_refused(datasets, tmp_path):
     small = SMALL | {"n_action_steps": 1, "relative_action_steps": 2}
     tc = TrainConfig(variant="base", steps=1, relative_actions=True, **small)

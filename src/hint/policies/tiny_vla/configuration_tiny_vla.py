@@ -118,6 +118,12 @@ class TinyVLAConfig(PreTrainedConfig):
     # inference integrates flow_steps Euler steps from Gaussian noise, so the chunk is a
     # sample of one demonstrated behaviour instead of their average
     action_head: str = "l1"
+    # ee actions, L1 head: the parallel-jaw gripper grips the same turned half a turn, so
+    # each arm's yaw is scored modulo 180 degrees. The expert takes an elongated item at
+    # its yaw +90 or -90 degrees, whichever is nearer the approach; where the two are
+    # about as near, scenes that look alike are labelled half a turn apart and a plain L1
+    # puts the hand between them, 90 degrees off both (benchmarks/README.md)
+    symmetric_gripper: bool = False
     flow_steps: int = 10
     # the seed of the noise generator, re-seeded at every reset(): an episode's actions
     # are a function of its observations, as with the L1 head
@@ -183,6 +189,12 @@ class TinyVLAConfig(PreTrainedConfig):
             )
         if self.action_head not in ("l1", "flow"):
             raise ValueError(f"action_head must be 'l1' or 'flow', got {self.action_head!r}")
+        if self.symmetric_gripper and (self.action_space != "ee" or self.action_head != "l1"):
+            raise ValueError(
+                "symmetric_gripper scores the ee yaw actions modulo half a turn: it needs the "
+                f"ee action space and the l1 head (got {self.action_space!r}, "
+                f"{self.action_head!r})"
+            )
         if self.flow_steps < 1:
             raise ValueError(f"flow_steps must be >= 1, got {self.flow_steps}")
         check_prompt(self.prompt)

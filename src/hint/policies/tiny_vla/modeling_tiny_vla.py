@@ -124,6 +124,17 @@ def resize_views(images: Tensor, size: int) -> Tensor:
     return F.interpolate(flat, size=(size, size), mode="area").reshape(*lead, 3, size, size)
 
 
+def periodic_l1(pred: Tensor, target: Tensor, period: Tensor | None) -> Tensor:
+    """Elementwise L1 where the dims with ``period > 0`` (normalised units, along the last
+    axis) count the distance around their circle: a prediction one period off is exact."""
+    diff = pred - target
+    if period is not None:
+        p = period.to(diff)
+        wrapped = diff - p * torch.round(diff / p.clamp_min(1e-12))
+        diff = torch.where(p > 0, wrapped, diff)
+    return diff.abs()
+
+
 class TinyVLA(nn.Module):
     def __init__(self, cfg: TinyVLAConfig):
         super().__init__()
@@ -204,6 +215,10 @@ class TinyVLA(nn.Module):
             v = 2 * len(self.cameras)
             self.register_buffer("target_centre_mean", torch.zeros(v))
             self.register_buffer("target_centre_std", torch.ones(v))
+        if cfg.symmetric_gripper:  # per action dim, half a turn in normalised units (0: none)
+            self.register_buffer("action_period", torch.zeros(cfg.action_feature.shape[0]))
+        else:
+            self.action_period = None
         self.waypoint_head = None
         if cfg.waypoint_loss_weight > 0:  # training-only readout, x y z per arm
             self.waypoint_head = nn.Linear(d, 3 * (cfg.action_feature.shape[0] // len(EE_FIELDS)))
@@ -405,7 +420,7 @@ class TinyVLAPolicy(PreTrainedPolicy):
             err, name = F.mse_loss(pred, actions - noise, reduction="none"), "flow_loss"
         else:
             pred, queries = self.model.run(*inputs)
-            err, name = F.l1_loss(pred, batch[ACTION], reduction="none"), "l1_loss"
+            err, name = periodic_l1(pred, batch[ACTION], self.model.action_period), "l1_loss"
         pad = batch.get("action_is_pad")
         if pad is None:
             loss = err.mean()

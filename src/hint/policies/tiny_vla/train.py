@@ -108,6 +108,7 @@ POLICY_FIELDS = (
     "relative_action_steps",
     "action_head",
     "flow_steps",
+    "symmetric_gripper",
     "prompt",
 )
 _POLICY_DEFAULT = {f.name: f.default for f in fields(TinyVLAConfig)}
@@ -189,6 +190,7 @@ class TrainConfig:
     relative_action_steps: int = _POLICY_DEFAULT["relative_action_steps"]
     action_head: str = _POLICY_DEFAULT["action_head"]
     flow_steps: int = _POLICY_DEFAULT["flow_steps"]
+    symmetric_gripper: bool = _POLICY_DEFAULT["symmetric_gripper"]
     # the "task" the policy trains on: the episode's instruction, or the prompt of the
     # subtask each frame belongs to (the paper's fine-grained subtask prompts)
     prompt: str = _POLICY_DEFAULT["prompt"]
@@ -428,6 +430,19 @@ def set_target_centre_stats(policy, caches) -> None:
     std[seen] = np.maximum(np.nanstd(flat[:, seen], 0), 1e-3)
     policy.model.target_centre_mean.copy_(torch.as_tensor(mean, dtype=torch.float32))
     policy.model.target_centre_std.copy_(torch.as_tensor(std, dtype=torch.float32))
+
+
+def set_action_periods(policy, action_std, names) -> None:
+    """--symmetric-gripper: half a turn of each yaw action in the normalised units the
+    model predicts (pi / its std); the other dims get 0 (not periodic)."""
+    std = torch.as_tensor(action_std, dtype=torch.float32).flatten()
+    yaw = torch.tensor([n.endswith("yaw") for n in names])
+    if len(names) != len(std) or not yaw.any():
+        raise ValueError(
+            f"--symmetric-gripper needs ee actions with yaw dims; got action names {names}"
+        )
+    period = torch.where(yaw, math.pi / std.clamp_min(1e-6), torch.zeros_like(std))
+    policy.model.action_period.copy_(period)
 
 
 def set_language_stats(policy, prompts) -> dict:
@@ -709,6 +724,9 @@ def train_tiny_vla(
         rel = relative_action_stats(frames, cfg.chunk_size, lambda a, e: to_ee_offsets(a, e, names))
         stats["action"] = {k: torch.as_tensor(v) for k, v in rel.items()}
     pre, post = make_pre_post_processors(cfg, dataset_stats=stats)
+    if cfg.symmetric_gripper:  # a resumed run overwrites them with its checkpoint's (equal)
+        for m in (policy, ema):
+            set_action_periods(m, stats["action"]["std"], action_names(cfg))
     opt = torch.optim.AdamW(
         param_groups(policy.model, tc.lr, tc.vision_lr_scale),
         lr=tc.lr,
