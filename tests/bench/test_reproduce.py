@@ -859,6 +859,16 @@ def test_colour_augmentation_reaches_every_variant_and_the_report(tmp_path, caps
     with pytest.raises(ValueError, match="random shift must be 0-16 pixels"):
         dataclasses.replace(EXPERIMENT, random_shift=40)
     assert augmentation({"hue_jitter": 45.0, "random_shift": 4}) == "hue +-45 deg, shift +-4 px"
+    # so does the symmetric gripper
+    assert all("--symmetric-gripper" not in c.argv for c in recipe)
+    sym = dataclasses.replace(EXPERIMENT, symmetric_gripper=True)
+    assert all(
+        "--symmetric-gripper" in c.argv
+        for c in commands(sym, tmp_path, ["spelling"])
+        if c.stage == "train"
+    )
+    assert main([*argv, "--dry-run", "--symmetric-gripper"]) == 0
+    assert capsys.readouterr().out.count("--symmetric-gripper") == 2
     assert augmentation({"hue_jitter": 30.0, "keep_highlight": True}).endswith("highlight kept")
     assert augmentation({"jitter_prob": 0.5}) == "none"
     # the report names each run's augmentation (from its metrics) and the protocol's

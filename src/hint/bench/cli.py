@@ -403,6 +403,12 @@ def add_bench_parser(sub) -> None:
         f"(default {EXPERIMENT.jitter_prob:g}: all)",
     )
     rep.add_argument(
+        "--symmetric-gripper",
+        action="store_true",
+        help="likewise `--symmetric-gripper`: every variant scores its yaw actions modulo "
+        "half a turn (default: off). Changes the train commands: use a new --out",
+    )
+    rep.add_argument(
         "--random-shift",
         type=int,
         default=EXPERIMENT.random_shift,
@@ -548,6 +554,7 @@ def cmd_reproduce(args) -> int:
         hue_jitter=args.hue_jitter,
         jitter_prob=args.jitter_prob,
         random_shift=args.random_shift,
+        symmetric_gripper=args.symmetric_gripper,
         keep_highlight=args.keep_highlight,
         expert_align_s=args.expert_align_s,
         expert_square_grip=args.expert_square_grip,

@@ -199,6 +199,8 @@ class Experiment:
     jitter_prob: float = 1.0  # `--jitter-prob`: the share of samples jittered
     # `--random-shift` (pixels) for every variant alike (0: off, the runs so far)
     random_shift: int = 0
+    # `--symmetric-gripper` for every variant alike: yaw actions scored modulo half a turn
+    symmetric_gripper: bool = False
     # `--keep-highlight` for the highlighted variants: their jitter leaves the highlight in
     # its true colours (the base variant shows none, so its command is the same)
     keep_highlight: bool = False
@@ -565,6 +567,7 @@ def commands(
             jittered = (exp.color_jitter or exp.hue_jitter) and exp.jitter_prob != 1
             argv += ["--jitter-prob", f"{exp.jitter_prob:g}"] if jittered else []
             argv += ["--random-shift", str(exp.random_shift)] if exp.random_shift else []
+            argv += ["--symmetric-gripper"] if exp.symmetric_gripper else []
             highlighted = _render_of(variant) == "hint"
             argv += ["--keep-highlight"] if exp.keep_highlight and highlighted else []
             argv += ["--prompt", exp.prompt] if exp.prompt != "episode" else []

@@ -427,6 +427,7 @@ def write_results(
             else ""
         )
         + (f", random shift +-{exp.random_shift} px" if exp.random_shift else "")
+        + (", yaw actions scored modulo half a turn" if exp.symmetric_gripper else "")
         + "); base reads a "
         "`--prior` render (raw pixels, re-encoded), HINT the highlight + prior render of the "
         f"same episodes (contour {HighlightStyle().contour_width(exp.image_size, exp.image_size)}"
