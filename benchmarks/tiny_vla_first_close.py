@@ -116,16 +116,30 @@ def run_expert(
     return log
 
 
-def main() -> None:
-    ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawTextHelpFormatter)
-    ap.add_argument("policy", help="a pretrained_model folder (an ee policy), or 'expert'")
-    ap.add_argument("--task", default="peg", help="(peg)")
+def add_closed_loop_args(ap: argparse.ArgumentParser, task: str, steps: int) -> None:
+    """The closed-loop probes' shared options (the scenes, the episode length, the row)."""
+    ap.add_argument("--task", default=task, help=f"({task})")
     ap.add_argument("--split", default="id", help="(id)")
     ap.add_argument("--setting", default=None, help="the task's setting (its default)")
     ap.add_argument("--seeds", default="10000-10009", help="first-last seed (10000-10009)")
-    ap.add_argument("--steps", type=int, default=150, help="control steps per episode (150)")
+    ap.add_argument("--steps", type=int, default=steps, help=f"control steps per episode ({steps})")
     ap.add_argument("--no-hint", action="store_true", help="the base row (no highlight/prior)")
     ap.add_argument("--router", default="checkpoints/router")
+
+
+def eval_argv(args: argparse.Namespace, seed: int, out: str) -> list[str]:
+    """``hint eval`` of one episode on one seed with those options, no video."""
+    argv = ["eval", "--task", args.task, "--split", args.split, "--episodes", "1"]
+    argv += ["--setting", args.setting] if args.setting else []
+    argv += ["--seed", str(seed), "--policy", args.policy, "--router", args.router]
+    argv += ["--image-size", "96", "--max-steps", str(args.steps), "--workers", "1"]
+    return argv + ["--no-video", "--out", out] + (["--no-hint"] if args.no_hint else [])
+
+
+def main() -> None:
+    ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawTextHelpFormatter)
+    ap.add_argument("policy", help="a pretrained_model folder (an ee policy), or 'expert'")
+    add_closed_loop_args(ap, task="peg", steps=150)
     ap.add_argument("--expert-square-grip", action="store_true", help="expert: as collect's")
     ap.add_argument("--expert-round-grip", action="store_true", help="expert: as collect's")
     args = ap.parse_args()
@@ -154,12 +168,7 @@ def main() -> None:
                 )
                 log += run_expert(args.task, args.split, args.setting, seed, args.steps, cfg)
             else:
-                argv = ["eval", "--task", args.task, "--split", args.split, "--episodes", "1"]
-                argv += ["--setting", args.setting] if args.setting else []
-                argv += ["--seed", str(seed), "--policy", args.policy, "--router", args.router]
-                argv += ["--image-size", "96", "--max-steps", str(args.steps), "--workers", "1"]
-                argv += ["--action-space", "ee", "--no-video", "--out", out]
-                if hint_main(argv + (["--no-hint"] if args.no_hint else [])):
+                if hint_main([*eval_argv(args, seed, out), "--action-space", "ee"]):
                     raise SystemExit(f"hint eval failed for seed {seed}")
             rows.append({"seed": seed, **first_close(log)})
             print(json.dumps(rows[-1]), flush=True)

@@ -34,7 +34,7 @@ import tempfile
 
 import numpy as np
 
-from tiny_vla_first_close import grip_yaw_error
+from tiny_vla_first_close import add_closed_loop_args, eval_argv, grip_yaw_error
 
 OPEN = 0.5  # commanded opening above which the policy counts as letting go
 CONTROL_HZ = 10  # HINT-Bench control steps per second (docs/bench.md)
@@ -106,13 +106,7 @@ def where(row: dict) -> str:
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawTextHelpFormatter)
     ap.add_argument("policy", help="a pretrained_model folder (an ee policy)")
-    ap.add_argument("--task", default="sorting", help="(sorting)")
-    ap.add_argument("--split", default="id", help="(id)")
-    ap.add_argument("--setting", default=None, help="the task's setting (its default)")
-    ap.add_argument("--seeds", default="10000-10009", help="first-last seed (10000-10009)")
-    ap.add_argument("--steps", type=int, default=500, help="control steps per episode (500)")
-    ap.add_argument("--no-hint", action="store_true", help="the base row (no highlight/prior)")
-    ap.add_argument("--router", default="checkpoints/router")
+    add_closed_loop_args(ap, task="sorting", steps=500)
     ap.add_argument("--extra", nargs=argparse.REMAINDER, default=[], help="more hint eval args")
     args = ap.parse_args()
     lo, hi = (int(s) for s in args.seeds.split("-"))
@@ -156,12 +150,7 @@ def main() -> None:
     with tempfile.TemporaryDirectory() as out:
         for seed in range(lo, hi + 1):
             log.clear()
-            argv = ["eval", "--task", args.task, "--split", args.split, "--episodes", "1"]
-            argv += ["--setting", args.setting] if args.setting else []
-            argv += ["--seed", str(seed), "--policy", args.policy, "--router", args.router]
-            argv += ["--image-size", "96", "--max-steps", str(args.steps), "--workers", "1"]
-            argv += ["--no-video", "--out", out] + (["--no-hint"] if args.no_hint else [])
-            if hint_main(argv + args.extra):
+            if hint_main(eval_argv(args, seed, out) + args.extra):
                 raise SystemExit(f"hint eval failed for seed {seed}")
             cycles, plan, goals = ends
             plan = [{"object": p.object, "goal": p.goal} for p in plan]
