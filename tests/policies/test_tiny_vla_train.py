@@ -554,7 +554,7 @@ def test_periodic_l1_counts_the_yaw_around_its_circle():
 
 def test_symmetric_gripper_trains_with_half_a_turn_of_yaw_per_arm(ee_dataset, tmp_path):
     from hint.policies.tiny_vla import TinyVLAPolicy
-    from hint.policies.tiny_vla.processor_tiny_vla import action_names
+    from hint.policies.tiny_vla.processor_tiny_vla import action_names, yaw_dims
 
     small = SMALL | {"n_action_steps": 1, "relative_action_steps": 3}
     tc = TrainConfig(variant="base", steps=2, relative_actions=True, **small)
@@ -565,7 +565,7 @@ def test_symmetric_gripper_trains_with_half_a_turn_of_yaw_per_arm(ee_dataset, tm
     assert loaded.config.symmetric_gripper
     names = action_names(loaded.config)
     period = loaded.model.action_period
-    yaw = [i for i, n in enumerate(names) if n.endswith("yaw")]
+    yaw = yaw_dims(names)
     assert len(yaw) == 2 and (period[yaw] > 0).all()
     assert (period[[i for i in range(len(names)) if i not in yaw]] == 0).all()
     plain = TinyVLAPolicy.from_pretrained(tmp_path / "plain/checkpoints/last/pretrained_model")

@@ -64,9 +64,9 @@ def temporal_ensemble(
 def _yaw_dims(config) -> list[int]:
     """The action dims that are angles (yaw) of a relative-action tiny_vla, by the names
     its processors wrap them by."""
-    from hint.policies.tiny_vla.processor_tiny_vla import action_names
+    from hint.policies.tiny_vla.processor_tiny_vla import action_names, yaw_dims
 
-    return [i for i, name in enumerate(action_names(config)) if name.endswith("yaw")]
+    return yaw_dims(action_names(config))
 
 
 class ActionPolicy(Protocol):

@@ -52,6 +52,12 @@ def relative_mask(names: Sequence[str]) -> list[bool]:
     return [not any(n.endswith(f) for f in ABSOLUTE_FIELDS) for n in names]
 
 
+def yaw_dims(names: Sequence[str]) -> list[int]:
+    """Which action dims are angles (each arm's yaw): the ones wrapped, and scored
+    modulo half a turn with ``symmetric_gripper``."""
+    return [i for i, n in enumerate(names) if n.endswith("yaw")]
+
+
 def wrap_angle(x: torch.Tensor) -> torch.Tensor:
     return torch.remainder(x + math.pi, 2 * math.pi) - math.pi
 
@@ -60,7 +66,7 @@ def to_ee_offsets(actions: torch.Tensor, ee_pose: torch.Tensor, names: Sequence[
     """(B, T, A) or (B, A) absolute ee actions -> offsets from ``ee_pose`` (B, A); yaw
     offsets wrapped to [-pi, pi) (the env wraps the absolute yaw it gets back)."""
     out = to_relative_actions(actions, ee_pose, relative_mask(names))
-    yaw = [i for i, n in enumerate(names) if n.endswith("yaw")]
+    yaw = yaw_dims(names)
     out[..., yaw] = wrap_angle(out[..., yaw])
     return out
 

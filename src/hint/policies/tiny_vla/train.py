@@ -78,7 +78,7 @@ from hint.policies.tiny_vla.data import (
     waypoint_offsets,
 )
 from hint.policies.tiny_vla.pretrain_vision import ENCODER_PREFIXES, load_encoder
-from hint.policies.tiny_vla.processor_tiny_vla import action_names, to_ee_offsets
+from hint.policies.tiny_vla.processor_tiny_vla import action_names, to_ee_offsets, yaw_dims
 from hint.types import check_prompt
 
 LAST = "last"
@@ -436,12 +436,13 @@ def set_action_periods(policy, action_std, names) -> None:
     """--symmetric-gripper: half a turn of each yaw action in the normalised units the
     model predicts (pi / its std); the other dims get 0 (not periodic)."""
     std = torch.as_tensor(action_std, dtype=torch.float32).flatten()
-    yaw = torch.tensor([n.endswith("yaw") for n in names])
-    if len(names) != len(std) or not yaw.any():
+    yaw = yaw_dims(names)
+    if len(names) != len(std) or not yaw:
         raise ValueError(
             f"--symmetric-gripper needs ee actions with yaw dims; got action names {names}"
         )
-    period = torch.where(yaw, math.pi / std.clamp_min(1e-6), torch.zeros_like(std))
+    period = torch.zeros_like(std)
+    period[yaw] = math.pi / std[yaw].clamp_min(1e-6)
     policy.model.action_period.copy_(period)
 
 
