@@ -736,8 +736,10 @@ def build_parser() -> argparse.ArgumentParser:
         "instruction; subtask: the paper's fine-grained subtask prompts, per frame the "
         "instruction of the subtask it belongs to, as the Task Manager phrases it ('put the "
         "banana in the blue basket'; built from the collect log's scenes, so the datasets "
-        "must be `hint bench collect` outputs or their renders). Evaluate such a policy "
-        "with `hint eval --prompt subtask`",
+        "must be `hint bench collect` outputs or their renders); phase: the prompt of the "
+        "subtask's phase, 'pick up the banana' until the item is held, then 'put the banana "
+        "in the blue basket' (the phase from the frame's hint.target). Evaluate such a "
+        "policy with `hint eval --prompt subtask` / `--prompt phase`",
     )
     tp.add_argument(
         "--waypoint-loss",

@@ -22,13 +22,21 @@ from enum import IntEnum, StrEnum
 import numpy as np
 
 # what text a policy reads as its task: "episode", the human's instruction; "subtask", the
-# Task Manager's prompt for the active subtask (the paper's fine-grained subtask prompts)
-PROMPTS = ("episode", "subtask")
+# Task Manager's prompt for the active subtask (the paper's fine-grained subtask prompts);
+# "phase", the Task Manager's prompt for the active role of that subtask ("pick up the
+# apple" on the reach, "put the apple in the blue basket" on the carry)
+PROMPTS = ("episode", "subtask", "phase")
 
 
 def check_prompt(prompt: str) -> None:
     if prompt not in PROMPTS:
         raise ValueError(f"prompt must be one of {', '.join(PROMPTS)}, got {prompt!r}")
+
+
+def prompt_from_plan(prompt: str) -> bool:
+    """Whether the policy's text comes from the Task Manager (so it runs inside the agent)."""
+    check_prompt(prompt)
+    return prompt != "episode"
 
 
 class Family(IntEnum):

@@ -70,6 +70,40 @@ def test_the_cache_gives_each_frame_the_prompt_of_its_subtask(taken, tmp_path):
     assert again.subtask_prompts == cache.subtask_prompts
 
 
+def test_phase_prompts_switch_from_the_pick_to_the_place_where_the_target_becomes_the_goal(
+    taken, tmp_path
+):
+    from hint.policies.tiny_vla.data import add_subtask_prompts, build_cache, inspect_dataset
+
+    _, raw, rendered = taken
+    info = inspect_dataset(rendered)
+    cache = build_cache(info, tmp_path / "cache", 48, progress=False)
+    with pytest.raises(DatasetSchemaError, match="no phase prompts"):
+        cache.batch(np.arange(4), 4, False, prompt="phase")
+    cache = add_subtask_prompts(cache, info, "phase")
+    assert cache.subtask_prompts is None  # one kind does not stand in for the other
+    plan = read_episode_log(raw)[0]["variant"]["plan"]
+    ids = {n: int(i) for i, n in json.loads((raw / "meta/hint_entities.json").read_text()).items()}
+    hf = open_dataset(rendered).hf_dataset.with_format("numpy")
+    subtask = np.asarray(hf[SUBTASK_KEY]).reshape(-1)
+    target = np.asarray(hf["hint.target"]).reshape(-1)
+    batch, _ = cache.batch(np.arange(len(cache)), 4, False, prompt="phase")
+    expected = []
+    for s, t in zip(subtask.tolist(), target.tolist(), strict=True):
+        sub = plan[min(s, len(plan) - 1)]
+        placing = s >= len(plan) or t == ids[sub["goal"]]
+        expected.append(sub["instruction"] if placing else f"pick up the {sub['object']}")
+    assert batch["task"] == expected
+    # both phases of the first subtask occur, the pick first
+    first = [x for x, s in zip(expected, subtask.tolist(), strict=True) if s == 0]
+    assert first[0] == f"pick up the {plan[0]['object']}" and first[-1] == plan[0]["instruction"]
+    # both kinds live side by side in one cache
+    both = add_subtask_prompts(cache, info, "subtask")
+    assert set(both.plan_prompts) == {"subtask", "phase"}
+    again = build_cache(info, tmp_path / "cache", 48, progress=False)
+    assert again.plan_prompts["phase"][0] == cache.plan_prompts["phase"][0]
+
+
 def test_training_on_subtask_prompts_is_recorded_in_the_checkpoint(taken, tmp_path):
     from hint.policies.tiny_vla.train import TrainConfig, train_tiny_vla
     from hint.runtime.policy import LeRobotPolicy

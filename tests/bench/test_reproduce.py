@@ -444,6 +444,13 @@ def test_subtask_prompts_reach_every_train_and_eval_command(tmp_path, capsys):
     assert sub.method("base") == "base@plan-patterns@subtask-prompts"
     assert sub.method("hint") == "hint@plan-patterns@subtask-prompts"
     assert not any("--prompt" in c.argv for c in commands(EXPERIMENT, tmp_path, ["sorting"]))
+    phase = dataclasses.replace(EXPERIMENT, prompt="phase")
+    assert phase.routed("base") and phase.method("base") == "base@plan-patterns@phase-prompts"
+    assert all(
+        c.argv[-2:] == ("--prompt", "phase")
+        for c in commands(phase, tmp_path, ["sorting"])
+        if c.stage == "train"
+    )
     argv = ["bench", "reproduce", "--out", str(tmp_path), "--task", "peg", "--stage", "train"]
     assert main([*argv, "--prompt", "subtask", "--dry-run"]) == 0
     lines = [x for x in capsys.readouterr().out.splitlines() if "hint train-policy" in x]

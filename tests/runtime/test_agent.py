@@ -109,6 +109,20 @@ def test_subtask_prompts_follow_the_task_managers_commitments(expert_sorting):
     assert seen[0] == f"put the {subtasks[0].obj} in the {subtasks[0].goal}"
 
 
+def test_phase_prompts_follow_the_role_of_each_commitment():
+    cfg = dataclasses.replace(EXPERT_SORTING, prompt="phase")
+    _, agent, records, _ = _episode(cfg, steps=160)
+    subtasks = agent.plan.subtasks
+    roles = []
+    for rec, _ in records:
+        c = rec.commitment
+        assert rec.prompt == subtasks[c.subtask_index].instruction(c.role)
+        if not roles or roles[-1] != (c.subtask_index, c.role):
+            roles.append((c.subtask_index, c.role))
+    assert roles[:2] == [(0, Role.OBJECT), (0, Role.GOAL)]  # the reach's text, then the carry's
+    assert records[0][0].prompt == f"pick up the {subtasks[0].obj}"
+
+
 def test_reasoning_only_on_transitions_and_timings_recorded(expert_sorting):
     _, _agent, records, _ = expert_sorting
     kinds = [r.kind for r, _ in records]

@@ -92,6 +92,8 @@ def test_subtask_prompt_trials_are_a_method_of_their_own_and_run_the_base_in_the
     assert EvalConfig(prompt="subtask").method == "hint@subtask-prompts"
     base = EvalConfig(hint=False, prompt="subtask", router="r", plan_patterns=True)
     assert base.agent and base.method == "base@plan-patterns@subtask-prompts"
+    phase = EvalConfig(hint=False, prompt="phase", router="r", plan_patterns=True)
+    assert phase.agent and phase.method == "base@plan-patterns@phase-prompts"
     assert not EvalConfig(hint=False, plan_patterns=True).agent  # the plain base: no agent
     assert EvalConfig(hint=False).method == "base"
     with pytest.raises(ValueError, match="prompt"):
@@ -116,7 +118,7 @@ def test_a_policy_is_run_on_the_prompts_it_was_trained_on(tmp_path, capsys):
         make_policy(EvalConfig(policy=str(ckpt), hint=False), env=None)
     # --plan-patterns is allowed for the base once the router runs for its prompts
     code = main(["eval", "--no-hint", "--plan-patterns", "--out", str(tmp_path)])
-    assert code == 2 and "(or with --prompt subtask)" in capsys.readouterr().err
+    assert code == 2 and "(or with --prompt subtask / phase)" in capsys.readouterr().err
 
 
 def test_action_space_comes_from_the_checkpoint(tmp_path):

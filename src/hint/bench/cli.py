@@ -459,7 +459,8 @@ def add_bench_parser(sub) -> None:
         default=EXPERIMENT.prompt,
         help="what every policy trains on and reads in the closed loop (default: "
         f"{EXPERIMENT.prompt}): episode, the episode's instruction; subtask, the paper's "
-        "fine-grained subtask prompts from the Task Manager (the base rows then run under "
+        "fine-grained subtask prompts from the Task Manager; phase, the prompt of the "
+        "subtask's phase, pick then place (with either, the base rows run under "
         "the router too, without highlight or prior). Changes the train and eval commands: "
         "use a new --out",
     )

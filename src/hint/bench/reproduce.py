@@ -225,8 +225,9 @@ class Experiment:
     plan_patterns: bool = True
     # what the policies read (`hint train-policy --prompt`, `hint eval --prompt`), every
     # variant alike: "episode", the episode's instruction; "subtask", the paper's
-    # fine-grained subtask prompts (the base rows then run under the router and Task
-    # Manager too, with --plan-patterns when it is set, and no highlight or prior)
+    # fine-grained subtask prompts; "phase", the prompt of the subtask's active role (with
+    # either, the base rows run under the router and Task Manager too, with
+    # --plan-patterns when it is set, and no highlight or prior)
     prompt: str = "episode"
     eval_seed: int = 10_000  # eval scenes are never training scenes (those start at 0 / 1000)
     variants: tuple[str, ...] = ("base", "hint")
@@ -257,7 +258,7 @@ class Experiment:
     def method(self, variant: str, flag: str | None = None) -> str:
         """The method name `hint eval` records for a row (EvalConfig.method): base, hint,
         hint/<ablation>, with ``@plan-patterns`` on the rows the router runs in when the
-        recipe sets it and ``@subtask-prompts`` with subtask prompts."""
+        recipe sets it and ``@subtask-prompts`` / ``@phase-prompts`` with plan prompts."""
         from hint.eval.runner import EvalConfig  # numpy: only when used
 
         return EvalConfig(
@@ -269,7 +270,7 @@ class Experiment:
 
     def routed(self, variant: str) -> bool:
         """Whether the row's policy runs inside the agent (router + Task Manager)."""
-        return variant != "base" or self.prompt == "subtask"
+        return variant != "base" or self.prompt != "episode"  # plan prompts: the agent's
 
     def plan(self, task: str) -> TaskPlan:
         for p in self.tasks:

@@ -408,6 +408,15 @@ def write_results(
             if exp.prompt == "subtask"
             else ""
         )
+        + (
+            "; every policy reads the prompt of the active subtask's phase (`--prompt "
+            'phase`: "pick up the apple" until the item is held, then "put the apple in the '
+            "blue basket\"; in training from each frame's subtask and target, in the closed "
+            "loop from the Task Manager's commitment, so the base rows run under the router "
+            "and Task Manager too, without highlight or prior)"
+            if exp.prompt == "phase"
+            else ""
+        )
         + ". Base and HINT (and the ablation variants) train on "
         "the same demonstrations, with the same architecture, optimiser, schedule, seed and "
         f"budget ({exp.train_steps} steps, batch {exp.batch}, peak lr {exp.lr:g}; {exp.keypoints} "

@@ -73,9 +73,12 @@ def add_eval_parser(sub) -> None:
         default="episode",
         help="what the policy reads: episode (default), the episode's instruction; subtask, "
         "the Task Manager's prompt for the active subtask (the paper's fine-grained subtask "
-        "prompts, for a policy trained with `hint train-policy --prompt subtask`). With "
+        "prompts, for a policy trained with `hint train-policy --prompt subtask`); phase, "
+        "the prompt of the commitment's role ('pick up the banana', then 'put the banana in "
+        "the blue basket'; `hint train-policy --prompt phase`). With "
         "--no-hint the base then runs under the router and Task Manager too, with no "
-        "highlight and no prior; its trials are their own method, e.g. base@subtask-prompts",
+        "highlight and no prior; its trials are their own method, e.g. base@subtask-prompts "
+        "or base@phase-prompts",
     )
     p.add_argument("--planner", choices=("grammar", "oracle"), default="grammar")
     p.add_argument(
@@ -160,11 +163,11 @@ def cmd_eval(args) -> int:
         raise ValueError(f"--episodes must be >= 1, got {args.episodes}")
     if args.no_hint and args.ablation:
         raise ValueError("--ablation needs HINT; drop --no-hint")
-    routed = not args.no_hint or args.prompt == "subtask"  # the router runs
+    routed = not args.no_hint or args.prompt != "episode"  # the router runs
     if args.plan_patterns and (not routed or args.router == "oracle"):
         raise ValueError(
             "--plan-patterns restricts a learned router: give --router FOLDER, without "
-            "--no-hint (or with --prompt subtask)"
+            "--no-hint (or with --prompt subtask / phase)"
         )
     if _missing_local_path(args.policy):  # else every trial would crash on it
         raise ValueError(

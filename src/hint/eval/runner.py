@@ -24,7 +24,7 @@ import numpy as np
 
 from hint.data.schema import EE_POSE_KEY
 from hint.eval.records import StepTiming, TrialRecord
-from hint.types import check_prompt
+from hint.types import check_prompt, prompt_from_plan
 
 POLICY_EXPERT = "expert"
 
@@ -69,7 +69,7 @@ class EvalConfig:
     @property
     def agent(self) -> bool:
         """Whether the policy runs inside ``HintAgent`` (router + Task Manager)."""
-        return self.hint or self.prompt == "subtask"
+        return self.hint or prompt_from_plan(self.prompt)
 
     @property
     def method(self) -> str:
@@ -80,8 +80,8 @@ class EvalConfig:
             name += "@async"
         if self.agent and self.plan_patterns:  # switches differently: trials of their own
             name += "@plan-patterns"
-        if self.prompt == "subtask":  # reads other text: trials of their own
-            name += "@subtask-prompts"
+        if prompt_from_plan(self.prompt):  # reads other text: trials of their own
+            name += f"@{self.prompt}-prompts"
         if self.temporal_ensemble is not None:  # acts differently: trials of their own
             name += f"@ens{self.temporal_ensemble:g}"
         return name

@@ -33,8 +33,17 @@ from hint.patterns.vocabulary import FREE_MOVE_LABEL, Vocabulary
 from hint.runtime.policy import ActionPolicy, PolicyInput
 from hint.runtime.timing import StepClock, TimedGrounder, TimedTracker
 from hint.semantics.perception import Perception
-from hint.semantics.plan import pattern_families, subtask_prompt
-from hint.types import Commitment, Observation, TargetState, Transition, View, check_prompt
+from hint.semantics.plan import pattern_families, policy_prompt
+from hint.types import (
+    Commitment,
+    Observation,
+    Role,
+    TargetState,
+    Transition,
+    View,
+    check_prompt,
+    prompt_from_plan,
+)
 
 ABLATIONS = (
     "no_highlight",
@@ -68,7 +77,8 @@ class AgentConfig:
     plan_patterns: bool = False
     # what the policy reads as its task: "episode", the human's instruction; "subtask", the
     # Task Manager's prompt for the active subtask (hint.semantics.plan.subtask_prompt;
-    # the paper's fine-grained subtask prompts), the last one kept once the plan is done
+    # the paper's fine-grained subtask prompts); "phase", for the subtask's active role
+    # (policy_prompt); the last one kept once the plan is done
     prompt: str = "episode"
 
     def __post_init__(self) -> None:
@@ -240,8 +250,12 @@ class HintAgent:
         self.plan = plan
         # subtask prompts: the first subtask's until the Task Manager commits (at once,
         # unless reasoning is asynchronous)
-        subtask = self.config.prompt == "subtask" and plan.subtasks
-        self.prompt = subtask_prompt(plan.subtasks[0]) if subtask else instruction
+        from_plan = prompt_from_plan(self.config.prompt) and plan.subtasks
+        self.prompt = (
+            policy_prompt(plan.subtasks[0], Role.OBJECT, self.config.prompt)
+            if from_plan
+            else instruction
+        )
         return plan
 
     def close(self) -> None:
@@ -323,7 +337,8 @@ class HintAgent:
             return self.instruction
         if commitment is None:
             return self.prompt
-        return subtask_prompt(self.plan.subtasks[commitment.subtask_index])
+        sub = self.plan.subtasks[commitment.subtask_index]
+        return policy_prompt(sub, commitment.role, self.config.prompt)
 
     def _commit(self, label: int, images):
         """The Task Manager's decision, timed as planner (its placement check's groundings

@@ -66,6 +66,17 @@ def subtask_prompt(sub: Subtask) -> str:
     return sub.instruction(Role.GOAL)
 
 
+def policy_prompt(sub: Subtask, role: Role, kind: str) -> str:
+    """The text a policy trained with ``--prompt kind`` reads while ``role`` of ``sub`` is
+    active: the whole subtask ("subtask") or the role's own instruction ("phase": "pick up
+    the apple" until it is held, then "put the apple in the blue basket")."""
+    if kind == "subtask":
+        return subtask_prompt(sub)
+    if kind == "phase":
+        return sub.instruction(role)
+    raise ValueError(f"no plan prompt of kind {kind!r} (subtask or phase)")
+
+
 @dataclass(frozen=True)
 class Plan:
     """P = [sigma_r], in execution order, with the facts it was built from."""

@@ -38,6 +38,7 @@ from hint.data.schema import (
     PATTERN_KEY,
     STATE_KEY,
     SUBTASK_KEY,
+    TARGET_KEY,
     TARGET_XY_KEY,
     DatasetSchemaError,
     episode_items,
@@ -52,9 +53,21 @@ WITH_PRIOR = {"base": False, "highlight": False, "attention": True, "hint": True
 RENDER_MARKER = "hint_render.json"  # hint.data.render.MARKER (not imported: no cv2 at import)
 CACHE_VERSION = 1
 HIGHLIGHT_MASKS = "highlight_mask.npy"
-# written on demand by ``add_subtask_prompts``: per frame an index into the prompt list
+# written on demand by ``add_subtask_prompts``, per kind of plan prompt (``--prompt
+# subtask`` / ``phase``): per frame an index into the prompt list
 SUBTASK_PROMPT_INDEX = "subtask_prompt_index.npy"
 SUBTASK_PROMPTS = "subtask_prompts.json"
+
+
+def prompt_files(kind: str) -> tuple[str, str]:
+    """(prompt list, per-frame index) file names of a plan-prompt kind in a frame cache."""
+    if kind == "subtask":
+        return SUBTASK_PROMPTS, SUBTASK_PROMPT_INDEX
+    if kind == "phase":
+        return "phase_prompts.json", "phase_prompt_index.npy"
+    raise ValueError(f"no plan prompts of kind {kind!r} (subtask or phase)")
+
+
 HIGHLIGHT_MASK_KEY = "hint.highlight_mask"  # a batch key, not a dataset column
 
 
@@ -219,14 +232,21 @@ class FrameCache:
         # views it did not route); written on demand by ``add_highlight_masks``
         masks = self.folder / HIGHLIGHT_MASKS
         self.highlight_mask = np.load(masks, mmap_mode="r") if masks.is_file() else None
-        # the subtask prompt per frame (``--prompt subtask``), once ``add_subtask_prompts`` ran
-        prompts = self.folder / SUBTASK_PROMPTS
-        self.subtask_prompts = json.loads(prompts.read_text()) if prompts.is_file() else None
-        self.subtask_prompt_index = (
-            np.load(self.folder / SUBTASK_PROMPT_INDEX, mmap_mode="r")
-            if prompts.is_file()
-            else None
-        )
+        # the plan prompt per frame (``--prompt subtask`` / ``phase``): kind -> (texts,
+        # per-frame index), for the kinds ``add_subtask_prompts`` wrote
+        self.plan_prompts: dict[str, tuple[list[str], np.ndarray]] = {}
+        for kind in ("subtask", "phase"):
+            texts, index = (self.folder / n for n in prompt_files(kind))
+            if texts.is_file():
+                self.plan_prompts[kind] = (
+                    json.loads(texts.read_text()),
+                    np.load(index, mmap_mode="r"),
+                )
+
+    @property
+    def subtask_prompts(self) -> list[str] | None:
+        """The subtask prompts (``--prompt subtask``), None until written."""
+        return self.plan_prompts["subtask"][0] if "subtask" in self.plan_prompts else None
 
     def __len__(self) -> int:
         return int(self.state.shape[0])
@@ -242,7 +262,8 @@ class FrameCache:
         """(LeRobot-style batch before the preprocessor, priors by camera or {});
         ``with_masks``: also the drawn highlight's (B, V, S, S) bool masks under
         ``HIGHLIGHT_MASK_KEY``; ``prompt``: "task" holds the episode's instruction or
-        ("subtask") the prompt of the subtask the frame belongs to."""
+        ("subtask") the prompt of the subtask the frame belongs to or ("phase") of that
+        subtask's phase."""
         idx = np.sort(np.asarray(idx, dtype=np.int64))  # sorted: sequential memmap reads
         imgs = torch.from_numpy(np.ascontiguousarray(self.images[idx])).float().div_(255.0)
         batch = {c: imgs[:, i] for i, c in enumerate(self.cameras)}
@@ -255,12 +276,13 @@ class FrameCache:
         steps = np.minimum(steps, end - 1)
         batch["action"] = torch.from_numpy(np.ascontiguousarray(self.action[steps]))
         batch["action_is_pad"] = torch.from_numpy(pad)
-        if prompt == "subtask":
-            if self.subtask_prompts is None:
+        if prompt != "episode":
+            if prompt not in self.plan_prompts:
                 raise DatasetSchemaError(
-                    f"the cache at {self.folder} has no subtask prompts (add_subtask_prompts)"
+                    f"the cache at {self.folder} has no {prompt} prompts (add_subtask_prompts)"
                 )
-            batch["task"] = [self.subtask_prompts[int(k)] for k in self.subtask_prompt_index[idx]]
+            texts, index = self.plan_prompts[prompt]
+            batch["task"] = [texts[int(k)] for k in index[idx]]
         else:
             batch["task"] = [self.tasks[int(t)] for t in self.task_index[idx]]
         if self.target_xy is not None:
@@ -552,33 +574,39 @@ def add_highlight_masks(cache: FrameCache, info: DatasetInfo) -> FrameCache:
     return FrameCache(cache.folder)
 
 
-def add_subtask_prompts(cache: FrameCache, info: DatasetInfo) -> FrameCache:
-    """Write the per-frame subtask prompts into ``cache`` unless they are there; returns
-    the cache reopened. Frame f of episode e reads the prompt of subtask
+def add_subtask_prompts(cache: FrameCache, info: DatasetInfo, kind: str = "subtask") -> FrameCache:
+    """Write the per-frame plan prompts of ``kind`` into ``cache`` unless they are there;
+    returns the cache reopened. Frame f of episode e reads the prompt of subtask
     ``hint.subtask[f]`` of e's plan (hint.bench.prompts), the last one once the plan is
     done (the expert's retreat after the last place: at run time the last commitment's
-    prompt stays)."""
-    if cache.subtask_prompts is not None:
+    prompt stays). ``kind`` "phase": the subtask's pick prompt, or its place prompt where
+    the frame's ``hint.target`` is the subtask's goal (and after the plan is done)."""
+    if kind in cache.plan_prompts:
         return cache
-    from hint.bench.prompts import episode_subtask_prompts
+    from hint.bench.prompts import episode_phase_prompts, episode_subtask_prompts
 
+    texts_file, index_file = prompt_files(kind)
     feats = json.loads((info.root / "meta" / "info.json").read_text())["features"]
-    if SUBTASK_KEY not in feats:
-        raise DatasetSchemaError(
-            f"'{info.root}' has no {SUBTASK_KEY} column, which subtask prompts need "
-            "(a `hint bench collect` dataset or its render)"
-        )
-    plans = episode_subtask_prompts(info.root)
+    needed = [SUBTASK_KEY] + ([TARGET_KEY] if kind == "phase" else [])
+    for key in needed:
+        if key not in feats:
+            raise DatasetSchemaError(
+                f"'{info.root}' has no {key} column, which {kind} prompts need "
+                "(a `hint bench collect` dataset or its render)"
+            )
+    plans = (episode_phase_prompts if kind == "phase" else episode_subtask_prompts)(info.root)
     hf = open_dataset(info.root).hf_dataset.with_format("numpy")
     episode = np.asarray(hf["episode_index"]).reshape(-1).astype(np.int64)
     subtask = np.asarray(hf[SUBTASK_KEY]).reshape(-1).astype(np.int64)
     if len(episode) != len(cache):
         raise DatasetSchemaError(f"the cache at {cache.folder} is not of '{info.root}'")
+    if kind == "phase":  # the frame's target entity: the item (pick) or the goal (place)
+        target = np.asarray(hf[TARGET_KEY]).reshape(-1).astype(np.int64)
     missing = sorted(set(np.unique(episode).tolist()) - set(plans))
     if missing:
         raise DatasetSchemaError(
             f"'{info.root}': episodes {missing[:5]} are not in its collect log, so their "
-            "plans (and subtask prompts) are unknown"
+            f"plans (and {kind} prompts) are unknown"
         )
     number: dict[str, int] = {}  # prompt -> its index, in first-seen order
     index = np.empty(len(episode), np.int64)
@@ -589,10 +617,15 @@ def add_subtask_prompts(cache: FrameCache, info: DatasetInfo) -> FrameCache:
                 f"'{info.root}': frame {i} (episode {e}) has {SUBTASK_KEY} {s}, its plan "
                 f"has {len(prompts)} subtasks"
             )
-        index[i] = number.setdefault(prompts[min(s, len(prompts) - 1)], len(number))
-    np.save(cache.folder / SUBTASK_PROMPT_INDEX, index)
+        text = prompts[min(s, len(prompts) - 1)]
+        if kind == "phase":
+            pick, place, goal = text
+            placing = s >= len(prompts) or int(target[i]) == goal
+            text = place if placing else pick
+        index[i] = number.setdefault(text, len(number))
+    np.save(cache.folder / index_file, index)
     # written last: its presence says the cache has the prompts
-    (cache.folder / SUBTASK_PROMPTS).write_text(json.dumps(list(number), indent=1))
+    (cache.folder / texts_file).write_text(json.dumps(list(number), indent=1))
     return FrameCache(cache.folder)
 
 

@@ -192,7 +192,8 @@ class TrainConfig:
     flow_steps: int = _POLICY_DEFAULT["flow_steps"]
     symmetric_gripper: bool = _POLICY_DEFAULT["symmetric_gripper"]
     # the "task" the policy trains on: the episode's instruction, or the prompt of the
-    # subtask each frame belongs to (the paper's fine-grained subtask prompts)
+    # subtask each frame belongs to (the paper's fine-grained subtask prompts), or of its
+    # phase ("phase": pick, then place)
     prompt: str = _POLICY_DEFAULT["prompt"]
     # injection (attention / hint variants); None: the config's defaults
     vision_layers: tuple[int, ...] | None = None
@@ -682,14 +683,14 @@ def train_tiny_vla(
     ]
     if tc.keep_highlight:  # where the render drew the highlight, to draw it again
         caches = [add_highlight_masks(c, i) for c, i in zip(caches, infos, strict=True)]
-    if tc.prompt == "subtask":  # the per-frame subtask prompts, from the episodes' plans
-        caches = [add_subtask_prompts(c, i) for c, i in zip(caches, infos, strict=True)]
+    if tc.prompt != "episode":  # the per-frame plan prompts, from the episodes' plans
+        caches = [add_subtask_prompts(c, i, tc.prompt) for c, i in zip(caches, infos, strict=True)]
     frames = caches[0] if len(caches) == 1 else ConcatFrames(caches)
-    # the texts the policy trains on: the datasets' instructions or their subtask prompts
+    # the texts the policy trains on: the datasets' instructions or their plan prompts
     prompts = (
         frames.tasks
         if tc.prompt == "episode"
-        else sorted({t for c in caches for t in c.subtask_prompts})
+        else sorted({t for c in caches for t in c.plan_prompts[tc.prompt][0]})
     )
     if tc.language_tokens:  # refuse before any training work, not at the first long prompt
         check_language_tokens(prompts, tc.language_tokens)
@@ -835,8 +836,8 @@ def train_tiny_vla(
         "prompt": tc.prompt,
         "language_norm": language,
         "language_tokens": cfg.language_tokens,
-        # the subtask prompts trained on (--prompt subtask), sorted
-        "subtask_prompts": prompts if tc.prompt == "subtask" else None,
+        # the plan prompts trained on (--prompt subtask / phase), sorted
+        "subtask_prompts": prompts if tc.prompt != "episode" else None,
         "action_space": info.action_space,
         "parameters": sum(p.numel() for p in policy.parameters()),
         "steps": tc.steps,
