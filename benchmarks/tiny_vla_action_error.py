@@ -17,12 +17,11 @@ import json
 from pathlib import Path
 
 import numpy as np
-import torch
 
 from hint.bench.ik import EE_DIM_PER_ARM
 from hint.data.schema import PATTERN_KEY, open_dataset
 from hint.patterns.vocabulary import BIMANUAL
-from tiny_vla_grasp_error import OpenLoop, run_parser
+from tiny_vla_grasp_error import sample_frames, sampling_probe
 
 STEPS = 5
 
@@ -47,20 +46,14 @@ def arm_errors(pred: np.ndarray, true: np.ndarray) -> np.ndarray:
 
 
 def main() -> None:
-    ap = run_parser(__doc__)
-    ap.add_argument("--frames", type=int, default=1200, help="frames to sample (1200)")
-    ap.add_argument("--seed", type=int, default=0)
-    args = ap.parse_args()
-    torch.set_num_threads(args.threads)
-    probe = OpenLoop(args.run, args.cache)
+    args, probe = sampling_probe(__doc__, 1200)
     labels = pattern_labels(probe.cache)
     ends = np.asarray(probe.frames.episode_end)
     if len(labels) != len(ends):
         raise SystemExit(f"{probe.cache} has {len(ends)} frames, its dataset {len(labels)}")
     # frames with STEPS demonstrated actions left in their episode (no padded targets)
     pool = np.flatnonzero(np.arange(len(ends)) + STEPS <= ends)
-    rng = np.random.default_rng(args.seed)
-    idx = np.sort(rng.choice(pool, min(args.frames, len(pool)), replace=False))
+    idx = sample_frames(pool, args)
     pred, true = probe.predict(idx)
     err = arm_errors(pred, true) * 1000
     print(f"{args.run} ({len(idx)} training frames; moving arm, median mm)")

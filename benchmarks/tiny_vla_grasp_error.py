@@ -142,6 +142,23 @@ def run_parser(doc: str) -> argparse.ArgumentParser:
     return ap
 
 
+def sampling_probe(doc: str, frames: int) -> tuple[argparse.Namespace, OpenLoop]:
+    """The command line of a probe that scores a random sample of a run's cached frames
+    (RUN, --cache, --threads, --frames, --seed), parsed, and the run's OpenLoop."""
+    ap = run_parser(doc)
+    ap.add_argument("--frames", type=int, default=frames, help=f"frames to sample ({frames})")
+    ap.add_argument("--seed", type=int, default=0)
+    args = ap.parse_args()
+    torch.set_num_threads(args.threads)
+    return args, OpenLoop(args.run, args.cache)
+
+
+def sample_frames(pool: np.ndarray, args: argparse.Namespace) -> np.ndarray:
+    """``args.frames`` of ``pool`` (frame indices), drawn with ``args.seed``, sorted."""
+    rng = np.random.default_rng(args.seed)
+    return np.sort(rng.choice(pool, min(args.frames, len(pool)), replace=False))
+
+
 def main() -> None:
     ap = run_parser(__doc__)
     ap.add_argument("--frames", type=int, default=120, help="grasps to probe (120)")

@@ -19,7 +19,7 @@ import torch
 
 from hint.patterns.vocabulary import BIMANUAL
 from tiny_vla_action_error import pattern_labels
-from tiny_vla_grasp_error import OpenLoop, run_parser
+from tiny_vla_grasp_error import OpenLoop, sample_frames, sampling_probe
 
 
 def head_centres(probe: OpenLoop, idx: np.ndarray, batch: int = 24) -> tuple[np.ndarray, ...]:
@@ -35,17 +35,11 @@ def head_centres(probe: OpenLoop, idx: np.ndarray, batch: int = 24) -> tuple[np.
 
 
 def main() -> None:
-    ap = run_parser(__doc__)
-    ap.add_argument("--frames", type=int, default=600, help="frames to sample (600)")
-    ap.add_argument("--seed", type=int, default=0)
-    args = ap.parse_args()
-    torch.set_num_threads(args.threads)
-    probe = OpenLoop(args.run, args.cache)
+    args, probe = sampling_probe(__doc__, 600)
     if probe.frames.target_xy is None:
         raise SystemExit(f"{probe.cache} holds no target boxes (collect with hint bench collect)")
     labels = pattern_labels(probe.cache)
-    rng = np.random.default_rng(args.seed)
-    idx = np.sort(rng.choice(len(labels), min(args.frames, len(labels)), replace=False))
+    idx = sample_frames(np.arange(len(labels)), args)
     guess, true = head_centres(probe, idx)
     half = probe.policy.config.image_size / 2  # [-1, 1] -> pixels
     err = np.linalg.norm(guess - true, axis=-1) * half  # (n, V), NaN where no target

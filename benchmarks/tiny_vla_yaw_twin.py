@@ -11,10 +11,9 @@ its first STEPS yaw actions of each arm lie from the demonstration's, on the ful
 from __future__ import annotations
 
 import numpy as np
-import torch
 
 from hint.policies.tiny_vla.processor_tiny_vla import action_names, yaw_dims
-from tiny_vla_grasp_error import OpenLoop, run_parser
+from tiny_vla_grasp_error import sample_frames, sampling_probe
 
 STEPS = 5  # the actions hint's runtime executes of each chunk
 
@@ -27,14 +26,8 @@ def yaw_gaps(pred: np.ndarray, true: np.ndarray, dims: list[int]) -> np.ndarray:
 
 
 def main() -> None:
-    ap = run_parser(__doc__)
-    ap.add_argument("--frames", type=int, default=600, help="frames to sample (600)")
-    ap.add_argument("--seed", type=int, default=0)
-    args = ap.parse_args()
-    torch.set_num_threads(args.threads)
-    probe = OpenLoop(args.run, args.cache)
-    n = len(probe.frames.episode_end)
-    idx = np.sort(np.random.default_rng(args.seed).choice(n, min(args.frames, n), replace=False))
+    args, probe = sampling_probe(__doc__, 600)
+    idx = sample_frames(np.arange(len(probe.frames.episode_end)), args)
     pred, true = probe.predict(idx)
     gap = np.degrees(yaw_gaps(pred, true, yaw_dims(action_names(probe.policy.config))))
     print(f"{args.run} ({probe.cache}): {len(idx)} frames, first {STEPS} yaw actions per arm")
