@@ -25,7 +25,8 @@ import numpy as np
 # Task Manager's prompt for the active subtask (the paper's fine-grained subtask prompts);
 # "phase", the Task Manager's prompt for the active role of that subtask ("pick up the
 # apple" on the reach, "put the apple in the blue basket" on the carry)
-PROMPTS = ("episode", "subtask", "phase")
+PLAN_PROMPTS = ("subtask", "phase")  # the kinds the Task Manager writes
+PROMPTS = ("episode", *PLAN_PROMPTS)
 
 
 def check_prompt(prompt: str) -> None:
@@ -36,7 +37,7 @@ def check_prompt(prompt: str) -> None:
 def prompt_from_plan(prompt: str) -> bool:
     """Whether the policy's text comes from the Task Manager (so it runs inside the agent)."""
     check_prompt(prompt)
-    return prompt != "episode"
+    return prompt in PLAN_PROMPTS
 
 
 class Family(IntEnum):

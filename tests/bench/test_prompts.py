@@ -46,15 +46,15 @@ def test_every_segment_of_an_episode_gets_its_plan_in_the_task_managers_words(ta
 
 
 def test_the_cache_gives_each_frame_the_prompt_of_its_subtask(taken, tmp_path):
-    from hint.policies.tiny_vla.data import add_subtask_prompts, build_cache, inspect_dataset
+    from hint.policies.tiny_vla.data import add_plan_prompts, build_cache, inspect_dataset
 
     _, raw, rendered = taken
     info = inspect_dataset(rendered)
     cache = build_cache(info, tmp_path / "cache", 48, progress=False)
     assert cache.subtask_prompts is None
-    with pytest.raises(DatasetSchemaError, match="add_subtask_prompts"):
+    with pytest.raises(DatasetSchemaError, match="add_plan_prompts"):
         cache.batch(np.arange(4), 4, False, prompt="subtask")
-    cache = add_subtask_prompts(cache, info)
+    cache = add_plan_prompts(cache, info)
     plan = [s["instruction"] for s in read_episode_log(raw)[0]["variant"]["plan"]]
     subtask = np.asarray(open_dataset(rendered).hf_dataset.with_format("numpy")[SUBTASK_KEY])
     subtask = subtask.reshape(-1)
@@ -66,21 +66,21 @@ def test_the_cache_gives_each_frame_the_prompt_of_its_subtask(taken, tmp_path):
     episode, _ = cache.batch(idx, 4, False)  # the default stays the episode's instruction
     assert set(episode["task"]) == {read_episode_log(raw)[0]["instruction"]}
     # written once: reopening the cache reads them back
-    again = add_subtask_prompts(build_cache(info, tmp_path / "cache", 48, progress=False), info)
+    again = add_plan_prompts(build_cache(info, tmp_path / "cache", 48, progress=False), info)
     assert again.subtask_prompts == cache.subtask_prompts
 
 
 def test_phase_prompts_switch_from_the_pick_to_the_place_where_the_target_becomes_the_goal(
     taken, tmp_path
 ):
-    from hint.policies.tiny_vla.data import add_subtask_prompts, build_cache, inspect_dataset
+    from hint.policies.tiny_vla.data import add_plan_prompts, build_cache, inspect_dataset
 
     _, raw, rendered = taken
     info = inspect_dataset(rendered)
     cache = build_cache(info, tmp_path / "cache", 48, progress=False)
     with pytest.raises(DatasetSchemaError, match="no phase prompts"):
         cache.batch(np.arange(4), 4, False, prompt="phase")
-    cache = add_subtask_prompts(cache, info, "phase")
+    cache = add_plan_prompts(cache, info, "phase")
     assert cache.subtask_prompts is None  # one kind does not stand in for the other
     plan = read_episode_log(raw)[0]["variant"]["plan"]
     ids = {n: int(i) for i, n in json.loads((raw / "meta/hint_entities.json").read_text()).items()}
@@ -98,7 +98,7 @@ def test_phase_prompts_switch_from_the_pick_to_the_place_where_the_target_become
     first = [x for x, s in zip(expected, subtask.tolist(), strict=True) if s == 0]
     assert first[0] == f"pick up the {plan[0]['object']}" and first[-1] == plan[0]["instruction"]
     # both kinds live side by side in one cache
-    both = add_subtask_prompts(cache, info, "subtask")
+    both = add_plan_prompts(cache, info, "subtask")
     assert set(both.plan_prompts) == {"subtask", "phase"}
     again = build_cache(info, tmp_path / "cache", 48, progress=False)
     assert again.plan_prompts["phase"][0] == cache.plan_prompts["phase"][0]

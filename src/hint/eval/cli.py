@@ -153,6 +153,7 @@ def load_trials(out: Path):
 def cmd_eval(args) -> int:
     from hint.eval.report import rereport, write_report
     from hint.eval.runner import EvalConfig, run_eval
+    from hint.types import prompt_from_plan
 
     out = Path(args.out)
     if args.rereport:
@@ -163,7 +164,7 @@ def cmd_eval(args) -> int:
         raise ValueError(f"--episodes must be >= 1, got {args.episodes}")
     if args.no_hint and args.ablation:
         raise ValueError("--ablation needs HINT; drop --no-hint")
-    routed = not args.no_hint or args.prompt != "episode"  # the router runs
+    routed = not args.no_hint or prompt_from_plan(args.prompt)  # the router runs
     if args.plan_patterns and (not routed or args.router == "oracle"):
         raise ValueError(
             "--plan-patterns restricts a learned router: give --router FOLDER, without "

@@ -46,6 +46,7 @@ from hint.data.schema import (
 )
 from hint.injection.adapters.base import PRIOR_PREFIX
 from hint.patterns.vocabulary import BIMANUAL, FREE_MOVE_LABEL
+from hint.types import PLAN_PROMPTS
 
 VARIANTS = ("base", "highlight", "attention", "hint")
 HIGHLIGHTED = {"base": False, "highlight": True, "attention": False, "hint": True}
@@ -53,22 +54,15 @@ WITH_PRIOR = {"base": False, "highlight": False, "attention": True, "hint": True
 RENDER_MARKER = "hint_render.json"  # hint.data.render.MARKER (not imported: no cv2 at import)
 CACHE_VERSION = 1
 HIGHLIGHT_MASKS = "highlight_mask.npy"
-# written on demand by ``add_subtask_prompts``, per kind of plan prompt (``--prompt
-# subtask`` / ``phase``): per frame an index into the prompt list
-SUBTASK_PROMPT_INDEX = "subtask_prompt_index.npy"
-SUBTASK_PROMPTS = "subtask_prompts.json"
+HIGHLIGHT_MASK_KEY = "hint.highlight_mask"  # a batch key, not a dataset column
 
 
 def prompt_files(kind: str) -> tuple[str, str]:
-    """(prompt list, per-frame index) file names of a plan-prompt kind in a frame cache."""
-    if kind == "subtask":
-        return SUBTASK_PROMPTS, SUBTASK_PROMPT_INDEX
-    if kind == "phase":
-        return "phase_prompts.json", "phase_prompt_index.npy"
-    raise ValueError(f"no plan prompts of kind {kind!r} (subtask or phase)")
-
-
-HIGHLIGHT_MASK_KEY = "hint.highlight_mask"  # a batch key, not a dataset column
+    """(prompt list, per-frame index into it) file names of a plan-prompt kind
+    (``--prompt subtask`` / ``phase``) in a frame cache, written by ``add_plan_prompts``."""
+    if kind not in PLAN_PROMPTS:
+        raise ValueError(f"no plan prompts of kind {kind!r} ({' or '.join(PLAN_PROMPTS)})")
+    return f"{kind}_prompts.json", f"{kind}_prompt_index.npy"
 
 
 def check_variant(variant: str) -> str:
@@ -233,9 +227,9 @@ class FrameCache:
         masks = self.folder / HIGHLIGHT_MASKS
         self.highlight_mask = np.load(masks, mmap_mode="r") if masks.is_file() else None
         # the plan prompt per frame (``--prompt subtask`` / ``phase``): kind -> (texts,
-        # per-frame index), for the kinds ``add_subtask_prompts`` wrote
+        # per-frame index), for the kinds ``add_plan_prompts`` wrote
         self.plan_prompts: dict[str, tuple[list[str], np.ndarray]] = {}
-        for kind in ("subtask", "phase"):
+        for kind in PLAN_PROMPTS:
             texts, index = (self.folder / n for n in prompt_files(kind))
             if texts.is_file():
                 self.plan_prompts[kind] = (
@@ -279,7 +273,7 @@ class FrameCache:
         if prompt != "episode":
             if prompt not in self.plan_prompts:
                 raise DatasetSchemaError(
-                    f"the cache at {self.folder} has no {prompt} prompts (add_subtask_prompts)"
+                    f"the cache at {self.folder} has no {prompt} prompts (add_plan_prompts)"
                 )
             texts, index = self.plan_prompts[prompt]
             batch["task"] = [texts[int(k)] for k in index[idx]]
@@ -574,7 +568,7 @@ def add_highlight_masks(cache: FrameCache, info: DatasetInfo) -> FrameCache:
     return FrameCache(cache.folder)
 
 
-def add_subtask_prompts(cache: FrameCache, info: DatasetInfo, kind: str = "subtask") -> FrameCache:
+def add_plan_prompts(cache: FrameCache, info: DatasetInfo, kind: str = "subtask") -> FrameCache:
     """Write the per-frame plan prompts of ``kind`` into ``cache`` unless they are there;
     returns the cache reopened. Frame f of episode e reads the prompt of subtask
     ``hint.subtask[f]`` of e's plan (hint.bench.prompts), the last one once the plan is

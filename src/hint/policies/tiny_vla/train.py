@@ -66,7 +66,7 @@ from hint.policies.tiny_vla.data import (
     ConcatFrames,
     DatasetInfo,
     add_highlight_masks,
-    add_subtask_prompts,
+    add_plan_prompts,
     build_cache,
     check_compatible,
     check_dataset_for,
@@ -684,7 +684,7 @@ def train_tiny_vla(
     if tc.keep_highlight:  # where the render drew the highlight, to draw it again
         caches = [add_highlight_masks(c, i) for c, i in zip(caches, infos, strict=True)]
     if tc.prompt != "episode":  # the per-frame plan prompts, from the episodes' plans
-        caches = [add_subtask_prompts(c, i, tc.prompt) for c, i in zip(caches, infos, strict=True)]
+        caches = [add_plan_prompts(c, i, tc.prompt) for c, i in zip(caches, infos, strict=True)]
     frames = caches[0] if len(caches) == 1 else ConcatFrames(caches)
     # the texts the policy trains on: the datasets' instructions or their plan prompts
     prompts = (
