@@ -84,6 +84,7 @@ def cmd_train_tiny_vla(args) -> int:
         "action_head": args.action_head,
         "flow_steps": args.flow_steps,
         "prompt": args.prompt,
+        "prompt_jitter": args.prompt_jitter,
         "use_state": False if args.no_state else None,
         # offsets are referenced to the latest ee pose, so such a policy re-plans every step
         "relative_actions": True if args.relative_actions else None,
@@ -180,6 +181,7 @@ def cmd_train_policy(args) -> int:
                 "action_head",
                 "flow_steps",
                 "prompt",
+                "prompt_jitter",
                 "language_tokens",
             )
             if getattr(args, n) is not None
@@ -740,6 +742,16 @@ def build_parser() -> argparse.ArgumentParser:
         "subtask's phase, 'pick up the banana' until the item is held, then 'put the banana "
         "in the blue basket' (the phase from the frame's hint.target). Evaluate such a "
         "policy with `hint eval --prompt subtask` / `--prompt phase`",
+    )
+    tp.add_argument(
+        "--prompt-jitter",
+        type=int,
+        default=None,
+        metavar="K",
+        help="tiny_vla, --prompt subtask / phase: each training sample reads the prompt of a "
+        "frame up to K control steps before or after it in its episode (uniform), so the "
+        "policy also sees the text switch a little early or late, as the router's switch "
+        "comes at run time (default 0: the frame's own prompt)",
     )
     tp.add_argument(
         "--waypoint-loss",

@@ -104,6 +104,72 @@ def test_phase_prompts_switch_from_the_pick_to_the_place_where_the_target_become
     assert again.plan_prompts["phase"][0] == cache.plan_prompts["phase"][0]
 
 
+def test_a_prompt_shift_reads_a_nearby_frames_prompt_of_the_same_episode(taken, tmp_path):
+    from hint.policies.tiny_vla.data import (
+        ConcatFrames,
+        add_plan_prompts,
+        build_cache,
+        inspect_dataset,
+    )
+
+    _, _, rendered = taken
+    info = inspect_dataset(rendered)
+    cache = add_plan_prompts(build_cache(info, tmp_path / "c", 48, progress=False), info, "phase")
+    n = len(cache)
+    exact, _ = cache.batch(np.arange(n), 4, False, prompt="phase")
+    # the first frame whose phase differs from the one before it: a switch
+    switch = next(i for i in range(1, n) if exact["task"][i] != exact["task"][i - 1])
+    idx = np.array([switch, switch - 1, 0, n - 1])  # unsorted on purpose
+    shift = np.array([-1, 1, -5, 7])
+    batch, _ = cache.batch(idx, 4, False, prompt="phase", prompt_shift=shift)
+    # the batch comes sorted by frame: 0, switch - 1, switch, n - 1
+    assert batch["task"] == [
+        exact["task"][0],  # clipped at the episode's first frame
+        exact["task"][switch],  # one late: already the next phase's text
+        exact["task"][switch - 1],  # one early: still the previous phase's
+        exact["task"][n - 1],  # clipped at its last
+    ]
+    # two caches pooled: each sample keeps its own shift
+    both = ConcatFrames([cache, cache])
+    pooled, _ = both.batch(idx + n, 4, False, prompt="phase", prompt_shift=shift)
+    assert pooled["task"] == batch["task"]
+    with pytest.raises(ValueError, match="plan prompts"):
+        cache.batch(idx, 4, False, prompt_shift=shift)
+
+
+def test_shifted_frames_stay_inside_their_episode():
+    from hint.policies.tiny_vla.data import episode_first_frames, shifted_frames
+
+    ends = np.array([3, 3, 3, 7, 7, 7, 7])
+    starts = episode_first_frames(ends)
+    assert starts.tolist() == [0, 0, 0, 3, 3, 3, 3]
+    idx = np.array([0, 2, 3, 5, 6])
+    got = shifted_frames(idx, np.array([-2, 2, -1, 1, 3]), starts, ends)
+    assert got.tolist() == [0, 2, 3, 6, 6]
+
+
+def test_prompt_jitter_trains_and_is_refused_without_plan_prompts(taken, tmp_path):
+    import torch
+
+    from hint.policies.tiny_vla.train import TrainConfig, prompt_shifts, train_tiny_vla
+
+    with pytest.raises(ValueError, match="--prompt subtask or phase"):
+        TrainConfig(prompt_jitter=3)
+    with pytest.raises(ValueError, match=">= 0"):
+        TrainConfig(prompt="phase", prompt_jitter=-1)
+    assert prompt_shifts(8, 0, torch.Generator()) is None
+    draws = prompt_shifts(4000, 3, torch.Generator().manual_seed(0))
+    assert set(draws.tolist()) == set(range(-3, 4))
+    _, _, rendered = taken
+    small = dict(image_size=48, patch_size=6, chunk_size=4, n_action_steps=2, dim_model=32)
+    small |= dict(n_heads=2, dim_feedforward=64, stem_channels=8, n_vision_layers=1)
+    small |= dict(n_policy_layers=1, batch_size=8, warmup_steps=1, save_every=1000)
+    tc = TrainConfig(variant="base", steps=2, prompt="phase", prompt_jitter=4, **small)
+    train_tiny_vla(rendered, tmp_path / "run", tc, progress=False)
+    saved = json.loads((tmp_path / "run/train_config.json").read_text())
+    assert saved["prompt_jitter"] == 4
+
+
 def test_training_on_subtask_prompts_is_recorded_in_the_checkpoint(taken, tmp_path):
     from hint.policies.tiny_vla.train import TrainConfig, train_tiny_vla
     from hint.runtime.policy import LeRobotPolicy

@@ -19,6 +19,7 @@ ids and priors. Training then samples batches from memory-mapped arrays.
 
 from __future__ import annotations
 
+import functools
 import json
 import time
 from dataclasses import dataclass
@@ -237,6 +238,11 @@ class FrameCache:
                     np.load(index, mmap_mode="r"),
                 )
 
+    @functools.cached_property
+    def episode_start(self) -> np.ndarray:
+        """(N,) the first frame of each frame's episode."""
+        return episode_first_frames(self.episode_end)
+
     @property
     def subtask_prompts(self) -> list[str] | None:
         """The subtask prompts (``--prompt subtask``), None until written."""
@@ -252,13 +258,18 @@ class FrameCache:
         with_prior: bool,
         with_masks: bool = False,
         prompt: str = "episode",
+        prompt_shift: np.ndarray | None = None,
     ) -> tuple[dict, dict]:
         """(LeRobot-style batch before the preprocessor, priors by camera or {});
         ``with_masks``: also the drawn highlight's (B, V, S, S) bool masks under
         ``HIGHLIGHT_MASK_KEY``; ``prompt``: "task" holds the episode's instruction or
         ("subtask") the prompt of the subtask the frame belongs to or ("phase") of that
-        subtask's phase."""
-        idx = np.sort(np.asarray(idx, dtype=np.int64))  # sorted: sequential memmap reads
+        subtask's phase; ``prompt_shift`` (plan prompts only): per drawn frame, in ``idx``'s
+        order, read the plan prompt of the frame that many steps later (earlier when
+        negative), kept inside the frame's episode (``shifted_frames``)."""
+        idx = np.asarray(idx, dtype=np.int64)
+        order = np.argsort(idx, kind="stable")
+        idx = idx[order]  # sorted: sequential memmap reads
         imgs = torch.from_numpy(np.ascontiguousarray(self.images[idx])).float().div_(255.0)
         batch = {c: imgs[:, i] for i, c in enumerate(self.cameras)}
         batch[STATE_KEY] = torch.from_numpy(np.ascontiguousarray(self.state[idx]))
@@ -276,7 +287,13 @@ class FrameCache:
                     f"the cache at {self.folder} has no {prompt} prompts (add_plan_prompts)"
                 )
             texts, index = self.plan_prompts[prompt]
-            batch["task"] = [texts[int(k)] for k in index[idx]]
+            src = idx
+            if prompt_shift is not None:
+                shift = np.asarray(prompt_shift, dtype=np.int64)[order]
+                src = shifted_frames(idx, shift, self.episode_start, self.episode_end)
+            batch["task"] = [texts[int(k)] for k in index[src]]
+        elif prompt_shift is not None:
+            raise ValueError("a prompt shift needs plan prompts (--prompt subtask / phase)")
         else:
             batch["task"] = [self.tasks[int(t)] for t in self.task_index[idx]]
         if self.target_xy is not None:
@@ -328,12 +345,21 @@ class ConcatFrames:
         with_prior: bool,
         with_masks: bool = False,
         prompt: str = "episode",
+        prompt_shift: np.ndarray | None = None,
     ) -> tuple[dict, dict]:
-        idx = np.sort(np.asarray(idx, dtype=np.int64))
+        idx = np.asarray(idx, dtype=np.int64)
+        order = np.argsort(idx, kind="stable")
+        idx = idx[order]
+        shift = None if prompt_shift is None else np.asarray(prompt_shift)[order]
         which = np.searchsorted(self.offsets, idx, side="right") - 1
         parts = [
             self.caches[k].batch(
-                idx[which == k] - self.offsets[k], chunk, with_prior, with_masks, prompt
+                idx[which == k] - self.offsets[k],
+                chunk,
+                with_prior,
+                with_masks,
+                prompt,
+                None if shift is None else shift[which == k],
             )
             for k in np.unique(which)
         ]
@@ -356,6 +382,22 @@ def episode_starts(episode_end: np.ndarray) -> np.ndarray:
     """(N,) bool: the frames that start an episode, from the exclusive episode ends per frame."""
     ends = np.asarray(episode_end)
     return np.r_[True, ends[1:] != ends[:-1]] if len(ends) else np.zeros(0, bool)
+
+
+def episode_first_frames(episode_end: np.ndarray) -> np.ndarray:
+    """(N,) the index of the first frame of each frame's episode."""
+    i = np.arange(len(episode_end))
+    return np.maximum.accumulate(np.where(episode_starts(episode_end), i, 0))
+
+
+def shifted_frames(
+    idx: np.ndarray, shift: np.ndarray, episode_start: np.ndarray, episode_end: np.ndarray
+) -> np.ndarray:
+    """``idx + shift``, clipped to each frame's own episode (``[start, end)``)."""
+    idx = np.asarray(idx, dtype=np.int64)
+    lo = np.asarray(episode_start)[idx]
+    hi = np.asarray(episode_end)[idx] - 1
+    return np.clip(idx + np.asarray(shift, dtype=np.int64), lo, hi)
 
 
 def run_positions(starts: np.ndarray) -> np.ndarray:

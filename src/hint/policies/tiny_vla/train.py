@@ -195,6 +195,10 @@ class TrainConfig:
     # subtask each frame belongs to (the paper's fine-grained subtask prompts), or of its
     # phase ("phase": pick, then place)
     prompt: str = _POLICY_DEFAULT["prompt"]
+    # plan prompts: each sample reads the prompt of a frame up to this many control steps
+    # before or after it in its episode (uniform), so the text switches a little off the
+    # demonstration's boundary, as a learnt router's switch does at run time; 0: exact
+    prompt_jitter: int = 0
     # injection (attention / hint variants); None: the config's defaults
     vision_layers: tuple[int, ...] | None = None
     policy_layers: tuple[int, ...] | None = None
@@ -264,6 +268,12 @@ class TrainConfig:
         if self.flow_steps < 1:
             raise ValueError(f"--flow-steps must be >= 1, got {self.flow_steps}")
         check_prompt(self.prompt)
+        if self.prompt_jitter < 0:
+            raise ValueError(f"prompt_jitter must be >= 0 steps, got {self.prompt_jitter}")
+        if self.prompt_jitter and self.prompt == "episode":
+            raise ValueError(
+                "--prompt-jitter moves the plan prompt's switch: give --prompt subtask or phase"
+            )
 
     @property
     def grid(self) -> int:
@@ -495,6 +505,14 @@ def scaled_waypoints(infos: list[DatasetInfo], caches: list) -> tuple[np.ndarray
         )
     std = np.maximum(np.nanstd(wp, axis=0), 1e-3)  # 1 mm floor: a change from one pose only
     return (wp / std).astype(np.float32), std.round(5).tolist()
+
+
+def prompt_shifts(n: int, jitter: int, gen: torch.Generator) -> np.ndarray | None:
+    """Per sample, how many steps away its plan prompt is read: U{-jitter..jitter}; None
+    (the frame's own prompt, and no draw from ``gen``) when ``jitter`` is 0."""
+    if jitter == 0:
+        return None
+    return torch.randint(-jitter, jitter + 1, (n,), generator=gen).numpy()
 
 
 def draw_frames(n: int, batch: int, probs: np.ndarray | None, gen: torch.Generator) -> np.ndarray:
@@ -772,8 +790,9 @@ def train_tiny_vla(
     with injector if injector is not None else contextlib.nullcontext():
         for step in range(start, tc.steps):
             idx = fixed if fixed is not None else draw_frames(n, tc.batch_size, draw, gen)
+            shift = prompt_shifts(len(idx), tc.prompt_jitter, gen)
             raw, priors = frames.batch(
-                idx, cfg.chunk_size, with_prior, tc.keep_highlight, tc.prompt
+                idx, cfg.chunk_size, with_prior, tc.keep_highlight, tc.prompt, shift
             )
             target_xy = raw.pop(TARGET_XY_KEY, None)  # not a LeRobot feature: kept out of `pre`
             views = [raw[c] for c in cams]
