@@ -384,10 +384,15 @@ def episode_starts(episode_end: np.ndarray) -> np.ndarray:
     return np.r_[True, ends[1:] != ends[:-1]] if len(ends) else np.zeros(0, bool)
 
 
+def run_first_frames(starts: np.ndarray) -> np.ndarray:
+    """Each frame's run's first frame, given the (N,) bool frames that start a run."""
+    i = np.arange(len(starts))
+    return np.maximum.accumulate(np.where(starts, i, 0))
+
+
 def episode_first_frames(episode_end: np.ndarray) -> np.ndarray:
     """(N,) the index of the first frame of each frame's episode."""
-    i = np.arange(len(episode_end))
-    return np.maximum.accumulate(np.where(episode_starts(episode_end), i, 0))
+    return run_first_frames(episode_starts(episode_end))
 
 
 def shifted_frames(
@@ -402,8 +407,7 @@ def shifted_frames(
 
 def run_positions(starts: np.ndarray) -> np.ndarray:
     """Each frame's index within its run, given the (N,) bool frames that start a run."""
-    i = np.arange(len(starts))
-    return i - np.maximum.accumulate(np.where(starts, i, 0))
+    return np.arange(len(starts)) - run_first_frames(starts)
 
 
 def episode_positions(episode_end: np.ndarray) -> np.ndarray:
