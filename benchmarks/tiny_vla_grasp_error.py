@@ -76,11 +76,14 @@ class OpenLoop:
     def outputs(self, idx: np.ndarray, batch: int = 24, edit_task=None) -> dict[str, np.ndarray]:
         """Frames ``idx`` (sorted, as FrameCache.batch returns them) through the policy:
         ``pred`` / ``true`` absolute action chunks (n, chunk, A), ``queries`` the action-query
-        outputs (n, chunk, d) and, when the cache has them, ``target_xy`` (n, V, 2).
+        outputs (n, chunk, d), ``keypoint0`` keypoint 0 of every view (n, V, 2; with
+        keypoints on) and, when the cache has them, ``target_xy`` (n, V, 2).
         ``edit_task(text) -> text`` changes each frame's prompt first (a counterfactual)."""
         policy = self.policy
         idx = np.sort(np.asarray(idx))
-        parts: dict[str, list] = {"pred": [], "true": [], "queries": [], "target_xy": []}
+        parts: dict[str, list] = {
+            k: [] for k in ("pred", "true", "queries", "keypoint0", "target_xy")
+        }
         for i in range(0, len(idx), batch):
             raw, priors = self.frames.batch(
                 idx[i : i + batch], policy.config.chunk_size, self.with_prior, prompt=self.prompt
@@ -90,14 +93,16 @@ class OpenLoop:
             xy = raw.pop(TARGET_XY_KEY, None)  # a training-only input
             with torch.inference_mode(), self.prior_applied(priors):
                 inputs = policy._inputs(self.pre(raw))
+                prefix = policy.model.prefix(*inputs)  # the vision stack once
                 if policy.config.action_head == "flow":  # a sample, from fixed noise
-                    prefix = policy.model.prefix(*inputs)  # the vision stack once
                     act = policy.model.integrate(prefix, torch.Generator().manual_seed(i))
                     # the query outputs at the end of the integration (t = 1)
                     queries = policy.model.decode(prefix, act, torch.ones(len(act)))[1]
                 else:
-                    act, queries = policy.model.run(*inputs)
+                    act, queries = policy.model.decode(prefix)
                 parts["pred"].append(self.post(act).numpy())
+                if prefix[4] is not None:
+                    parts["keypoint0"].append(prefix[4].numpy())
             parts["queries"].append(queries.numpy())
             parts["true"].append(raw["action"].numpy())
             if xy is not None:

@@ -190,7 +190,7 @@ def main() -> None:
     if probe.policy.model.target_head is not None and probe.frames.target_xy is not None:
         from tiny_vla_target_error import head_centres
 
-        guess, centre = head_centres(probe, starts)  # (n, V, 2) in [-1, 1]; view 0
+        guess, centre, _ = head_centres(probe, starts)  # (n, V, 2) in [-1, 1]; view 0
         half = probe.policy.config.image_size / 2
         for k, axis in enumerate("uv"):
             g, t = guess[:, 0, k] * half, centre[:, 0, k] * half

@@ -77,6 +77,8 @@ def cmd_train_tiny_vla(args) -> int:
         "keypoint_position_bias": True if args.keypoint_position_bias else None,
         "keep_highlight": True if args.keep_highlight else None,
         "target_conditioning": True if args.target_conditioning else None,
+        "keypoint_target_weight": args.keypoint_target_loss,
+        "target_source": args.target_source,
         "language_norm": True if args.language_norm else None,
         "language_tokens": args.language_tokens,
         "symmetric_gripper": True if args.symmetric_gripper else None,
@@ -174,6 +176,8 @@ def cmd_train_policy(args) -> int:
                 "reach_weight",
                 "reach_frames",
                 "target_loss",
+                "keypoint_target_loss",
+                "target_source",
                 "waypoint_loss",
                 "keypoints",
                 "vision_init",
@@ -687,6 +691,24 @@ def build_parser() -> argparse.ArgumentParser:
         "own estimate of the target's box centre per view, with a gain read from each action "
         "query (zero at the start), so the actions can use where the policy sees the target. "
         "The centres enter standardised by the training targets' mean and std",
+    )
+    tp.add_argument(
+        "--keypoint-target-loss",
+        type=float,
+        default=None,
+        metavar="W",
+        help="tiny_vla, with --keypoints: weight of an auxiliary L1 loss that puts keypoint 0 of "
+        "every view on the current target's box centre there (hint.box.<view>; default 0: "
+        "off). Makes one map of the keypoint CNN (FiLM-conditioned with --language-film) a "
+        "detector of the target, supervised at the CNN's own resolution",
+    )
+    tp.add_argument(
+        "--target-source",
+        choices=("head", "keypoint"),
+        default=None,
+        help="tiny_vla, with --target-conditioning: what the actions read, the target head's "
+        "estimate (head, the default) or the supervised keypoint 0 of every view (keypoint, "
+        "needs --keypoint-target-loss)",
     )
     tp.add_argument(
         "--language-norm",

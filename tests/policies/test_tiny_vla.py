@@ -214,6 +214,76 @@ def test_target_conditioning_standardises_the_centres():
     assert torch.allclose(b - a, expect.expand_as(a), atol=1e-5)
 
 
+def _square_scenes(n: int, seed: int) -> tuple[torch.Tensor, torch.Tensor]:
+    """(n, V, 3, 96, 96) dark views with one bright 12 px square in view 0, and its centre
+    per view (n, V, 2) in [-1, 1], NaN in the views without it."""
+    g = torch.Generator().manual_seed(seed)
+    images = torch.rand(n, len(CAMERAS), 3, 96, 96, generator=g) * 0.1
+    xy = torch.full((n, len(CAMERAS), 2), float("nan"))
+    for i, (u, v) in enumerate(torch.randint(0, 84, (n, 2), generator=g).tolist()):
+        images[i, 0, :, v : v + 12, u : u + 12] = 1.0
+        xy[i, 0] = torch.tensor([(2 * u + 12) / 96 - 1, (2 * v + 12) / 96 - 1])
+    return images, xy
+
+
+def test_keypoint_target_loss_makes_keypoint_0_find_the_target():
+    torch.manual_seed(0)
+    cfg = small_config(keypoints=3, keypoint_target_weight=1.0)
+    policy = TinyVLAPolicy(cfg).train()
+    m = policy.model
+    images, xy = _square_scenes(16, seed=1)
+    state, lang = torch.zeros(16, 14), torch.zeros(16, 384)
+
+    def error() -> float:
+        with torch.no_grad():
+            return float((m.prefix(images, state, lang)[4][:, 0] - xy[:, 0]).abs().mean())
+
+    before = error()
+    # the loss as forward computes it: the batch's action loss plus keypoint 0's L1 where a
+    # view has a target (NaN views masked)
+    batch = random_batch(cfg, b=2) | {"hint.target_xy": xy[:2]}
+    _, info = policy.forward(batch)
+    assert set(info) == {"l1_loss", "keypoint_target_l1"} and np.isfinite(
+        info["keypoint_target_l1"]
+    )
+    opt = torch.optim.Adam(m.keypoint_maps.parameters(), lr=3e-3)
+    for _ in range(150):
+        opt.zero_grad()
+        loss = ((m.prefix(images, state, lang)[4][:, 0] - xy[:, 0]).abs()).mean()
+        loss.backward()
+        opt.step()
+    assert error() < 0.4 * before
+    with pytest.raises(ValueError, match="give keypoints > 0"):
+        small_config(keypoint_target_weight=1.0)
+
+
+def test_target_source_keypoint_hands_the_actions_keypoint_0():
+    torch.manual_seed(0)
+    cfg = small_config(
+        keypoints=3,
+        keypoint_target_weight=1.0,
+        target_loss_weight=1.0,
+        target_conditioning=True,
+        target_source="keypoint",
+    )
+    policy = TinyVLAPolicy(cfg).eval()
+    m = policy.model
+    batch = random_batch(cfg, b=2)
+    seen = {}
+    hook = m.target_to_action.register_forward_hook(lambda mod, i, o: seen.update(c=i[0]))
+    try:
+        policy.predict_action_chunk(batch)
+    finally:
+        hook.remove()
+    with torch.no_grad():
+        kp0 = m.prefix(*policy._inputs(batch))[4]
+    assert torch.allclose(seen["c"], kp0.flatten(1), atol=1e-6)  # mean 0, std 1 at the start
+    with pytest.raises(ValueError, match="target_source must be"):
+        small_config(target_source="box")
+    with pytest.raises(ValueError, match="needs target_conditioning and keypoint_target_weight"):
+        small_config(keypoints=3, target_source="keypoint")
+
+
 def test_config_rejects_bad_geometry():
     with pytest.raises(ValueError, match="multiple of patch_size"):
         small_config(image_size=100)

@@ -237,7 +237,13 @@ def test_cli_trains_tiny_vla_and_keeps_the_lerobot_mode(datasets, tmp_path, caps
     argv += ["--variant", "attention", "--out", str(out), "--steps", "2", "--batch", "2"]
     extra = ["--state-noise", "0.3", "--target-loss", "0.5", "--keypoints", "2", "--no-state"]
     extra += ["--keypoint-position-bias", "--reach-weight", "2", "--reach-frames", "3"]
-    extra += ["--target-conditioning"]
+    extra += [
+        "--target-conditioning",
+        "--keypoint-target-loss",
+        "0.5",
+        "--target-source",
+        "keypoint",
+    ]
     assert main([*argv, *extra]) == 0
     assert "tiny_vla attention: 2 steps" in capsys.readouterr().out
     m = json.loads((out / "metrics.json").read_text())
@@ -245,6 +251,8 @@ def test_cli_trains_tiny_vla_and_keeps_the_lerobot_mode(datasets, tmp_path, caps
     assert m["config"]["keypoints"] == 2 and m["config"]["use_state"] is False
     assert m["config"]["keypoint_position_bias"] is True
     assert m["config"]["target_conditioning"] is True
+    assert m["config"]["keypoint_target_weight"] == 0.5
+    assert m["config"]["target_source"] == "keypoint"
     # the centres the gain acts on are standardised by the training targets
     from safetensors.torch import load_file
 
@@ -377,6 +385,21 @@ def test_target_conditioning_without_the_target_loss_is_refused_up_front():
         TrainConfig(target_conditioning=True)
     kwargs = TrainConfig(target_conditioning=True, target_loss_weight=1.0).policy_kwargs()
     assert kwargs["target_conditioning"] is True
+
+
+def test_keypoint_target_options_are_refused_up_front_without_what_they_need():
+    with pytest.raises(ValueError, match="--keypoint-target-loss trains keypoint 0"):
+        TrainConfig(keypoint_target_weight=1.0)
+    with pytest.raises(ValueError, match="--target-source keypoint needs"):
+        TrainConfig(target_source="keypoint", keypoints=4, keypoint_target_weight=1.0)
+    kwargs = TrainConfig(
+        keypoints=4,
+        keypoint_target_weight=1.0,
+        target_loss_weight=1.0,
+        target_conditioning=True,
+        target_source="keypoint",
+    ).policy_kwargs()
+    assert kwargs["keypoint_target_weight"] == 1.0 and kwargs["target_source"] == "keypoint"
 
 
 def test_keypoint_position_bias_without_keypoints_is_refused_up_front():

@@ -81,6 +81,15 @@ class TinyVLAConfig(PreTrainedConfig):
     # generalises to unseen scenes (1-2 px) where the action head does not read the
     # item's x at all; this hands the actions that estimate directly
     target_conditioning: bool = False
+    # training only, with keypoints: weight of an auxiliary L1 loss that puts keypoint 0 of
+    # every view (its spatial-softmax expectation) on the current target's box centre in
+    # that view. The target loss above reaches the image only through the transformer; this
+    # makes one map of the (FiLM-conditioned) keypoint CNN a detector of the named target,
+    # supervised at the CNN's own resolution on every frame (0: off)
+    keypoint_target_weight: float = 0.0
+    # what target_conditioning reads: "head", the target head's estimate, or "keypoint",
+    # keypoint 0 of each view (needs keypoint_target_weight > 0); detached either way
+    target_source: str = "head"
     # centre the instruction embedding on the training prompts' mean and scale it by one
     # number, their RMS about it (the trainer sets both), before the language projection:
     # MiniLM embeds the prompts a policy is told apart as nearly the same vector (e.g.
@@ -171,6 +180,24 @@ class TinyVLAConfig(PreTrainedConfig):
             raise ValueError("waypoint_loss_weight needs the ee action space (--action-space ee)")
         if self.target_conditioning and not self.target_loss_weight > 0:
             raise ValueError("target_conditioning needs target_loss_weight > 0 (--target-loss W)")
+        if not self.keypoint_target_weight >= 0:
+            raise ValueError(
+                f"keypoint_target_weight must be >= 0, got {self.keypoint_target_weight}"
+            )
+        if self.keypoint_target_weight > 0 and not self.keypoints:
+            raise ValueError("keypoint_target_weight trains keypoint 0: give keypoints > 0")
+        if self.target_source not in ("head", "keypoint"):
+            raise ValueError(
+                f"target_source must be 'head' or 'keypoint', got {self.target_source!r}"
+            )
+        if self.target_source == "keypoint" and not (
+            self.target_conditioning and self.keypoint_target_weight > 0
+        ):
+            raise ValueError(
+                "target_source 'keypoint' is what target_conditioning reads, from the supervised "
+                "keypoint 0: it needs target_conditioning and keypoint_target_weight > 0 "
+                "(--target-conditioning --keypoint-target-loss W)"
+            )
         if self.keypoints < 0:
             raise ValueError(f"keypoints must be >= 0, got {self.keypoints}")
         if self.keypoint_position_bias and not self.keypoints:

@@ -225,18 +225,19 @@ class TinyVLA(nn.Module):
 
     def encode_views(
         self, images: Tensor, film: Tensor | None = None
-    ) -> tuple[Tensor, Tensor | None]:
+    ) -> tuple[Tensor, Tensor | None, Tensor | None]:
         """(B, V, 3, S, S) -> tokens (B, V * N, d) and, with keypoints on, (B, d) from all
-        views' keypoints. The vision stack sees (B * V, N, d), sample-major and
-        camera-minor (the injector's layout). ``film`` (B, 384), with ``language_film``:
-        the instruction vector that scales and shifts the keypoint CNN's last features."""
+        views' keypoints and the keypoints themselves (B, V, K, 2) in [-1, 1] (else both
+        None). The vision stack sees (B * V, N, d), sample-major and camera-minor (the
+        injector's layout). ``film`` (B, 384), with ``language_film``: the instruction
+        vector that scales and shifts the keypoint CNN's last features."""
         b, v = images.shape[:2]
         flat = images.flatten(0, 1)
         x = self.stem(flat).flatten(2).transpose(1, 2)  # (B*V, N, d)
         x = x + self.patch_pos + self.camera_embed.repeat(b, 1)[:, None]
         for blk in self.vision:
             x = blk(x)
-        kp = None
+        kp = xy = None
         if self.keypoint_maps is not None:
             if self.keypoint_film is None:
                 maps = self.keypoint_maps(flat)  # (B*V, K, h, w), camera-minor
@@ -250,8 +251,9 @@ class TinyVLA(nn.Module):
             if self.keypoint_bias is not None:  # (V, K, h, w), broadcast over the batch
                 maps = maps.unflatten(0, (b, v)) + KEYPOINT_BIAS_GAIN * self.keypoint_bias
                 maps = maps.flatten(0, 1)
-            kp = self.keypoint_proj(spatial_softmax(maps).reshape(b, -1))
-        return self.vision_norm(x).reshape(b, v * x.shape[1], -1), kp
+            xy = spatial_softmax(maps).unflatten(0, (b, v))  # (B, V, K, 2)
+            kp = self.keypoint_proj(xy.reshape(b, -1))
+        return self.vision_norm(x).reshape(b, v * x.shape[1], -1), kp, xy
 
     def forward(self, images: Tensor, state: Tensor, lang: Tensor) -> Tensor:
         """images (B, V, 3, H, W) normalised, state (B, S), lang (B, 384) or, with
@@ -264,8 +266,9 @@ class TinyVLA(nn.Module):
     def prefix(self, images: Tensor, state: Tensor, lang: Tensor) -> tuple[Tensor, ...]:
         """The tokens before the action queries: lang (B, L, d), proprio (B, 1, d) and the
         views (B, V * N, d), plus the instruction's summary for the queries (B, 1, d): the
-        lang token itself, or the projected mean of the word-piece states. The vision
-        stack runs here, once per chunk."""
+        lang token itself, or the projected mean of the word-piece states; and keypoint 0
+        of every view (B, V, 2), the supervised target keypoint (None without keypoints).
+        The vision stack runs here, once per chunk."""
         images = resize_views(images, self.cfg.image_size)
         if not self.cfg.use_state:
             state = torch.zeros_like(state)
@@ -274,7 +277,7 @@ class TinyVLA(nn.Module):
         film = None
         if self.cfg.language_film:  # word pieces: their mean (the pooled sentence, unnormed)
             film = lang if lang.dim() == 2 else masked_token_mean(lang)
-        views, kp = self.encode_views(images, film)
+        views, kp, xy = self.encode_views(images, film)
         state_tok = self.state_proj(state)[:, None]
         if lang.dim() == 2:  # the pooled sentence embedding: one token
             lang_tok = self.lang_proj(lang)[:, None]
@@ -284,7 +287,7 @@ class TinyVLA(nn.Module):
             summary = self.lang_proj(masked_token_mean(lang))[:, None]
         if kp is not None:
             state_tok = state_tok + kp[:, None]
-        return lang_tok, state_tok, views, summary
+        return lang_tok, state_tok, views, summary, None if xy is None else xy[:, :, 0]
 
     def run(
         self,
@@ -302,7 +305,7 @@ class TinyVLA(nn.Module):
     def decode(
         self, prefix: tuple[Tensor, ...], noisy: Tensor | None = None, t: Tensor | None = None
     ) -> tuple[Tensor, Tensor]:
-        lang_tok, state_tok, views, summary = prefix
+        lang_tok, state_tok, views, summary, target_kp = prefix
         # the queries start from the instruction and proprio embeddings too, so each
         # sample's queries differ from step 0 (without it they only tell samples apart
         # through attention over ~200 keys, and learning state conditioning is slow)
@@ -318,8 +321,11 @@ class TinyVLA(nn.Module):
         out = self.out_norm(seq[:, -self.cfg.chunk_size :])
         actions = self.action_head(out)
         if self.target_gain is not None:
-            # the policy's own target estimate (B, 2V), detached: the head stays a localiser
-            centres = self.target_head(out.mean(1)).detach()
+            # the policy's own target estimate (B, 2V), detached: the localiser stays one
+            if self.cfg.target_source == "keypoint":
+                centres = target_kp.flatten(1).detach()
+            else:
+                centres = self.target_head(out.mean(1)).detach()
             centres = (centres - self.target_centre_mean) / self.target_centre_std
             actions = actions + self.target_gain(out) * self.target_to_action(centres)[:, None]
         return actions, out
@@ -409,17 +415,20 @@ class TinyVLAPolicy(PreTrainedPolicy):
         """Masked L1 on the normalised action chunk (padding past an episode's end is
         ignored; the flow head: masked MSE on the velocity at a random time), plus
         ``target_loss_weight`` x the target-centre L1 when the batch carries
-        ``hint.target_xy`` (training batches of the tiny_vla trainer)."""
+        ``hint.target_xy`` (training batches of the tiny_vla trainer), and
+        ``keypoint_target_weight`` x the L1 between keypoint 0 and that centre."""
         inputs = self._inputs(batch)
         if self.config.action_head == "flow":
             actions = batch[ACTION]
             noise = torch.randn_like(actions)
             t = sample_flow_times(actions.shape[0]).to(actions)
             noisy = (1 - t[:, None, None]) * noise + t[:, None, None] * actions
-            pred, queries = self.model.run(*inputs, noisy=noisy, t=t)
+            prefix = self.model.prefix(*inputs)
+            pred, queries = self.model.decode(prefix, noisy, t)
             err, name = F.mse_loss(pred, actions - noise, reduction="none"), "flow_loss"
         else:
-            pred, queries = self.model.run(*inputs)
+            prefix = self.model.prefix(*inputs)
+            pred, queries = self.model.decode(prefix)
             err, name = periodic_l1(pred, batch[ACTION], self.model.action_period), "l1_loss"
         pad = batch.get("action_is_pad")
         if pad is None:
@@ -444,6 +453,10 @@ class TinyVLAPolicy(PreTrainedPolicy):
                 aux = masked_l1(head(pooled), batch[key].to(pred.dtype))
                 info[name] = float(aux.detach())
                 loss = loss + weight * aux
+        if self.config.keypoint_target_weight > 0 and TARGET_XY_KEY in batch:
+            aux = masked_l1(prefix[4], batch[TARGET_XY_KEY].to(pred.dtype))
+            info["keypoint_target_l1"] = float(aux.detach())
+            loss = loss + self.config.keypoint_target_weight * aux
         return loss, info
 
 

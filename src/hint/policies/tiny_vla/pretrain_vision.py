@@ -272,7 +272,7 @@ class SemanticEncoder(nn.Module):
 
     def forward(self, images: Tensor) -> tuple[Tensor, Tensor]:
         """(B, V, 3, S, S) normalised -> entity (B, V*N, C) and group (B, V*N, G) logits."""
-        tokens, _ = self.model.encode_views(images)
+        tokens = self.model.encode_views(images)[0]
         return self.entity_head(tokens), self.group_head(tokens)
 
     def encoder_state(self) -> dict[str, Tensor]:

@@ -101,6 +101,8 @@ POLICY_FIELDS = (
     "target_loss_weight",
     "waypoint_loss_weight",
     "target_conditioning",
+    "keypoint_target_weight",
+    "target_source",
     "language_norm",
     "language_tokens",
     "language_film",
@@ -183,6 +185,8 @@ class TrainConfig:
     target_loss_weight: float = _POLICY_DEFAULT["target_loss_weight"]
     waypoint_loss_weight: float = _POLICY_DEFAULT["waypoint_loss_weight"]
     target_conditioning: bool = _POLICY_DEFAULT["target_conditioning"]
+    keypoint_target_weight: float = _POLICY_DEFAULT["keypoint_target_weight"]
+    target_source: str = _POLICY_DEFAULT["target_source"]
     language_norm: bool = _POLICY_DEFAULT["language_norm"]
     language_tokens: int = _POLICY_DEFAULT["language_tokens"]
     language_film: bool = _POLICY_DEFAULT["language_film"]
@@ -261,6 +265,14 @@ class TrainConfig:
             raise ValueError("--keypoint-position-bias needs --keypoints K (K > 0)")
         if self.target_conditioning and not self.target_loss_weight > 0:
             raise ValueError("--target-conditioning needs --target-loss W (W > 0)")
+        if self.keypoint_target_weight > 0 and not self.keypoints:  # before the cache
+            raise ValueError("--keypoint-target-loss trains keypoint 0: give --keypoints K")
+        if self.target_source == "keypoint" and not (
+            self.target_conditioning and self.keypoint_target_weight > 0
+        ):
+            raise ValueError(
+                "--target-source keypoint needs --target-conditioning and --keypoint-target-loss W"
+            )
         if self.action_head not in ("l1", "flow"):  # before the slow cache build
             raise ValueError(f"--action-head must be l1 or flow, got {self.action_head!r}")
         if self.action_head == "flow" and self.target_conditioning:
@@ -712,11 +724,11 @@ def train_tiny_vla(
     )
     if tc.language_tokens:  # refuse before any training work, not at the first long prompt
         check_language_tokens(prompts, tc.language_tokens)
-    if tc.target_loss_weight > 0:
+    if tc.target_loss_weight > 0 or tc.keypoint_target_weight > 0:
         lacking = [str(i.root) for i, c in zip(infos, caches, strict=True) if c.target_xy is None]
         if lacking:
             raise DatasetSchemaError(
-                f"--target-loss needs the hint.box.<view> columns `hint bench collect` writes; "
+                f"--target-loss / --keypoint-target-loss need the hint.box.<view> columns `hint bench collect` writes; "
                 f"{', '.join(lacking)} has none"
             )
     waypoints, waypoint_std = None, None
@@ -805,7 +817,7 @@ def train_tiny_vla(
             for c, v in zip(cams, jittered, strict=True):
                 raw[c] = v
             batch = pre(raw)
-            if tc.target_loss_weight > 0:
+            if tc.target_loss_weight > 0 or tc.keypoint_target_weight > 0:
                 batch[TARGET_XY_KEY] = target_xy
             if waypoints is not None:  # frames.batch returns the frames sorted
                 batch[WAYPOINT_KEY] = torch.from_numpy(waypoints[np.sort(idx)])
