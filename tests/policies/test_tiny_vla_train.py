@@ -227,6 +227,9 @@ def test_target_loss_without_box_columns_is_refused(tmp_path):
     tc = TrainConfig(variant="base", steps=1, target_loss_weight=1.0, **SMALL)
     with pytest.raises(DatasetSchemaError, match=r"needs the hint\.box"):
         train_tiny_vla(ds, tmp_path / "run", tc, progress=False)
+    tc = TrainConfig(variant="base", steps=1, keypoints=2, keypoint_target_weight=1.0, **SMALL)
+    with pytest.raises(DatasetSchemaError, match=r"--keypoint-target-loss needs the hint\.box"):
+        train_tiny_vla(ds, tmp_path / "run2", tc, progress=False)
 
 
 def test_cli_trains_tiny_vla_and_keeps_the_lerobot_mode(datasets, tmp_path, capsys):

@@ -728,7 +728,8 @@ def train_tiny_vla(
         lacking = [str(i.root) for i, c in zip(infos, caches, strict=True) if c.target_xy is None]
         if lacking:
             raise DatasetSchemaError(
-                f"--target-loss / --keypoint-target-loss need the hint.box.<view> columns `hint bench collect` writes; "
+                f"{'--target-loss' if tc.target_loss_weight > 0 else '--keypoint-target-loss'} "
+                "needs the hint.box.<view> columns `hint bench collect` writes; "
                 f"{', '.join(lacking)} has none"
             )
     waypoints, waypoint_std = None, None
