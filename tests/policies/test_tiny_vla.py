@@ -232,27 +232,26 @@ def test_keypoint_target_loss_makes_keypoint_0_find_the_target():
     policy = TinyVLAPolicy(cfg).train()
     m = policy.model
     images, xy = _square_scenes(16, seed=1)
-    state, lang = torch.zeros(16, 14), torch.zeros(16, 384)
+    batch = random_batch(cfg, b=16) | {"hint.target_xy": xy}
+    for v, cam in enumerate(m.cameras):
+        batch[cam] = images[:, v]
+    inputs = policy._inputs(batch)
 
     def error() -> float:
         with torch.no_grad():
-            return float((m.prefix(images, state, lang)[4][:, 0] - xy[:, 0]).abs().mean())
+            return float((m.prefix(*inputs)[4][:, 0] - xy[:, 0]).abs().mean())
 
     before = error()
-    # the loss as forward computes it: the batch's action loss plus keypoint 0's L1 where a
-    # view has a target (NaN views masked)
-    batch = random_batch(cfg, b=2) | {"hint.target_xy": xy[:2]}
-    _, info = policy.forward(batch)
-    assert set(info) == {"l1_loss", "keypoint_target_l1"} and np.isfinite(
-        info["keypoint_target_l1"]
-    )
+    # the loss forward computes (the action L1 plus keypoint 0's L1 where a view has a
+    # target, the NaN views masked), stepping only the keypoint CNN
     opt = torch.optim.Adam(m.keypoint_maps.parameters(), lr=3e-3)
     for _ in range(150):
         opt.zero_grad()
-        loss = ((m.prefix(images, state, lang)[4][:, 0] - xy[:, 0]).abs()).mean()
+        loss, info = policy.forward(batch)
         loss.backward()
         opt.step()
     assert error() < 0.4 * before
+    assert set(info) == {"l1_loss", "keypoint_target_l1"}
     with pytest.raises(ValueError, match="give keypoints > 0"):
         small_config(keypoint_target_weight=1.0)
 
